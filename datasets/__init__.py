@@ -1,0 +1,1 @@
+"""jaxmbd.datasets: gait data access (installed as `jaxmbd.datasets`)."""

@@ -1,0 +1,1 @@
+"""jaxmbd.fitting: parameter identification and design sweeps (installed as `jaxmbd.fitting`)."""

@@ -1,0 +1,36 @@
+"""jaxmbd: differentiable planar multibody dynamics in JAX for biomechanics."""
+
+import importlib.metadata
+
+from . import models as models
+from ._builder import ModelBuilder as ModelBuilder
+from ._constraints import AbstractConstraint as AbstractConstraint
+from ._constraints import AbstractDriver as AbstractDriver
+from ._diagnostics import energy as energy
+from ._diagnostics import max_constraint_violation as max_constraint_violation
+from ._diagnostics import singularity as singularity
+from ._dynamics import accelerations as accelerations
+from ._errors import ModelError as ModelError
+from ._errors import SimulationError as SimulationError
+from ._functions import Constant as Constant
+from ._functions import Linear as Linear
+from ._functions import Sine as Sine
+from ._functions import Spline as Spline
+from ._integrate import INTEGRATORS as INTEGRATORS
+from ._integrate import simulate as simulate
+from ._inverse import inverse_dynamics as inverse_dynamics
+from ._kinematics import assemble as assemble
+from ._kinematics import kinematics as kinematics
+from ._kinematics import solve_acceleration as solve_acceleration
+from ._kinematics import solve_position as solve_position
+from ._kinematics import solve_velocity as solve_velocity
+from ._model import Model as Model
+from ._solution import RESULTS as RESULTS
+from ._solution import Solution as Solution
+from ._system import constraint_system as constraint_system
+from ._system import generalized_forces as generalized_forces
+
+try:
+    __version__ = importlib.metadata.version("jaxmbd")
+except importlib.metadata.PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0"

@@ -1,0 +1,282 @@
+"""`ModelBuilder`: build a `Model` by body and joint names, with validation before tracing."""
+
+from collections import OrderedDict
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import _constraints as C
+from ._errors import ModelError
+from ._forces import AppliedLoad, GeneralizedForce, RotationalSpringDamper, SpringDamper
+from ._functions import AbstractFunction, Constant, function_signature, stack_functions
+from ._model import Model
+
+
+def _vector(value, shape, what):
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != shape:
+        raise ModelError(f"{what}: expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ModelError(f"{what}: values must be finite, got {arr.tolist()}")
+    return arr
+
+
+class ModelBuilder:
+    """Collects bodies, joints, drivers and forces by name, then `build()`s a `Model`.
+
+    Points are body-fixed, measured from the body's centre of mass in its own frame (m); for the
+    ground they are global coordinates. Angles in rad. Every method returns the builder.
+
+    **Raises:** `ModelError` naming the body, joint or field at fault (unknown or duplicate names,
+    wrong shapes, non-finite values, non-positive masses or inertias).
+    """
+
+    def __init__(self, gravity=(0.0, -9.81), alpha=5.0, beta=5.0):
+        self._gravity = _vector(gravity, (2,), "gravity")
+        self._alpha, self._beta = float(alpha), float(beta)
+        self._bodies = []  # (name, mass, inertia, q, qd)
+        self._joints = []  # (family class, name, bi, bj, leaves, static)
+        self._drivers = []
+        self._forces = []
+        self._names = set()
+
+    # bodies ----------------------------------------------------------------------------------
+    def body(self, name, mass, inertia, q, qd=(0.0, 0.0, 0.0)):
+        """Add a body: mass kg (> 0), inertia kg m^2 about the centre of mass (> 0), q = [x, y, phi]."""
+        if not isinstance(name, str) or not name:
+            raise ModelError(f"body name must be a non-empty string, got {name!r}")
+        if name == "ground" or any(b[0] == name for b in self._bodies):
+            raise ModelError(f"duplicate body name {name!r}")
+        mass, inertia = float(mass), float(inertia)
+        if not mass > 0:
+            raise ModelError(f"body {name!r}: mass must be positive, got {mass}")
+        if not inertia > 0:
+            raise ModelError(f"body {name!r}: inertia must be positive, got {inertia}")
+        q = _vector(q, (3,), f"body {name!r}: q")
+        qd = _vector(qd, (3,), f"body {name!r}: qd")
+        self._bodies.append((name, mass, inertia, q, qd))
+        return self
+
+    def _index(self, body, where):
+        if body == "ground":
+            return 0
+        for i, b in enumerate(self._bodies):
+            if b[0] == body:
+                return i + 1
+        known = [b[0] for b in self._bodies]
+        raise ModelError(f"{where}: unknown body {body!r}; bodies are {known} and 'ground'")
+
+    def _pair(self, bodies, where):
+        if len(bodies) != 2:
+            raise ModelError(f"{where}: expected two bodies, got {list(bodies)}")
+        bi, bj = (self._index(b, where) for b in bodies)
+        if bi == bj:
+            raise ModelError(f"{where}: a constraint needs two different bodies, got {list(bodies)}")
+        return bi, bj
+
+    def _name(self, name, kind):
+        if name is None:
+            name = f"{kind}{len(self._joints) + len(self._drivers) + len(self._forces) + 1}"
+        if name in self._names:
+            raise ModelError(f"duplicate constraint or force name {name!r}")
+        self._names.add(name)
+        return name
+
+    def _points(self, points, where):
+        return _vector(points, (2, 2), f"{where}: points")
+
+    def _function(self, function, where):
+        if isinstance(function, (int, float)):
+            function = Constant(function)
+        if not isinstance(function, AbstractFunction):
+            raise ModelError(f"{where}: function must be a jaxmbd function, got {type(function).__name__}")
+        return function
+
+    def _add(self, target, cls, name, bi, bj, **fields):
+        target.append((cls, name, bi, bj, fields))
+        return self
+
+    # joints ----------------------------------------------------------------------------------
+    def revolute(self, bodies, points, name=None):
+        """Point points[0] of bodies[0] coincides with points[1] of bodies[1]."""
+        name = self._name(name, "revolute")
+        bi, bj = self._pair(bodies, f"joint {name!r}")
+        p = self._points(points, f"joint {name!r}")
+        return self._add(self._joints, C.Revolute, name, bi, bj, points_i=p[0], points_j=p[1])
+
+    def translational(self, bodies, points, axis, angle=None, name=None):
+        """Point points[1] of bodies[1] slides on the line through points[0] of bodies[0] along
+        `axis` (bodies[0]'s frame); phi_0 - phi_1 = angle (default: from the initial q)."""
+        name = self._name(name, "translational")
+        bi, bj = self._pair(bodies, f"joint {name!r}")
+        p = self._points(points, f"joint {name!r}")
+        axis = _vector(axis, (2,), f"joint {name!r}: axis")
+        if np.linalg.norm(axis) == 0:
+            raise ModelError(f"joint {name!r}: axis must be non-zero")
+        angle = self._initial_relative_angle(bi, bj) if angle is None else float(angle)
+        return self._add(self._joints, C.Translational, name, bi, bj, points_i=p[0], points_j=p[1], axis=axis, angle=angle)
+
+    def rigid(self, bodies, points, angle=None, name=None):
+        """Weld: coincident points and phi_0 - phi_1 = angle (default: from the initial q)."""
+        name = self._name(name, "rigid")
+        bi, bj = self._pair(bodies, f"joint {name!r}")
+        p = self._points(points, f"joint {name!r}")
+        angle = self._initial_relative_angle(bi, bj) if angle is None else float(angle)
+        return self._add(self._joints, C.Rigid, name, bi, bj, points_i=p[0], points_j=p[1], angle=angle)
+
+    def relative_angle(self, bodies, angle, name=None):
+        """phi_0 - phi_1 = angle (rad)."""
+        name = self._name(name, "relative_angle")
+        bi, bj = self._pair(bodies, f"joint {name!r}")
+        return self._add(self._joints, C.RelativeAngle, name, bi, bj, angle=float(angle))
+
+    def distance(self, bodies, points, length, name=None):
+        """|P_1 - P_0| = length (m, > 0)."""
+        name = self._name(name, "distance")
+        bi, bj = self._pair(bodies, f"joint {name!r}")
+        p = self._points(points, f"joint {name!r}")
+        if not float(length) > 0:
+            raise ModelError(f"joint {name!r}: length must be positive, got {length}")
+        return self._add(self._joints, C.Distance, name, bi, bj, points_i=p[0], points_j=p[1], length=float(length))
+
+    def absolute(self, body, fix=("x", "y", "phi"), values=None, name=None):
+        """Hold coordinates `fix` (subset of x, y, phi) of `body` at `values` (default: initial q)."""
+        name = self._name(name, "absolute")
+        bi = self._index(body, f"joint {name!r}")
+        if bi == 0:
+            raise ModelError(f"joint {name!r}: the ground is already fixed")
+        fix = list(fix)
+        bad = [c for c in fix if c not in C.absolute.COMPONENTS]
+        if bad or not fix or len(set(fix)) != len(fix):
+            raise ModelError(f"joint {name!r}: fix must be distinct entries of x, y, phi, got {fix}")
+        comps = [C.absolute.COMPONENTS[c] for c in fix]
+        if values is None:
+            values = [self._bodies[bi - 1][3][c] for c in comps]
+        values = _vector(values, (len(fix),), f"joint {name!r}: values")
+        for c, v in zip(comps, values):
+            self._joints.append((C.Absolute, name, bi, 0, {"value": v, "component": c}))
+        return self
+
+    def _initial_relative_angle(self, bi, bj):
+        phi = lambda b: 0.0 if b == 0 else self._bodies[b - 1][3][2]
+        return phi(bi) - phi(bj)
+
+    # drivers ---------------------------------------------------------------------------------
+    def angle_driver(self, body, function, name=None):
+        """phi_body = f(t)."""
+        name = self._name(name, "angle_driver")
+        bi = self._index(body, f"driver {name!r}")
+        return self._add(self._drivers, C.AngleDriver, name, bi, 0, function=self._function(function, f"driver {name!r}"))
+
+    def relative_angle_driver(self, bodies, function, name=None):
+        """phi_0 - phi_1 = f(t)."""
+        name = self._name(name, "relative_angle_driver")
+        bi, bj = self._pair(bodies, f"driver {name!r}")
+        return self._add(self._drivers, C.RelativeAngleDriver, name, bi, bj, function=self._function(function, f"driver {name!r}"))
+
+    def coordinate_driver(self, body, axis, function, point=(0.0, 0.0), name=None):
+        """Global x or y of a body point = f(t) (seed 001 eq. 16)."""
+        name = self._name(name, "coordinate_driver")
+        bi = self._index(body, f"driver {name!r}")
+        if axis not in ("x", "y"):
+            raise ModelError(f"driver {name!r}: axis must be 'x' or 'y', got {axis!r}")
+        point = _vector(point, (2,), f"driver {name!r}: point")
+        fn = self._function(function, f"driver {name!r}")
+        return self._add(self._drivers, C.CoordinateDriver, name, bi, 0, points_i=point, function=fn, coordinate=("x", "y").index(axis))
+
+    def distance_driver(self, bodies, points, function, name=None):
+        """|P_1 - P_0| = f(t) (a linear actuator)."""
+        name = self._name(name, "distance_driver")
+        bi, bj = self._pair(bodies, f"driver {name!r}")
+        p = self._points(points, f"driver {name!r}")
+        fn = self._function(function, f"driver {name!r}")
+        return self._add(self._drivers, C.DistanceDriver, name, bi, bj, points_i=p[0], points_j=p[1], function=fn)
+
+    def point_offset_driver(self, bodies, points, direction, function, name=None):
+        """P_1 = r_0 + A_0 (points[0] + u f(t)), u = direction / |direction| in bodies[0]'s frame."""
+        name = self._name(name, "point_offset_driver")
+        bi, bj = self._pair(bodies, f"driver {name!r}")
+        p = self._points(points, f"driver {name!r}")
+        direction = _vector(direction, (2,), f"driver {name!r}: direction")
+        if np.linalg.norm(direction) == 0:
+            raise ModelError(f"driver {name!r}: direction must be non-zero")
+        fn = self._function(function, f"driver {name!r}")
+        return self._add(self._drivers, C.PointOffsetDriver, name, bi, bj, points_i=p[0], points_j=p[1], direction=direction, function=fn)
+
+    # forces ----------------------------------------------------------------------------------
+    def spring_damper(self, bodies, points, k=0.0, c=0.0, l0=0.0, fa=0.0, name=None):
+        """Point-to-point spring-damper-actuator f = -k (l - l0) - c ldot + fa."""
+        name = self._name(name, "spring_damper")
+        bi, bj = self._pair(bodies, f"force {name!r}")
+        p = self._points(points, f"force {name!r}")
+        self._forces.append(SpringDamper(name, bi, bj, *map(jnp.asarray, (p[0], p[1], float(k), float(c), float(l0), float(fa)))))
+        return self
+
+    def rotational_spring_damper(self, bodies, k=0.0, c=0.0, theta0=0.0, torque=0.0, name=None):
+        """Torque -k (theta - theta0) - c thetadot + torque on bodies[0], theta = phi_0 - phi_1."""
+        name = self._name(name, "rotational_spring_damper")
+        bi, bj = self._pair(bodies, f"force {name!r}")
+        self._forces.append(RotationalSpringDamper(name, bi, bj, *map(jnp.asarray, (float(k), float(c), float(theta0), float(torque)))))
+        return self
+
+    def applied_load(self, body, fx=None, fy=None, px=None, py=None, tz=None, point_frame="body", name=None):
+        """Force (fx, fy)(t) N at point (px, py)(t) m and torque tz(t) N m on `body`."""
+        name = self._name(name, "load")
+        bi = self._index(body, f"force {name!r}")
+        if point_frame not in ("body", "global"):
+            raise ModelError(f"force {name!r}: point_frame must be 'body' or 'global', got {point_frame!r}")
+        fns = [None if f is None else self._function(f, f"force {name!r}") for f in (fx, fy, px, py, tz)]
+        self._forces.append(AppliedLoad(name, bi, *fns, point_frame=point_frame))
+        return self
+
+    def generalized_force(self, fn, name=None):
+        """A user function fn(t, q, qd) -> (nbody, 3) generalized forces."""
+        name = self._name(name, "generalized_force")
+        self._forces.append(GeneralizedForce(name, fn))
+        return self
+
+    # build -----------------------------------------------------------------------------------
+    def build(self) -> Model:
+        """The `Model`, with constraints of one family (and driver-function kind) batched."""
+        if not self._bodies:
+            raise ModelError("a model needs at least one body")
+        b = self._bodies
+        return Model(
+            body_names=tuple(x[0] for x in b),
+            mass=jnp.asarray([x[1] for x in b]),
+            inertia=jnp.asarray([x[2] for x in b]),
+            q0=jnp.asarray(np.stack([x[3] for x in b])),
+            qd0=jnp.asarray(np.stack([x[4] for x in b])),
+            gravity=jnp.asarray(self._gravity),
+            joints=_group(self._joints),
+            drivers=_group(self._drivers),
+            forces=tuple(self._forces),
+            alpha=jnp.asarray(self._alpha),
+            beta=jnp.asarray(self._beta),
+        )
+
+
+_STATIC_FIELDS = {"component", "coordinate"}
+
+
+def _group(entries):
+    groups = OrderedDict()
+    for cls, name, bi, bj, fields in entries:
+        fn = fields.get("function")
+        key = (cls, None if fn is None else function_signature(fn))
+        groups.setdefault(key, []).append((name, bi, bj, fields))
+    families = []
+    for (cls, _), members in groups.items():
+        kwargs = dict(
+            names=tuple(m[0] for m in members), body_i=tuple(m[1] for m in members), body_j=tuple(m[2] for m in members)
+        )
+        for field in members[0][3]:
+            values = [m[3][field] for m in members]
+            if field in _STATIC_FIELDS:
+                kwargs[field] = tuple(int(v) for v in values)
+            elif field == "function":
+                kwargs[field] = stack_functions(values)
+            else:
+                kwargs[field] = jnp.asarray(np.stack([np.asarray(v, dtype=float) for v in values]))
+        families.append(cls(**kwargs))
+    return tuple(families)

@@ -1,0 +1,58 @@
+"""Diagnostics along a solution: energies and the distance to singular postures."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._model import Model
+from ._solution import Solution
+from ._system import augment, constraint_system, prepare
+
+
+def energy(model: Model, solution: Solution):
+    """Energies along a solution, each (ns,) J.
+
+    `kinetic` 1/2 (m v^2 + J phid^2); `gravity` -m g . r; `elastic` the springs' potential;
+    `total` their sum; `work` of non-conservative forces since t0 (dynamics only);
+    `balance` = total - total[0] - work, zero for an exact integration.
+    """
+    kinetic = 0.5 * jnp.sum(model.mass_diagonal() * solution.qd.reshape(solution.qd.shape[0], -1) ** 2, axis=1)
+    gravity = -jnp.sum(model.mass * jnp.einsum("sbi,i->sb", solution.q[:, :, :2], model.gravity), axis=1)
+    if model.forces:
+        elastic = jax.vmap(lambda q: sum(f.potential(augment(q)) for f in model.forces))(solution.q)
+    else:
+        elastic = jnp.zeros_like(kinetic)
+    total = kinetic + gravity + elastic
+    return {
+        "kinetic": kinetic,
+        "gravity": gravity,
+        "elastic": elastic,
+        "total": total,
+        "work": solution.work,
+        "balance": total - total[0] - solution.work,
+    }
+
+
+def singularity(model: Model, solution: Solution, threshold: float = 1e-3):
+    """Smallest singular value and condition number of Phi_q along a solution.
+
+    For a driven model Phi_q is square and a singular posture (a locking configuration, seed 001
+    fig. 7) is where its smallest singular value collapses. Returns a dict: `sigma_min` (ns,),
+    `condition` (ns,), and `first_below` the first saved time (s) with sigma_min < threshold
+    (nan if none, host-side float when not traced).
+    """
+    model = prepare(model)
+
+    def at(t, q):
+        s = jnp.linalg.svd(constraint_system(model, q, jnp.zeros_like(q), t).jac, compute_uv=False)
+        return s[-1], s[0] / s[-1]
+
+    smin, cond = jax.vmap(at)(solution.t, solution.q)
+    below = smin < threshold
+    first = jnp.where(jnp.any(below), solution.t[jnp.argmax(below)], jnp.nan)
+    return {"sigma_min": smin, "condition": cond, "first_below": first}
+
+
+def max_constraint_violation(solution: Solution) -> float:
+    """Largest |Phi| over a solution (m or rad), as a host float."""
+    return float(np.max(np.asarray(solution.position_violation)))

@@ -1,0 +1,54 @@
+"""Forward dynamics: accelerations and multipliers from the augmented equations of motion.
+
+[M Phi_q^T; Phi_q 0][qdd; lambda] = [Q; gamma_B], gamma_B = gamma - 2 alpha (Phi_q qd + Phi_t)
+- beta^2 Phi. M is diagonal, so lambda solves the Schur complement
+(Phi_q M^-1 Phi_q^T) lambda = Phi_q M^-1 Q - gamma_B and qdd = M^-1 (Q - Phi_q^T lambda).
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._linalg import solve_spd
+from ._model import Model
+from ._system import ConstraintSystem, augment, constraint_system, generalized_forces
+
+
+class Accelerations(NamedTuple):
+    """qdd (nbody, 3); lam (m,); pivot: relative smallest Cholesky pivot of the Schur complement;
+    power: power of non-conservative forces, constraint forces included (W); system: the rows."""
+
+    qdd: jax.Array
+    lam: jax.Array
+    pivot: jax.Array
+    power: jax.Array
+    system: ConstraintSystem
+
+
+def accelerations(model: Model, q, qd, t) -> Accelerations:
+    """Solve the stabilised equations of motion at q, qd (nbody, 3), time t (s)."""
+    system = constraint_system(model, q, qd, t)
+    force = generalized_forces(model, q, qd, t).reshape(-1)
+    minv = 1.0 / model.mass_diagonal()
+    qd_flat = qd.reshape(-1)
+    if system.phi.shape[0] == 0:
+        qdd, lam, pivot = minv * force, jnp.zeros((0,), q.dtype), jnp.ones((), q.dtype)
+        constraint_power = jnp.zeros((), q.dtype)
+    else:
+        velocity_error = system.jac @ qd_flat + system.phi_t
+        gamma_b = system.gamma - 2.0 * model.alpha * velocity_error - model.beta**2 * system.phi
+        jm = system.jac * minv
+        lam, pivot = solve_spd(jm @ system.jac.T, jm @ force - gamma_b)
+        qdd = minv * (force - system.jac.T @ lam)
+        constraint_power = -jnp.dot(lam, system.jac @ qd_flat)
+    power = constraint_power + nonconservative_power(model, q, qd, t)
+    return Accelerations(qdd.reshape(q.shape), lam, pivot, power, system)
+
+
+def nonconservative_power(model: Model, q, qd, t):
+    """Power (W) of the force elements' non-conservative parts (damping, actuators, loads)."""
+    if not model.forces:
+        return jnp.zeros((), q.dtype)
+    qa, qda = augment(q), augment(qd)
+    return sum(f.power_nonconservative(qa, qda, t) for f in model.forces)

@@ -1,0 +1,156 @@
+"""Driver and load functions of time f(t) with exact first and second derivatives.
+
+Each function is an `equinox.Module` whose parameters are differentiable leaves. Calling it with
+a time `t` (scalar, s) returns `(f, df/dt, d2f/dt2)`. Several functions of one kind are stacked
+along a leading axis by the model builder, and a stacked function returns arrays of shape (k,).
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+
+class AbstractFunction(eqx.Module):
+    """A scalar function of time with exact derivatives."""
+
+    def __call__(self, t):
+        raise NotImplementedError
+
+
+class Constant(AbstractFunction):
+    """f(t) = value."""
+
+    value: jax.Array
+
+    def __init__(self, value=0.0):
+        self.value = jnp.asarray(value, dtype=float)
+
+    def __call__(self, t):
+        zero = jnp.zeros_like(self.value)
+        return self.value + 0.0 * t, zero, zero
+
+
+class Linear(AbstractFunction):
+    """f(t) = value + rate t."""
+
+    value: jax.Array
+    rate: jax.Array
+
+    def __init__(self, value=0.0, rate=0.0):
+        self.value = jnp.asarray(value, dtype=float)
+        self.rate = jnp.asarray(rate, dtype=float)
+
+    def __call__(self, t):
+        return self.value + self.rate * t, self.rate + 0.0 * t, jnp.zeros_like(self.rate * t)
+
+
+class Sine(AbstractFunction):
+    """f(t) = offset + amplitude sin(omega t + phase)."""
+
+    amplitude: jax.Array
+    omega: jax.Array
+    phase: jax.Array
+    offset: jax.Array
+
+    def __init__(self, amplitude=1.0, omega=1.0, phase=0.0, offset=0.0):
+        self.amplitude = jnp.asarray(amplitude, dtype=float)
+        self.omega = jnp.asarray(omega, dtype=float)
+        self.phase = jnp.asarray(phase, dtype=float)
+        self.offset = jnp.asarray(offset, dtype=float)
+
+    def __call__(self, t):
+        arg = self.omega * t + self.phase
+        s, c = jnp.sin(arg), jnp.cos(arg)
+        a, w = self.amplitude, self.omega
+        return self.offset + a * s, a * w * c, -a * w * w * s
+
+
+def _not_a_knot_second_derivatives(t, y):
+    """Second derivatives (n,) at the knots of the not-a-knot cubic spline through (t, y)."""
+    n = t.shape[0]
+    if n == 2:
+        return jnp.zeros_like(y)
+    h = jnp.diff(t)
+    slope = jnp.diff(y) / h
+    rows = []
+    rhs = []
+    zeros = jnp.zeros(n, dtype=y.dtype)
+    if n == 3:
+        rows.append(zeros.at[0].set(1.0).at[1].set(-1.0))
+    else:
+        rows.append(zeros.at[0].set(h[1]).at[1].set(-(h[0] + h[1])).at[2].set(h[0]))
+    rhs.append(jnp.zeros((), y.dtype))
+    for i in range(1, n - 1):
+        rows.append(zeros.at[i - 1].set(h[i - 1]).at[i].set(2 * (h[i - 1] + h[i])).at[i + 1].set(h[i]))
+        rhs.append(6.0 * (slope[i] - slope[i - 1]))
+    if n == 3:
+        rows.append(zeros.at[1].set(1.0).at[2].set(-1.0))
+    else:
+        rows.append(zeros.at[n - 3].set(h[n - 2]).at[n - 2].set(-(h[n - 3] + h[n - 2])).at[n - 1].set(h[n - 3]))
+    rhs.append(jnp.zeros((), y.dtype))
+    return jnp.linalg.solve(jnp.stack(rows), jnp.stack(rhs))
+
+
+class Spline(AbstractFunction):
+    """Not-a-knot cubic spline through samples `(t, values)`, with exact derivatives.
+
+    `t` (nknots,) s, strictly increasing; `values` (nknots,). Outside [t[0], t[-1]] the end
+    segments' cubics are extended. The knot second derivatives `m2` are derived data: analyses
+    recompute them from `values` (see `prepared`), so `values` and `t` are the leaves to fit.
+    """
+
+    t: jax.Array
+    values: jax.Array
+    m2: jax.Array | None = None
+
+    def __init__(self, t, values, m2=None):
+        self.t = jnp.asarray(t, dtype=float)
+        self.values = jnp.asarray(values, dtype=float)
+        self.m2 = m2
+
+    def prepared(self):
+        """The same spline with its knot second derivatives computed from `t` and `values`."""
+        if self.values.ndim == 2:
+            m2 = jax.vmap(_not_a_knot_second_derivatives)(self.t, self.values)
+        else:
+            m2 = _not_a_knot_second_derivatives(self.t, self.values)
+        return Spline(self.t, self.values, m2)
+
+    def __call__(self, t):
+        spline = self if self.m2 is not None else self.prepared()
+        if spline.values.ndim == 2:
+            return jax.vmap(_evaluate_spline, in_axes=(0, 0, 0, None))(spline.t, spline.values, spline.m2, t)
+        return _evaluate_spline(spline.t, spline.values, spline.m2, t)
+
+
+def _evaluate_spline(knots, y, m2, t):
+    n = knots.shape[0]
+    i = jnp.clip(jnp.searchsorted(knots, t, side="right") - 1, 0, n - 2)
+    t0, t1 = knots[i], knots[i + 1]
+    h = t1 - t0
+    a, b = t1 - t, t - t0
+    m0, m1 = m2[i], m2[i + 1]
+    c0 = y[i] / h - m0 * h / 6.0
+    c1 = y[i + 1] / h - m1 * h / 6.0
+    f = m0 * a**3 / (6 * h) + m1 * b**3 / (6 * h) + c0 * a + c1 * b
+    fd = -m0 * a**2 / (2 * h) + m1 * b**2 / (2 * h) - c0 + c1
+    fdd = (m0 * a + m1 * b) / h
+    return f, fd, fdd
+
+
+def prepare_functions(tree):
+    """Replace every `Spline` in a pytree by its prepared form (done once per analysis)."""
+    return jax.tree_util.tree_map(
+        lambda x: x.prepared() if isinstance(x, Spline) else x, tree, is_leaf=lambda x: isinstance(x, Spline)
+    )
+
+
+def stack_functions(functions):
+    """Stack functions of one kind (and equal knot counts) into one batched function."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *functions)
+
+
+def function_signature(function):
+    """Grouping key: functions with equal keys can be stacked."""
+    shape = tuple(function.t.shape) if isinstance(function, Spline) else ()
+    return (type(function).__name__, shape)

@@ -1,0 +1,216 @@
+"""Forward dynamics: fixed-step RK4 and Runge-Kutta-Gill in a checkpointed `lax.scan`, or
+diffrax's adaptive and stiff solvers over the stabilised index-1 ODE."""
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._dynamics import accelerations
+from ._linalg import SINGULAR_PIVOT, min_norm_correction
+from ._model import Model
+from ._reactions import driver_names, driver_reactions, reaction_names, reactions_in_body_frames, split_reactions
+from ._solution import RESULTS, Solution, finish, first_failure
+from ._system import constraint_system, prepare
+
+FIXED_STEP = ("rk4", "gill")
+DIFFRAX_SOLVERS = {"tsit5": "Tsit5", "dopri5": "Dopri5", "dopri8": "Dopri8", "kvaerno5": "Kvaerno5"}
+INTEGRATORS = FIXED_STEP + tuple(DIFFRAX_SOLVERS)
+
+_S2 = math.sqrt(0.5)
+
+
+def _rhs(model, t, y):
+    q, qd, _ = y
+    acc = accelerations(model, q, qd, t)
+    return (qd, acc.qdd, acc.power), acc.pivot
+
+
+def _combine(y, h, terms):
+    """y + h * sum(w_i k_i) over pytrees k_i, terms = [(w_i, k_i)]."""
+    return jax.tree_util.tree_map(lambda yy, *ks: yy + h * sum(w * k for (w, _), k in zip(terms, ks)), y, *[k for _, k in terms])
+
+
+def rk4_step(model, t, y, h):
+    """One classical Runge-Kutta step; returns (y_next, relative Schur pivot at the start)."""
+    k1, pivot = _rhs(model, t, y)
+    k2, _ = _rhs(model, t + h / 2, _combine(y, h, [(0.5, k1)]))
+    k3, _ = _rhs(model, t + h / 2, _combine(y, h, [(0.5, k2)]))
+    k4, _ = _rhs(model, t + h, _combine(y, h, [(1.0, k3)]))
+    return _combine(y, h, [(1 / 6, k1), (1 / 3, k2), (1 / 3, k3), (1 / 6, k4)]), pivot
+
+
+def gill_step(model, t, y, h):
+    """One Runge-Kutta-Gill step (Gill 1951, as in seed 000); returns (y_next, pivot)."""
+    k1, pivot = _rhs(model, t, y)
+    k2, _ = _rhs(model, t + h / 2, _combine(y, h, [(0.5, k1)]))
+    k3, _ = _rhs(model, t + h / 2, _combine(y, h, [(-0.5 + _S2, k1), (1 - _S2, k2)]))
+    k4, _ = _rhs(model, t + h, _combine(y, h, [(-_S2, k2), (1 + _S2, k3)]))
+    w = [(1 / 6, k1), ((2 - 2 * _S2) / 6, k2), ((2 + 2 * _S2) / 6, k3), (1 / 6, k4)]
+    return _combine(y, h, w), pivot
+
+
+def project(model, q, qd, t, iterations=2):
+    """Coordinate projection: least-norm corrections so that Phi(q, t) = 0 and Phi_q qd + Phi_t = 0."""
+    shape = q.shape
+    for _ in range(iterations):
+        sys = constraint_system(model, q, qd, t)
+        dq, _ = min_norm_correction(sys.jac, sys.phi)
+        q = q - dq.reshape(shape)
+    sys = constraint_system(model, q, qd, t)
+    dqd, _ = min_norm_correction(sys.jac, sys.jac @ qd.reshape(-1) + sys.phi_t)
+    return q, qd - dqd.reshape(shape)
+
+
+def _steps(t0, t1, dt, save_every):
+    nsteps = (t1 - t0) / dt
+    if not (dt > 0 and t1 > t0):
+        raise ValueError(f"need t1 > t0 and dt > 0, got t0={t0}, t1={t1}, dt={dt}")
+    if abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
+        raise ValueError(f"(t1 - t0) / dt must be a whole number of steps, got {nsteps}")
+    nsteps = int(round(nsteps))
+    if save_every < 1 or nsteps % save_every:
+        raise ValueError(f"save_every={save_every} must divide the number of steps {nsteps}")
+    return nsteps
+
+
+def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll):
+    nsaves = nsteps // save_every
+
+    def one(carry, i):
+        y, status, t_fail, row = carry
+        t = t0 + i * dt
+        y_new, pivot = step(model, t, y, dt)
+        if do_project:
+            q, qd = project(model, y_new[0], y_new[1], t + dt)
+            y_new = (q, qd, y_new[2])
+        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.singular_jacobian, pivot < SINGULAR_PIVOT, t)
+        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(y_new)]))
+        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.nonfinite, ~finite, t + dt)
+        ok = status == RESULTS.successful
+        y = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), y_new, y)
+        return (y, status, t_fail, row), None
+
+    def chunk(carry, c):
+        carry, _ = jax.lax.scan(one, carry, c * save_every + jnp.arange(save_every), unroll=min(unroll, save_every))
+        return carry, carry[0]
+
+    if checkpoint:
+        chunk = jax.checkpoint(chunk)
+    carry0 = (y0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
+    (_, status, t_fail, row), ys = jax.lax.scan(chunk, carry0, jnp.arange(nsaves))
+    ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
+    return ys, status, t_fail, row
+
+
+def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt):
+    import diffrax
+
+    solver = getattr(diffrax, DIFFRAX_SOLVERS[solver_name])()
+    term = diffrax.ODETerm(lambda t, y, args: _rhs(model, t, y)[0])
+    sol = diffrax.diffeqsolve(
+        term,
+        solver,
+        t0,
+        t1,
+        dt,
+        y0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        max_steps=max_steps,
+        adjoint=diffrax.RecursiveCheckpointAdjoint(),
+        throw=False,
+    )
+    failed = sol.result != diffrax.RESULTS.successful
+    status = jnp.where(failed, RESULTS.max_steps_reached, RESULTS.successful)
+    return sol.ys, status, jnp.where(failed, t1, jnp.nan), jnp.asarray(-1)
+
+
+def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row) -> Solution:
+    """Accelerations, multipliers, reactions and violations at saved states (ns, nbody, 3)."""
+
+    def at(t, q, qd):
+        acc = accelerations(model, q, qd, t)
+        sys = acc.system
+        reac = split_reactions(model, sys, acc.lam)
+        pos = jnp.max(jnp.abs(sys.phi), initial=0.0)
+        vel = jnp.max(jnp.abs(sys.jac @ qd.reshape(-1) + sys.phi_t), initial=0.0)
+        return acc.qdd, acc.lam, reac, driver_reactions(model, q, t, acc.lam), pos, vel
+
+    qdd, lam, reac, drv, pos, vel = jax.vmap(at)(ts, qs, qds)
+    return Solution(
+        t=ts, q=qs, qd=qds, qdd=qdd, lam=lam, reactions=reac, reactions_local=reactions_in_body_frames(model, qs, reac),
+        driver_reactions=drv, position_violation=pos, velocity_violation=vel, work=works, status=status,
+        t_fail=t_fail, fail_row=fail_row, body_names=model.body_names, row_names=tuple(model.row_names()),
+        reaction_names=reaction_names(model), driver_names=driver_names(model),
+    )
+
+
+def simulate(
+    model: Model,
+    t1: float,
+    dt: float,
+    *,
+    t0: float = 0.0,
+    q0=None,
+    qd0=None,
+    integrator: str = "rk4",
+    save_every: int = 1,
+    project_steps: bool = False,
+    checkpoint: bool = True,
+    unroll: int = 1,
+    rtol: float = 1e-8,
+    atol: float = 1e-8,
+    max_steps: int = 100_000,
+    throw: bool = True,
+) -> Solution:
+    """Integrate the stabilised equations of motion from t0 to t1.
+
+    **Arguments:**
+    - `model`: the `Model`; its `alpha`, `beta` set the Baumgarte stabilisation.
+    - `t1`, `dt`: end time and step (s), Python floats; (t1 - t0)/dt must be whole. For diffrax
+      solvers `dt` is the first step and the save interval is `dt * save_every`.
+    - `q0`, `qd0`: initial state (nbody, 3); default `model.q0`, `model.qd0` (assemble them first
+      with `jaxmbd.assemble` when they only roughly satisfy the constraints).
+    - `integrator`: "rk4", "gill" (Runge-Kutta-Gill), or a diffrax solver "tsit5", "dopri5",
+      "dopri8" (adaptive), "kvaerno5" (stiff, implicit) with `rtol`, `atol`, `max_steps`.
+    - `save_every`: save one state every this many steps (fixed-step integrators).
+    - `project_steps`: project q and qd back onto the constraints after each fixed step.
+    - `checkpoint`: recompute each save interval in the backward pass (`jax.checkpoint`), so
+      reverse-mode memory grows with the number of saves, not of steps.
+    - `unroll`: steps unrolled per loop iteration (speed only).
+    - `throw`: raise `SimulationError` on failure (time and constraint named); with False, read
+      `Solution.status` (per element under `jax.vmap`).
+
+    **Returns:** a `Solution` at t0, t0 + save_every dt, ..., t1.
+    """
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
+    t0, t1, dt = float(t0), float(t1), float(dt)
+    nsteps = _steps(t0, t1, dt, save_every)
+    q0 = model.q0 if q0 is None else jnp.asarray(q0, dtype=float)
+    qd0 = model.qd0 if qd0 is None else jnp.asarray(qd0, dtype=float)
+    options = dict(
+        t0=t0, t1=t1, dt=dt, nsteps=nsteps, integrator=integrator, save_every=save_every,
+        project_steps=project_steps, checkpoint=checkpoint, unroll=unroll, rtol=rtol, atol=atol, max_steps=max_steps,
+    )
+    return finish(_simulate(model, q0, qd0, **options), throw)
+
+
+@functools.partial(jax.jit, static_argnames=(
+    "t0", "t1", "dt", "nsteps", "integrator", "save_every", "project_steps", "checkpoint", "unroll", "rtol", "atol",
+    "max_steps",
+))
+def _simulate(model, q0, qd0, *, t0, t1, dt, nsteps, integrator, save_every, project_steps, checkpoint, unroll, rtol, atol, max_steps):
+    model = prepare(model)
+    y0 = (q0, qd0, jnp.zeros((), q0.dtype))
+    nsaves = nsteps // save_every
+    ts = t0 + dt * save_every * jnp.arange(nsaves + 1)
+    if integrator in FIXED_STEP:
+        step = rk4_step if integrator == "rk4" else gill_step
+        ys, status, t_fail, row = _fixed_step(model, y0, t0, dt, nsteps, save_every, step, project_steps, checkpoint, unroll)
+    else:
+        ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, integrator, rtol, atol, max_steps, dt)
+    return evaluate_dynamics(model, ts, ys[0], ys[1], ys[2], status, t_fail, row)

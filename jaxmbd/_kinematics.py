@@ -1,0 +1,170 @@
+"""Kinematic analysis: Newton-Raphson position solve with implicit gradients, velocity and
+acceleration solves, assembly of consistent initial conditions."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import ModelError
+from ._linalg import SINGULAR_PIVOT, min_norm_correction
+from ._model import Model
+from ._reactions import driver_names, driver_reactions, reaction_names, reactions_in_body_frames, split_reactions
+from ._solution import RESULTS, Solution, finish, first_failure
+from ._inverse import multipliers
+from ._system import constraint_system, prepare
+
+# Relative reciprocal condition number below which a square Jacobian counts as singular.
+SINGULAR_RCOND = 1e-12
+
+
+def _check_square(model: Model, what: str):
+    if model.ndof != 0:
+        raise ModelError(
+            f"{what} needs a kinematically driven system with zero degrees of freedom; this model has "
+            f"{3 * model.nbody} coordinates and {model.nconstraints} constraint equations "
+            f"({model.ndof} degrees of freedom{'' if model.ndof > 0 else ' too few'}): "
+            + ("add drivers" if model.ndof > 0 else "remove redundant constraints")
+        )
+
+
+def _newton(residual_and_jac, q0, tol, max_iter, least_norm):
+    """Newton iterations q <- q - J^+ Phi until max|Phi| < tol; returns (q, converged)."""
+
+    def cond(state):
+        _, it, err = state
+        return (err >= tol) & (it < max_iter) & jnp.isfinite(err)
+
+    def body(state):
+        q, it, _ = state
+        phi, jac = residual_and_jac(q)
+        dq = min_norm_correction(jac, phi)[0] if least_norm else jnp.linalg.solve(jac, phi)
+        q = q - dq.reshape(q.shape)
+        return q, it + 1, jnp.max(jnp.abs(residual_and_jac(q)[0]), initial=0.0)
+
+    err0 = jnp.max(jnp.abs(residual_and_jac(q0)[0]), initial=0.0)
+    q, _, err = jax.lax.while_loop(cond, body, (q0, 0, err0))
+    return q, err < tol
+
+
+def solve_position(model: Model, t, q_guess, *, tol=1e-12, max_iter=50):
+    """Solve Phi(q, t) = 0 for a zero-dof model from q_guess (nbody, 3); returns (q, converged).
+
+    Gradients with respect to model parameters and t follow the implicit function theorem
+    dq = -Phi_q^-1 dPhi, applied through one differentiable Newton correction at the converged
+    point; the iterations themselves are not differentiated.
+    """
+    q_guess = jax.lax.stop_gradient(q_guess)
+    static_model = jax.lax.stop_gradient(model)
+    t_static = jax.lax.stop_gradient(t)
+
+    def residual_and_jac(q):
+        sys = constraint_system(static_model, q, jnp.zeros_like(q), t_static)
+        return sys.phi, sys.jac
+
+    q_star, converged = _newton(residual_and_jac, q_guess, tol, max_iter, least_norm=False)
+    q_star = jax.lax.stop_gradient(q_star)
+    jac = jax.lax.stop_gradient(residual_and_jac(q_star)[1])
+    phi = constraint_system(model, q_star, jnp.zeros_like(q_star), t).phi
+    return q_star - jnp.linalg.solve(jac, phi).reshape(q_star.shape), converged
+
+
+def solve_velocity(model: Model, q, t):
+    """qd (nbody, 3) from Phi_q qd = -Phi_t (zero-dof model)."""
+    sys = constraint_system(model, q, jnp.zeros_like(q), t)
+    return jnp.linalg.solve(sys.jac, -sys.phi_t).reshape(q.shape)
+
+
+def solve_acceleration(model: Model, q, qd, t):
+    """qdd (nbody, 3) from Phi_q qdd = gamma (zero-dof model)."""
+    sys = constraint_system(model, q, qd, t)
+    return jnp.linalg.solve(sys.jac, sys.gamma).reshape(q.shape)
+
+
+def _rcond(jac):
+    s = jnp.linalg.svd(jac, compute_uv=False)
+    return s[-1] / jnp.maximum(s[0], 1e-300)
+
+
+def assemble(model: Model, t=0.0, *, q=None, qd=None, tol=1e-12, max_iter=50):
+    """Consistent initial conditions near a rough guess, for any number of degrees of freedom.
+
+    Least-norm Gauss-Newton corrections bring q (default `model.q0`) onto Phi(q, t) = 0, then qd
+    (default `model.qd0`) is projected onto Phi_q qd + Phi_t = 0 with the least change.
+    Returns (q, qd, converged); use `model.replace(q0=q, qd0=qd)` to keep them.
+    """
+    model = prepare(model)
+    q = model.q0 if q is None else jnp.asarray(q, dtype=float)
+    qd = model.qd0 if qd is None else jnp.asarray(qd, dtype=float)
+    if model.nconstraints == 0:
+        return q, qd, jnp.asarray(True)
+
+    def residual_and_jac(x):
+        sys = constraint_system(model, x, jnp.zeros_like(x), t)
+        return sys.phi, sys.jac
+
+    q, converged = _newton(residual_and_jac, q, tol, max_iter, least_norm=True)
+    sys = constraint_system(model, q, qd, t)
+    dqd, _ = min_norm_correction(sys.jac, sys.jac @ qd.reshape(-1) + sys.phi_t)
+    return q, qd - dqd.reshape(q.shape), converged
+
+
+def kinematics(model: Model, t1: float, dt: float, *, t0: float = 0.0, q_guess=None, tol=1e-12, max_iter=50, throw=True):
+    """Kinematic analysis of a zero-dof (fully driven) model on t0, t0 + dt, ..., t1.
+
+    Position by Newton-Raphson from the previous time's solution (the first from `q_guess`,
+    default `model.q0`), then velocity and acceleration, then inverse dynamics: multipliers,
+    joint reactions and driver forces (`Solution.driver_reactions`).
+
+    **Raises:** `ModelError` before tracing if the model does not have zero degrees of freedom;
+    with `throw`, `SimulationError` naming the time where Newton failed or Phi_q became singular.
+    """
+    _check_square(model, "kinematics")
+    t0, t1, dt = float(t0), float(t1), float(dt)
+    nsteps = (t1 - t0) / dt
+    if not (dt > 0 and t1 >= t0) or abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
+        raise ValueError(f"need t1 >= t0, dt > 0 and (t1 - t0)/dt whole, got t0={t0}, t1={t1}, dt={dt}")
+    q_guess = model.q0 if q_guess is None else jnp.asarray(q_guess, dtype=float)
+    sol = _kinematics(model, q_guess, t0=t0, dt=dt, nsteps=int(round(nsteps)), tol=tol, max_iter=max_iter)
+    return finish(sol, throw)
+
+
+@functools.partial(jax.jit, static_argnames=("t0", "dt", "nsteps", "tol", "max_iter"))
+def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
+    ts = t0 + dt * jnp.arange(nsteps + 1)
+    model = prepare(model)
+    def at(carry, t):
+        q_prev, status, t_fail, row = carry
+        q, converged = solve_position(model, t, q_prev, tol=tol, max_iter=max_iter)
+        sys = constraint_system(model, q, jnp.zeros_like(q), t)
+        singular = _rcond(sys.jac) < SINGULAR_RCOND
+        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.singular_jacobian, singular, t)
+        status, t_fail, row = first_failure(
+            status, t_fail, row, RESULTS.newton_failed, ~converged, t, jnp.argmax(jnp.abs(sys.phi))
+        )
+        ok = status == RESULTS.successful
+        q = jnp.where(ok, q, q_prev)
+        return (q, status, t_fail, row), q
+
+    carry0 = (q_guess, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
+    (_, status, t_fail, row), qs = jax.lax.scan(at, carry0, ts)
+
+    def derived(t, q):
+        qd = solve_velocity(model, q, t)
+        qdd = solve_acceleration(model, q, qd, t)
+        sys = constraint_system(model, q, qd, t)
+        lam = multipliers(model, q, qd, qdd, t, sys)
+        reac = split_reactions(model, sys, lam)
+        pos = jnp.max(jnp.abs(sys.phi), initial=0.0)
+        vel = jnp.max(jnp.abs(sys.jac @ qd.reshape(-1) + sys.phi_t), initial=0.0)
+        return qd, qdd, lam, reac, driver_reactions(model, q, t, lam), pos, vel
+
+    qds, qdds, lam, reac, drv, pos, vel = jax.vmap(derived)(ts, qs)
+    sol = Solution(
+        t=ts, q=qs, qd=qds, qdd=qdds, lam=lam, reactions=reac, reactions_local=reactions_in_body_frames(model, qs, reac),
+        driver_reactions=drv, position_violation=pos, velocity_violation=vel, work=jnp.zeros_like(ts),
+        status=status, t_fail=t_fail, fail_row=row, body_names=model.body_names,
+        row_names=tuple(model.row_names()), reaction_names=reaction_names(model), driver_names=driver_names(model),
+    )
+    return sol

@@ -1,0 +1,30 @@
+"""Symmetric positive definite solves for the Schur complement and projections."""
+
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+
+from ._math import cholesky_solve_small
+
+# Up to this size the Cholesky factorisation is unrolled into the step (no LAPACK call).
+UNROLL_MAX = 12
+# Relative Cholesky pivot below which the Schur complement counts as singular.
+SINGULAR_PIVOT = 1e-12
+
+
+def solve_spd(a, b):
+    """Solve a x = b for SPD a (m, m); returns (x, relative smallest pivot)."""
+    m = a.shape[-1]
+    if m <= UNROLL_MAX:
+        return cholesky_solve_small(a, b)
+    factor = jsl.cho_factor(a, lower=True)
+    diag = jnp.diagonal(factor[0]) ** 2
+    pivot = jnp.min(diag) / jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(a))), 1e-300)
+    return jsl.cho_solve(factor, b), pivot
+
+
+def min_norm_correction(jac, residual):
+    """Least-norm dq with jac dq = residual, for jac (m, n) of full row rank: jac^T (jac jac^T)^-1 r."""
+    if jac.shape[0] == 0:
+        return jnp.zeros(jac.shape[1], jac.dtype), jnp.ones((), jac.dtype)
+    y, pivot = solve_spd(jac @ jac.T, residual)
+    return jac.T @ y, pivot

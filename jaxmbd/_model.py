@@ -1,0 +1,111 @@
+"""The model: bodies, constraints, drivers, force elements and gravity as one pytree."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._constraints import AbstractConstraint, AbstractDriver
+from ._errors import ModelError
+from ._forces import AbstractForce
+
+
+class Model(eqx.Module):
+    """A planar multibody system in Cartesian body coordinates q_i = [x_i, y_i, phi_i].
+
+    **Static/dynamic rule.** Every `jax.Array` field anywhere in the tree is a differentiable
+    leaf: masses, inertias, initial states, body-fixed points, lengths, axes, angles, spring and
+    damper constants, driver-function parameters, gravity and the Baumgarte parameters. Everything
+    that fixes the *structure* (body names and indices, constraint families and their counts,
+    force-element types, which function kind a driver uses) is static metadata
+    (`eqx.field(static=True)` or the Python types of the tree), so `jax.jit`, `jax.grad` and
+    `jax.vmap` act on a `Model` directly and recompile only when the structure changes.
+
+    **Attributes:**
+    - `body_names`: (nbody,) names, in file order; "ground" is the fixed body 0 and not listed.
+    - `mass`: (nbody,) kg. `inertia`: (nbody,) kg m^2, polar moment about the centre of mass.
+    - `q0`, `qd0`: (nbody, 3) initial state [x m, y m, phi rad] and its rate (or a guess that
+      `assemble` corrects).
+    - `gravity`: (2,) m/s^2. `alpha`, `beta`: Baumgarte parameters (1/s).
+    - `joints`, `drivers`: tuples of constraint families, each a batch of one type.
+    - `forces`: tuple of force elements.
+
+    Build models with `ModelBuilder`, `jaxmbd.load_model` or the zoo in `jaxmbd.models`.
+    Functions never mutate a model; use `eqx.tree_at` or `Model.replace` for variants.
+    """
+
+    body_names: tuple[str, ...] = eqx.field(static=True)
+    mass: jax.Array
+    inertia: jax.Array
+    q0: jax.Array
+    qd0: jax.Array
+    gravity: jax.Array
+    joints: tuple[AbstractConstraint, ...]
+    drivers: tuple[AbstractDriver, ...]
+    forces: tuple[AbstractForce, ...]
+    alpha: jax.Array
+    beta: jax.Array
+
+    @property
+    def nbody(self) -> int:
+        return len(self.body_names)
+
+    @property
+    def constraint_families(self) -> tuple[AbstractConstraint, ...]:
+        """Joints then drivers: the order of the rows of Phi and of lambda."""
+        return tuple(self.joints) + tuple(self.drivers)
+
+    @property
+    def nconstraints(self) -> int:
+        return sum(len(g) * g.nequations for g in self.constraint_families)
+
+    @property
+    def njoint_equations(self) -> int:
+        return sum(len(g) * g.nequations for g in self.joints)
+
+    @property
+    def ndof(self) -> int:
+        """Degrees of freedom counted from equations: 3 nbody - nconstraints (rank not checked)."""
+        return 3 * self.nbody - self.nconstraints
+
+    def body_index(self, name: str) -> int:
+        """Index of a body in the augmented numbering (ground = 0, bodies from 1)."""
+        if name == "ground":
+            return 0
+        try:
+            return self.body_names.index(name) + 1
+        except ValueError:
+            raise ModelError(f"unknown body {name!r}; bodies are {list(self.body_names)} and 'ground'") from None
+
+    def replace(self, **changes) -> "Model":
+        """A copy with the given fields replaced."""
+        return eqx.tree_at(lambda m: [getattr(m, k) for k in changes], self, list(changes.values()))
+
+    def constraint_rows(self) -> list[tuple[str, str, str, int, int, int]]:
+        """Static layout of the rows of Phi: (name, family, kind, body_i, body_j, nequations) per
+        constraint entry in row order; kind is "joint" or "driver"."""
+        rows = []
+        for kind, groups in (("joint", self.joints), ("driver", self.drivers)):
+            for g in groups:
+                for name, bi, bj in zip(g.names, g.body_i, g.body_j):
+                    rows.append((name, g.family, kind, bi, bj, g.nequations))
+        return rows
+
+    def row_names(self) -> list[str]:
+        """Name of the constraint owning each scalar row of Phi (length nconstraints)."""
+        return [name for name, *_, neq in self.constraint_rows() for _ in range(neq)]
+
+    def mass_diagonal(self):
+        """Diagonal of M, (3 nbody,): [m_1, m_1, J_1, m_2, ...]."""
+        return jnp.stack([self.mass, self.mass, self.inertia], -1).reshape(-1)
+
+    def __repr__(self):
+        lines = [f"Model: {self.nbody} bodies, {self.nconstraints} constraint equations, {self.ndof} dof"]
+        for name, m, j in zip(self.body_names, np.asarray(self.mass), np.asarray(self.inertia)):
+            lines.append(f"  body {name}: mass {m:g} kg, inertia {j:g} kg m^2")
+        for name, family, kind, bi, bj, neq in self.constraint_rows():
+            bodies = ["ground", *self.body_names]
+            lines.append(f"  {kind} {name} ({family}, {neq} eq): {bodies[bi]} - {bodies[bj]}")
+        for force in self.forces:
+            lines.append(f"  force {force.name} ({type(force).__name__})")
+        return "\n".join(lines)

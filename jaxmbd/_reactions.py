@@ -1,0 +1,67 @@
+"""Joint reactions and driver forces from Lagrange multipliers."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._math import rotate
+from ._model import Model
+from ._system import ConstraintSystem, augment
+
+
+def reaction_names(model: Model) -> tuple[str, ...]:
+    """Names of the constraints (joints then drivers) in row order, each once."""
+    return tuple(dict.fromkeys(model.row_names()))
+
+
+def driver_names(model: Model) -> tuple[str, ...]:
+    """Names of the drivers in row order."""
+    return tuple(name for g in model.drivers for name in g.names)
+
+
+def _aggregation(model: Model):
+    names = model.row_names()
+    unique = reaction_names(model)
+    return np.asarray([[1.0 if r == u else 0.0 for r in names] for u in unique])
+
+
+def split_reactions(model: Model, system: ConstraintSystem, lam):
+    """Reaction of each constraint on its two bodies, (nconstraint, 2, 3), global frame.
+
+    Entry [c, 0] acts on the first body of constraint c, [c, 1] on the second:
+    [Fx N, Fy N, torque about the body's centre of mass N m], from -Phi_q^T lambda.
+    """
+    agg = jnp.asarray(_aggregation(model))
+    on_i = agg @ (-system.jac_i * lam[:, None])
+    on_j = agg @ (-system.jac_j * lam[:, None])
+    return jnp.stack([on_i, on_j], axis=1)
+
+
+def reactions_in_body_frames(model: Model, q, reactions):
+    """Rotate reactions (..., nconstraint, 2, 3) into the frames of the bodies they act on."""
+    rows = model.constraint_rows()
+    first = dict()
+    for name, _, _, bi, bj, _ in rows:
+        first.setdefault(name, (bi, bj))
+    bodies = np.asarray([first[n] for n in reaction_names(model)])  # (nconstraint, 2)
+    phi = augment(q)[..., 2] if q.ndim == 2 else jax.vmap(lambda x: augment(x)[:, 2])(q)
+    angles = phi[..., bodies]  # (..., nconstraint, 2)
+    force = rotate(-angles, reactions[..., :2])
+    return jnp.concatenate([force, reactions[..., 2:]], axis=-1)
+
+
+def driver_reactions(model: Model, q, t, lam):
+    """Force or torque each driver applies along its driven coordinate, (ndriver,) N or N m:
+    lambda . d Phi / d f over the driver's rows."""
+    if not model.drivers:
+        return jnp.zeros((0,), q.dtype)
+    qa = augment(q)
+    start = model.njoint_equations
+    out = []
+    for g in model.drivers:
+        k, neq = len(g), g.nequations
+        bi, bj = np.asarray(g.body_i), np.asarray(g.body_j)
+        direction = g.force_direction(qa[bi], qa[bj], t).reshape(k, neq)
+        out.append(jnp.sum(lam[start : start + k * neq].reshape(k, neq) * direction, axis=1))
+        start += k * neq
+    return jnp.concatenate(out)
