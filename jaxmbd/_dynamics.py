@@ -36,12 +36,16 @@ def accelerations(model: Model, q, qd, t) -> Accelerations:
         qdd, lam, pivot = minv * force, jnp.zeros((0,), q.dtype), jnp.ones((), q.dtype)
         constraint_power = jnp.zeros((), q.dtype)
     else:
-        velocity_error = system.jac @ qd_flat + system.phi_t
-        gamma_b = system.gamma - 2.0 * model.alpha * velocity_error - model.beta**2 * system.phi
-        jm = system.jac * minv
-        lam, pivot = solve_spd(jm @ system.jac.T, jm @ force - gamma_b)
-        qdd = minv * (force - system.jac.T @ lam)
-        constraint_power = -jnp.dot(lam, system.jac @ qd_flat)
+        # Products as broadcast-and-reduce rather than `dot`: for these small matrices XLA then
+        # fuses them with their neighbours instead of calling a matrix kernel per product.
+        jac = system.jac
+        jqd = jnp.sum(jac * qd_flat, axis=1)
+        gamma_b = system.gamma - 2.0 * model.alpha * (jqd + system.phi_t) - model.beta**2 * system.phi
+        jm = jac * minv
+        schur = jnp.sum(jm[:, None, :] * jac[None, :, :], axis=-1)
+        lam, pivot = solve_spd(schur, jnp.sum(jm * force, axis=1) - gamma_b)
+        qdd = minv * (force - jnp.sum(jac * lam[:, None], axis=0))
+        constraint_power = -jnp.dot(lam, jqd)
     power = constraint_power + nonconservative_power(model, q, qd, t)
     return Accelerations(qdd.reshape(q.shape), lam, pivot, power, system)
 

@@ -22,34 +22,40 @@ INTEGRATORS = FIXED_STEP + tuple(DIFFRAX_SOLVERS)
 _S2 = math.sqrt(0.5)
 
 
+def pack(q, qd, work):
+    """Flat integrator state (6 nbody + 1,): [q, qd, work of non-conservative forces]."""
+    return jnp.concatenate([q.reshape(-1), qd.reshape(-1), jnp.reshape(work, (1,))])
+
+
+def unpack(y):
+    """(q, qd, work) from a flat state (..., 6 nbody + 1)."""
+    n = (y.shape[-1] - 1) // 6
+    lead = y.shape[:-1]
+    return y[..., : 3 * n].reshape(*lead, n, 3), y[..., 3 * n : 6 * n].reshape(*lead, n, 3), y[..., -1]
+
+
 def _rhs(model, t, y):
-    q, qd, _ = y
+    q, qd, _ = unpack(y)
     acc = accelerations(model, q, qd, t)
-    return (qd, acc.qdd, acc.power), acc.pivot
-
-
-def _combine(y, h, terms):
-    """y + h * sum(w_i k_i) over pytrees k_i, terms = [(w_i, k_i)]."""
-    return jax.tree_util.tree_map(lambda yy, *ks: yy + h * sum(w * k for (w, _), k in zip(terms, ks)), y, *[k for _, k in terms])
+    return pack(qd, acc.qdd, acc.power), acc.pivot
 
 
 def rk4_step(model, t, y, h):
-    """One classical Runge-Kutta step; returns (y_next, relative Schur pivot at the start)."""
+    """One classical Runge-Kutta step of the flat state y; returns (y_next, Schur pivot at t)."""
     k1, pivot = _rhs(model, t, y)
-    k2, _ = _rhs(model, t + h / 2, _combine(y, h, [(0.5, k1)]))
-    k3, _ = _rhs(model, t + h / 2, _combine(y, h, [(0.5, k2)]))
-    k4, _ = _rhs(model, t + h, _combine(y, h, [(1.0, k3)]))
-    return _combine(y, h, [(1 / 6, k1), (1 / 3, k2), (1 / 3, k3), (1 / 6, k4)]), pivot
+    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1)
+    k3, _ = _rhs(model, t + h / 2, y + (h / 2) * k2)
+    k4, _ = _rhs(model, t + h, y + h * k3)
+    return y + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4), pivot
 
 
 def gill_step(model, t, y, h):
     """One Runge-Kutta-Gill step (Gill 1951, as in seed 000); returns (y_next, pivot)."""
     k1, pivot = _rhs(model, t, y)
-    k2, _ = _rhs(model, t + h / 2, _combine(y, h, [(0.5, k1)]))
-    k3, _ = _rhs(model, t + h / 2, _combine(y, h, [(-0.5 + _S2, k1), (1 - _S2, k2)]))
-    k4, _ = _rhs(model, t + h, _combine(y, h, [(-_S2, k2), (1 + _S2, k3)]))
-    w = [(1 / 6, k1), ((2 - 2 * _S2) / 6, k2), ((2 + 2 * _S2) / 6, k3), (1 / 6, k4)]
-    return _combine(y, h, w), pivot
+    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1)
+    k3, _ = _rhs(model, t + h / 2, y + h * ((-0.5 + _S2) * k1 + (1 - _S2) * k2))
+    k4, _ = _rhs(model, t + h, y + h * (-_S2 * k2 + (1 + _S2) * k3))
+    return y + (h / 6) * (k1 + (2 - 2 * _S2) * k2 + (2 + 2 * _S2) * k3 + k4), pivot
 
 
 def project(model, q, qd, t, iterations=2):
@@ -79,30 +85,38 @@ def _steps(t0, t1, dt, save_every):
 def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll):
     nsaves = nsteps // save_every
 
+    def advance(model, t, y):
+        y_new, pivot = step(model, t, y, dt)
+        if do_project:
+            q, qd, work = unpack(y_new)
+            y_new = pack(*project(model, q, qd, t + dt), work)
+        return y_new, pivot
+
+    if checkpoint:
+        # Reverse mode keeps only each step's input state and recomputes the step's stages.
+        advance = jax.checkpoint(advance)
+
     def one(carry, i):
         y, status, t_fail, row = carry
         t = t0 + i * dt
-        y_new, pivot = step(model, t, y, dt)
-        if do_project:
-            q, qd = project(model, y_new[0], y_new[1], t + dt)
-            y_new = (q, qd, y_new[2])
+        y_new, pivot = advance(model, t, y)
         status, t_fail, row = first_failure(status, t_fail, row, RESULTS.singular_jacobian, pivot < SINGULAR_PIVOT, t)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(y_new)]))
-        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.nonfinite, ~finite, t + dt)
-        ok = status == RESULTS.successful
-        y = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), y_new, y)
+        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.nonfinite, ~jnp.all(jnp.isfinite(y_new)), t + dt)
+        y = jnp.where(status == RESULTS.successful, y_new, y)
         return (y, status, t_fail, row), None
 
     def chunk(carry, c):
-        carry, _ = jax.lax.scan(one, carry, c * save_every + jnp.arange(save_every), unroll=min(unroll, save_every))
+        if save_every == 1:
+            carry, _ = one(carry, c)
+        else:
+            carry, _ = jax.lax.scan(one, carry, c * save_every + jnp.arange(save_every), unroll=min(unroll, save_every))
         return carry, carry[0]
 
-    if checkpoint:
+    if checkpoint and save_every > 1:
         chunk = jax.checkpoint(chunk)
     carry0 = (y0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
-    (_, status, t_fail, row), ys = jax.lax.scan(chunk, carry0, jnp.arange(nsaves))
-    ys = jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
-    return ys, status, t_fail, row
+    (_, status, t_fail, row), ys = jax.lax.scan(chunk, carry0, jnp.arange(nsaves), unroll=unroll if save_every == 1 else 1)
+    return jnp.concatenate([y0[None], ys]), status, t_fail, row
 
 
 def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt):
@@ -205,7 +219,7 @@ def simulate(
 ))
 def _simulate(model, q0, qd0, *, t0, t1, dt, nsteps, integrator, save_every, project_steps, checkpoint, unroll, rtol, atol, max_steps):
     model = prepare(model)
-    y0 = (q0, qd0, jnp.zeros((), q0.dtype))
+    y0 = pack(q0, qd0, jnp.zeros((), q0.dtype))
     nsaves = nsteps // save_every
     ts = t0 + dt * save_every * jnp.arange(nsaves + 1)
     if integrator in FIXED_STEP:
@@ -213,4 +227,4 @@ def _simulate(model, q0, qd0, *, t0, t1, dt, nsteps, integrator, save_every, pro
         ys, status, t_fail, row = _fixed_step(model, y0, t0, dt, nsteps, save_every, step, project_steps, checkpoint, unroll)
     else:
         ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, integrator, rtol, atol, max_steps, dt)
-    return evaluate_dynamics(model, ts, ys[0], ys[1], ys[2], status, t_fail, row)
+    return evaluate_dynamics(model, ts, *unpack(ys), status, t_fail, row)

@@ -3,22 +3,21 @@
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
-from ._math import cholesky_solve_small
+from ._math import gauss_jordan_spd
 
-# Up to this size the Cholesky factorisation is unrolled into the step (no LAPACK call).
+# Up to this size the elimination is unrolled into the step (no LAPACK call).
 UNROLL_MAX = 12
-# Relative Cholesky pivot below which the Schur complement counts as singular.
+# Pivot ratio (see gauss_jordan_spd) below which the Schur complement counts as singular.
 SINGULAR_PIVOT = 1e-12
 
 
 def solve_spd(a, b):
     """Solve a x = b for SPD a (m, m); returns (x, relative smallest pivot)."""
     m = a.shape[-1]
-    if m <= UNROLL_MAX:
-        return cholesky_solve_small(a, b)
+    if m <= UNROLL_MAX and b.ndim == 1:
+        return gauss_jordan_spd(a, b)
     factor = jsl.cho_factor(a, lower=True)
-    diag = jnp.diagonal(factor[0]) ** 2
-    pivot = jnp.min(diag) / jnp.maximum(jnp.max(jnp.abs(jnp.diagonal(a))), 1e-300)
+    pivot = jnp.min(jnp.diagonal(factor[0]) ** 2 / jnp.diagonal(a))
     return jsl.cho_solve(factor, b), pivot
 
 

@@ -1,6 +1,7 @@
 """Small planar geometry and linear-algebra helpers shared by the engine."""
 
 import jax.numpy as jnp
+import numpy as np
 
 
 def rotation(phi):
@@ -32,33 +33,21 @@ def safe_norm(v, eps=1e-300):
     return jnp.where(sq > eps, jnp.sqrt(safe), 0.0)
 
 
-def cholesky_solve_small(a, b):
-    """Solve a x = b for a symmetric positive definite (m, m) `a` and b (m,) or (m, k).
+def gauss_jordan_spd(a, b):
+    """Solve a x = b for a symmetric positive definite (m, m) `a` and b (m,).
 
-    The factorisation is unrolled in Python for small m, which keeps the whole step fused
-    instead of calling LAPACK once per right-hand side. Returns (x, min_pivot), where
-    min_pivot is the smallest Cholesky pivot squared relative to the largest diagonal entry
-    (a measure of how close `a` is to singular).
+    Gauss-Jordan elimination without pivoting (stable for SPD matrices), unrolled in Python:
+    each of the m eliminations is one vector operation on [a | b], so for small m the whole
+    solve fuses into a few kernels instead of calling LAPACK. Returns (x, min_pivot), the
+    smallest ratio of an elimination pivot (the LDL^T diagonal) to the diagonal entry it came
+    from: 1 for orthogonal rows, 0 for linearly dependent ones.
     """
     m = a.shape[-1]
-    vec = b.ndim == 1
-    bb = b[:, None] if vec else b
-    lower = [[None] * m for _ in range(m)]
-    pivots = []
-    for j in range(m):
-        d = a[j, j] - sum(lower[j][k] * lower[j][k] for k in range(j))
-        pivots.append(d)
-        ljj = jnp.sqrt(jnp.where(d > 0, d, jnp.inf))
-        lower[j][j] = ljj
-        for i in range(j + 1, m):
-            lower[i][j] = (a[i, j] - sum(lower[i][k] * lower[j][k] for k in range(j))) / ljj
-    y = []
-    for i in range(m):
-        y.append((bb[i] - sum(lower[i][k] * y[k] for k in range(i))) / lower[i][i])
-    x = [None] * m
-    for i in reversed(range(m)):
-        x[i] = (y[i] - sum(lower[k][i] * x[k] for k in range(i + 1, m))) / lower[i][i]
-    x = jnp.stack(x, 0)
-    scale = jnp.max(jnp.abs(jnp.diagonal(a)))
-    min_pivot = jnp.min(jnp.stack(pivots)) / jnp.where(scale > 0, scale, 1.0)
-    return (x[:, 0] if vec else x), min_pivot
+    aug = jnp.concatenate([a, b[:, None]], axis=1)
+    rows = np.arange(m)[:, None]
+    ratios = []
+    for k in range(m):
+        ratios.append(aug[k, k] / a[k, k])
+        row = aug[k : k + 1] / aug[k : k + 1, k : k + 1]
+        aug = jnp.where(rows == k, row, aug - aug[:, k : k + 1] * row)
+    return aug[:, m], jnp.min(jnp.stack(ratios))

@@ -36,6 +36,14 @@ def _onehot(indices, n):
     return np.eye(n)[np.asarray(indices, dtype=int)]
 
 
+def take_rows(x, indices):
+    """x[indices] for static indices: a slice when they are consecutive (fuses better than a gather)."""
+    idx = np.asarray(indices, dtype=int)
+    if idx.size and np.all(np.diff(idx) == 1):
+        return x[int(idx[0]) : int(idx[-1]) + 1]
+    return x[idx]
+
+
 def constraint_system(model: Model, q, qd, t) -> ConstraintSystem:
     """Phi, Phi_q, Phi_t and gamma for q, qd (nbody, 3) at time t (s)."""
     n = model.nbody
@@ -47,7 +55,7 @@ def constraint_system(model: Model, q, qd, t) -> ConstraintSystem:
     phis, jis, jjs, phits, gammas, rows_i, rows_j = [], [], [], [], [], [], []
     for fam in families:
         bi, bj = np.asarray(fam.body_i), np.asarray(fam.body_j)
-        terms = fam.terms(qa[bi], qda[bi], qa[bj], qda[bj], t)
+        terms = fam.terms(take_rows(qa, bi), take_rows(qda, bi), take_rows(qa, bj), take_rows(qda, bj), t)
         phis.append(terms.phi.reshape(-1))
         phits.append(terms.phi_t.reshape(-1))
         gammas.append(terms.gamma.reshape(-1))

@@ -1,0 +1,118 @@
+"""Double-pendulum benchmark (RK4, dt = 1e-3, float64, CPU): prints one JSON object.
+
+Measures, in one run: compile time, steps/s of one trajectory, trajectory-steps/s of vmapped
+batches, a 256-mass sweep of 1000 steps each, reverse-mode gradient time over forward time, and
+the in-run NumPy baseline (`numpy_baseline.py`, a straightforward port of the same formulation).
+Run: `python benchmarks/bench_double_pendulum.py [--quick]`.
+"""
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+import jaxmbd  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+from numpy_baseline import simulate_numpy  # noqa: E402
+
+DT = 1e-3
+
+
+def best_time(fn, *args, repeats):
+    """Compile time (first call) and best wall time of `repeats` further calls (s)."""
+    start = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - start
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - start)
+    return compile_s, min(times)
+
+
+def with_mass(model, m1):
+    return eqx.tree_at(lambda m: m.mass, model, model.mass.at[0].set(m1))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and smaller batches")
+    parser.add_argument("--unroll", type=int, default=1)
+    args = parser.parse_args()
+    repeats = 2 if args.quick else 5
+    model = jaxmbd.models.double_pendulum()
+    t1 = 3.0
+    nsteps = int(round(t1 / DT))
+    out = {
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(),
+            "device": str(jax.devices()[0]),
+            "jax": jax.__version__,
+        },
+        "problem": {"model": "double-pendulum", "integrator": "rk4", "dt": DT, "t1": t1, "dtype": "float64"},
+    }
+
+    def trajectory(model):
+        return jaxmbd.simulate(model, t1, DT, unroll=args.unroll).q
+
+    # One trajectory: simulate() is jitted inside; the first call includes compilation.
+    compile_s, run_s = best_time(jax.jit(trajectory), model, repeats=repeats)
+    out["single"] = {"compile_s": compile_s, "run_s": run_s, "steps_per_s": nsteps / run_s}
+
+    # Vmapped batches over the first mass.
+    batches = (1, 64, 256) if args.quick else (1, 64, 1024)
+    out["batched"] = []
+    for batch in batches:
+        masses = jnp.linspace(0.5, 1.5, batch)
+        fn = jax.jit(jax.vmap(lambda m1: trajectory(with_mass(model, m1))))
+        c, r = best_time(fn, masses, repeats=max(1, repeats // 2))
+        out["batched"].append({"batch": batch, "compile_s": c, "run_s": r, "trajectory_steps_per_s": batch * nsteps / r})
+
+    # 256-mass sweep, 1000 steps each.
+    masses = jnp.linspace(0.5, 1.5, 256)
+    sweep = jax.jit(jax.vmap(lambda m1: jaxmbd.simulate(with_mass(model, m1), 1.0, DT, unroll=args.unroll).q))
+    c, r = best_time(sweep, masses, repeats=repeats)
+    out["sweep_256_masses_1000_steps"] = {"compile_s": c, "run_s": r, "trajectory_steps_per_s": 256 * 1000 / r}
+
+    # Reverse-mode gradient of a trajectory loss with respect to the masses, over forward time.
+    def loss(mass):
+        q = jaxmbd.simulate(eqx.tree_at(lambda m: m.mass, model, mass), t1, DT, unroll=args.unroll).q
+        return jnp.sum(q[:, :, 2] ** 2)
+
+    fwd_c, fwd_r = best_time(jax.jit(loss), model.mass, repeats=repeats)
+    grad_c, grad_r = best_time(jax.jit(jax.grad(loss)), model.mass, repeats=repeats)
+    out["gradient"] = {
+        "forward_run_s": fwd_r,
+        "grad_run_s": grad_r,
+        "grad_over_forward": grad_r / fwd_r,
+        "grad_compile_s": grad_c,
+    }
+
+    # NumPy baseline, same formulation, in the same run.
+    n_np = 500 if args.quick else 3000
+    start = time.perf_counter()
+    simulate_numpy(n_np, DT)
+    np_s = time.perf_counter() - start
+    out["numpy_baseline"] = {"steps": n_np, "run_s": np_s, "steps_per_s": n_np / np_s}
+    out["ratios"] = {
+        "single_over_numpy": out["single"]["steps_per_s"] / out["numpy_baseline"]["steps_per_s"],
+        "sweep_over_numpy": out["sweep_256_masses_1000_steps"]["trajectory_steps_per_s"] / out["numpy_baseline"]["steps_per_s"],
+    }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
