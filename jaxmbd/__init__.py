@@ -25,6 +25,9 @@ from ._kinematics import solve_acceleration as solve_acceleration
 from ._kinematics import solve_position as solve_position
 from ._kinematics import solve_velocity as solve_velocity
 from ._model import Model as Model
+from .io import dump_model as dump_model
+from .io import load_model as load_model
+from .io import loads_model as loads_model
 from ._solution import RESULTS as RESULTS
 from ._solution import Solution as Solution
 from ._system import constraint_system as constraint_system

@@ -1,0 +1,140 @@
+"""Command line: `jaxmbd simulate` and `jaxmbd kinematics` on a model file or a zoo name.
+
+Both write a CSV with one row per time step from t = 0 to t1 inclusive (columns `t`, then
+`<body>.x`, `<body>.y`, `<body>.phi` per body in file order; kinematics adds one
+`<driver>.reaction` per driver) and optionally a JSON report with timings and diagnostics.
+"""
+
+import argparse
+import csv
+import json
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import __version__
+from ._diagnostics import max_constraint_violation
+from ._errors import ModelError, SimulationError
+from ._integrate import INTEGRATORS, simulate
+from ._kinematics import assemble, kinematics
+from ._solution import RESULTS
+from .io import load_model, zoo_names, zoo_path
+
+USAGE_MODEL = "model file (TOML) or the name of a shipped zoo model, e.g. double-pendulum"
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog="jaxmbd", description="Planar multibody dynamics in JAX (float64).")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sim = commands.add_parser("simulate", help="forward dynamics from assembled initial conditions",
+                              description="Forward dynamics (Baumgarte-stabilised) from assembled initial conditions.")
+    kin = commands.add_parser("kinematics", help="kinematic analysis of a fully driven (zero-dof) model",
+                              description="Kinematic and inverse-dynamic analysis of a fully driven model.")
+    for sub in (sim, kin):
+        sub.add_argument("model", metavar="MODEL", help=USAGE_MODEL)
+        sub.add_argument("--t1", type=float, required=True, metavar="T", help="end time (s); the run starts at 0")
+        sub.add_argument("--dt", type=float, required=True, metavar="DT",
+                         help="time step (s); t1/dt must be a whole number")
+        sub.add_argument("--out", required=True, metavar="FILE.csv", help="CSV output, one row per time step")
+        sub.add_argument("--report", metavar="FILE.json", help="JSON report: timings, violation, sizes")
+    sim.add_argument("--integrator", default="rk4", choices=INTEGRATORS, help="integrator (default rk4)")
+    sim.add_argument("--alpha", type=float, metavar="A", help="Baumgarte alpha (1/s), overrides the model's")
+    sim.add_argument("--beta", type=float, metavar="B", help="Baumgarte beta (1/s), overrides the model's")
+    sim.set_defaults(run=_simulate)
+    kin.set_defaults(run=_kinematics)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run the command line on `argv` (default `sys.argv[1:]`); returns the exit code
+    (0, or 2 after printing `jaxmbd: error: ...` to stderr)."""
+    args = _parser().parse_args(argv)
+    jax.config.update("jax_enable_x64", True)
+    try:
+        args.run(args)
+    except (ModelError, SimulationError, ValueError, OSError) as e:
+        print(f"jaxmbd: error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _load(spec):
+    """A model from a file path, or from a zoo name such as "double-pendulum"."""
+    path = pathlib.Path(spec)
+    if not path.exists():
+        if spec.removesuffix(".toml") not in zoo_names():
+            raise ModelError(f"{spec}: no such model file, nor a zoo model of that name; zoo models are {zoo_names()}")
+        path = zoo_path(spec)
+    return load_model(path)
+
+
+def _timed(analysis, model):
+    """Compile `analysis(model)` ahead of time, then run it once: (result, compile_s, run_s)."""
+    start = time.perf_counter()
+    compiled = jax.jit(analysis).lower(model).compile()
+    compile_s = time.perf_counter() - start
+    start = time.perf_counter()
+    result = jax.block_until_ready(compiled(model))
+    return result, compile_s, time.perf_counter() - start
+
+
+def _simulate(args):
+    model = _load(args.model)
+    for key in ("alpha", "beta"):
+        if getattr(args, key) is not None:
+            model = model.replace(**{key: jnp.asarray(getattr(args, key))})
+    q, qd, converged = jax.jit(assemble)(model)
+    if not bool(converged):
+        raise SimulationError(f"{args.model}: assembly of the initial conditions did not converge")
+    model = model.replace(q0=q, qd0=qd)
+    run = lambda m: simulate(m, args.t1, args.dt, integrator=args.integrator, throw=False)
+    sol, compile_s, run_s = _timed(run, model)
+    sol.raise_for_status()
+    _write_csv(args.out, sol, reactions=False)
+    extras = dict(integrator=args.integrator, alpha=float(model.alpha), beta=float(model.beta))
+    _write_report(args, model, sol, compile_s, run_s, "simulate", extras)
+
+
+def _kinematics(args):
+    model = _load(args.model)
+    sol, compile_s, run_s = _timed(lambda m: kinematics(m, args.t1, args.dt, throw=False), model)
+    sol.raise_for_status()
+    _write_csv(args.out, sol, reactions=True)
+    _write_report(args, model, sol, compile_s, run_s, "kinematics", {})
+
+
+def _write_csv(path, sol, reactions):
+    header = ["t"] + [f"{b}.{c}" for b in sol.body_names for c in ("x", "y", "phi")]
+    columns = [np.asarray(sol.t)[:, None], np.asarray(sol.q).reshape(len(sol.t), -1)]
+    if reactions:
+        header += [f"{d}.reaction" for d in sol.driver_names]
+        columns.append(np.asarray(sol.driver_reactions).reshape(len(sol.t), -1))
+    with open(path, "w", newline="") as f:
+        csv.writer(f, lineterminator="\n").writerow(header)
+        for row in np.concatenate(columns, axis=1).tolist():
+            f.write(",".join(map(repr, row)) + "\n")  # shortest strings that round-trip float64
+
+
+def _write_report(args, model, sol, compile_s, run_s, analysis, extras):
+    if not args.report:
+        return
+    device = jax.devices()[0]
+    report = dict(
+        analysis=analysis, model=args.model, steps=len(sol.t) - 1, samples=len(sol.t), t1=args.t1, dt=args.dt,
+        compile_s=compile_s, run_s=run_s, max_constraint_violation=max_constraint_violation(sol),
+        max_velocity_violation=float(np.max(np.asarray(sol.velocity_violation))),
+        status=RESULTS.messages[int(sol.status)], nbody=model.nbody, nconstraints=model.nconstraints,
+        ndof=model.ndof, **extras, jaxmbd_version=__version__, jax_version=jax.__version__,
+        device=str(device), platform=device.platform,
+    )
+    with open(args.report, "w") as f:
+        json.dump(report, f, indent=2)
+        f.write("\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
