@@ -10,20 +10,23 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._linalg import solve_spd
+from ._linalg import solve_spd_rows
 from ._model import Model
 from ._system import ConstraintSystem, augment, constraint_system, generalized_forces
 
 
 class Accelerations(NamedTuple):
-    """qdd (nbody, 3); lam (m,); pivot: relative smallest Cholesky pivot of the Schur complement;
-    power: power of non-conservative forces, constraint forces included (W); system: the rows."""
+    """qdd (nbody, 3); lam (m,); pivot: smallest pivot ratio of the Schur complement's elimination
+    (near 0 when constraints are dependent, see `solve_spd_rows`) and pivot_row, the row where it
+    occurs; power: power of non-conservative forces, constraint forces included (W); system: the
+    constraint rows."""
 
     qdd: jax.Array
     lam: jax.Array
     pivot: jax.Array
     power: jax.Array
     system: ConstraintSystem
+    pivot_row: jax.Array
 
 
 def accelerations(model: Model, q, qd, t) -> Accelerations:
@@ -33,7 +36,7 @@ def accelerations(model: Model, q, qd, t) -> Accelerations:
     minv = 1.0 / model.mass_diagonal()
     qd_flat = qd.reshape(-1)
     if system.phi.shape[0] == 0:
-        qdd, lam, pivot = minv * force, jnp.zeros((0,), q.dtype), jnp.ones((), q.dtype)
+        qdd, lam, ratios = minv * force, jnp.zeros((0,), q.dtype), jnp.ones((1,), q.dtype)
         constraint_power = jnp.zeros((), q.dtype)
     else:
         # Products as broadcast-and-reduce rather than `dot`: for these small matrices XLA then
@@ -43,11 +46,12 @@ def accelerations(model: Model, q, qd, t) -> Accelerations:
         gamma_b = system.gamma - 2.0 * model.alpha * (jqd + system.phi_t) - model.beta**2 * system.phi
         jm = jac * minv
         schur = jnp.sum(jm[:, None, :] * jac[None, :, :], axis=-1)
-        lam, pivot = solve_spd(schur, jnp.sum(jm * force, axis=1) - gamma_b)
+        lam, ratios = solve_spd_rows(schur, jnp.sum(jm * force, axis=1) - gamma_b)
         qdd = minv * (force - jnp.sum(jac * lam[:, None], axis=0))
         constraint_power = -jnp.dot(lam, jqd)
     power = constraint_power + nonconservative_power(model, q, qd, t)
-    return Accelerations(qdd.reshape(q.shape), lam, pivot, power, system)
+    row = jnp.argmin(ratios)
+    return Accelerations(qdd.reshape(q.shape), lam, ratios[row], power, system, row)
 
 
 def nonconservative_power(model: Model, q, qd, t):

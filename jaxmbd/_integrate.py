@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import check_constraint_rank
 from ._dynamics import accelerations
 from ._linalg import SINGULAR_PIVOT, min_norm_correction
 from ._model import Model
@@ -37,11 +38,12 @@ def unpack(y):
 def _rhs(model, t, y):
     q, qd, _ = unpack(y)
     acc = accelerations(model, q, qd, t)
-    return pack(qd, acc.qdd, acc.power), acc.pivot
+    return pack(qd, acc.qdd, acc.power), (acc.pivot, acc.pivot_row)
 
 
 def rk4_step(model, t, y, h):
-    """One classical Runge-Kutta step of the flat state y; returns (y_next, Schur pivot at t)."""
+    """One classical Runge-Kutta step of the flat state y; returns (y_next, (pivot, row)), the
+    Schur complement's smallest pivot ratio at t and its constraint row."""
     k1, pivot = _rhs(model, t, y)
     k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1)
     k3, _ = _rhs(model, t + h / 2, y + (h / 2) * k2)
@@ -50,7 +52,7 @@ def rk4_step(model, t, y, h):
 
 
 def gill_step(model, t, y, h):
-    """One Runge-Kutta-Gill step (Gill 1951, as in seed 000); returns (y_next, pivot)."""
+    """One Runge-Kutta-Gill step (Gill 1951, as in seed 000); returns (y_next, (pivot, row))."""
     k1, pivot = _rhs(model, t, y)
     k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1)
     k3, _ = _rhs(model, t + h / 2, y + h * ((-0.5 + _S2) * k1 + (1 - _S2) * k2))
@@ -100,7 +102,10 @@ def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpo
         y, status, t_fail, row = carry
         t = t0 + i * dt
         y_new, pivot = advance(model, t, y)
-        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.singular_jacobian, pivot < SINGULAR_PIVOT, t)
+        pivot, pivot_row = pivot
+        status, t_fail, row = first_failure(
+            status, t_fail, row, RESULTS.singular_jacobian, pivot < SINGULAR_PIVOT, t, pivot_row
+        )
         status, t_fail, row = first_failure(status, t_fail, row, RESULTS.nonfinite, ~jnp.all(jnp.isfinite(y_new)), t + dt)
         y = jnp.where(status == RESULTS.successful, y_new, y)
         return (y, status, t_fail, row), None
@@ -199,6 +204,9 @@ def simulate(
       `Solution.status` (per element under `jax.vmap`).
 
     **Returns:** a `Solution` at t0, t0 + save_every dt, ..., t1.
+
+    **Raises:** `ValueError` for bad times or options and `ModelError` for redundant constraints,
+    before tracing; `SimulationError` (with `throw`) for a failure during the run.
     """
     if integrator not in INTEGRATORS:
         raise ValueError(f"unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
@@ -206,6 +214,7 @@ def simulate(
     nsteps = _steps(t0, t1, dt, save_every)
     q0 = model.q0 if q0 is None else jnp.asarray(q0, dtype=float)
     qd0 = model.qd0 if qd0 is None else jnp.asarray(qd0, dtype=float)
+    check_constraint_rank(model, q0, t0, "simulate")
     options = dict(
         t0=t0, t1=t1, dt=dt, nsteps=nsteps, integrator=integrator, save_every=save_every,
         project_steps=project_steps, checkpoint=checkpoint, unroll=unroll, rtol=rtol, atol=atol, max_steps=max_steps,

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import check_constraint_rank
 from ._errors import ModelError
 from ._linalg import SINGULAR_PIVOT, min_norm_correction
 from ._model import Model
@@ -83,8 +84,10 @@ def solve_acceleration(model: Model, q, qd, t):
 
 
 def _rcond(jac):
-    s = jnp.linalg.svd(jac, compute_uv=False)
-    return s[-1] / jnp.maximum(s[0], 1e-300)
+    """Reciprocal condition number of a square jac and the row that most takes part in its
+    near-null direction (the constraint to blame when it is singular)."""
+    u, s, _ = jnp.linalg.svd(jac)
+    return s[-1] / jnp.maximum(s[0], 1e-300), jnp.argmax(jnp.abs(u[:, -1]))
 
 
 def assemble(model: Model, t=0.0, *, q=None, qd=None, tol=1e-12, max_iter=50):
@@ -126,6 +129,7 @@ def kinematics(model: Model, t1: float, dt: float, *, t0: float = 0.0, q_guess=N
     if not (dt > 0 and t1 >= t0) or abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
         raise ValueError(f"need t1 >= t0, dt > 0 and (t1 - t0)/dt whole, got t0={t0}, t1={t1}, dt={dt}")
     q_guess = model.q0 if q_guess is None else jnp.asarray(q_guess, dtype=float)
+    check_constraint_rank(model, q_guess, t0, "kinematics")
     sol = _kinematics(model, q_guess, t0=t0, dt=dt, nsteps=int(round(nsteps)), tol=tol, max_iter=max_iter)
     return finish(sol, throw)
 
@@ -138,8 +142,8 @@ def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
         q_prev, status, t_fail, row = carry
         q, converged = solve_position(model, t, q_prev, tol=tol, max_iter=max_iter)
         sys = constraint_system(model, q, jnp.zeros_like(q), t)
-        singular = _rcond(sys.jac) < SINGULAR_RCOND
-        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.singular_jacobian, singular, t)
+        rcond, culprit = _rcond(sys.jac)
+        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.singular_jacobian, rcond < SINGULAR_RCOND, t, culprit)
         status, t_fail, row = first_failure(
             status, t_fail, row, RESULTS.newton_failed, ~converged, t, jnp.argmax(jnp.abs(sys.phi))
         )

@@ -11,14 +11,20 @@ UNROLL_MAX = 12
 SINGULAR_PIVOT = 1e-12
 
 
-def solve_spd(a, b):
-    """Solve a x = b for SPD a (m, m); returns (x, relative smallest pivot)."""
+def solve_spd_rows(a, b):
+    """Solve a x = b for SPD a (m, m), b (m,); returns (x, pivot ratios (m,)): each row's
+    elimination pivot over its diagonal entry, near 0 for a row dependent on the rows before."""
     m = a.shape[-1]
-    if m <= UNROLL_MAX and b.ndim == 1:
+    if m <= UNROLL_MAX:
         return gauss_jordan_spd(a, b)
     factor = jsl.cho_factor(a, lower=True)
-    pivot = jnp.min(jnp.diagonal(factor[0]) ** 2 / jnp.diagonal(a))
-    return jsl.cho_solve(factor, b), pivot
+    return jsl.cho_solve(factor, b), jnp.diagonal(factor[0]) ** 2 / jnp.diagonal(a)
+
+
+def solve_spd(a, b):
+    """Solve a x = b for SPD a (m, m), b (m,); returns (x, smallest pivot ratio)."""
+    x, ratios = solve_spd_rows(a, b)
+    return x, jnp.min(ratios)
 
 
 def min_norm_correction(jac, residual):

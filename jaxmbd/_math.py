@@ -38,9 +38,9 @@ def gauss_jordan_spd(a, b):
 
     Gauss-Jordan elimination without pivoting (stable for SPD matrices), unrolled in Python:
     each of the m eliminations is one vector operation on [a | b], so for small m the whole
-    solve fuses into a few kernels instead of calling LAPACK. Returns (x, min_pivot), the
-    smallest ratio of an elimination pivot (the LDL^T diagonal) to the diagonal entry it came
-    from: 1 for orthogonal rows, 0 for linearly dependent ones.
+    solve fuses into a few kernels instead of calling LAPACK. Returns (x, ratios): for each row,
+    the ratio of its elimination pivot (the LDL^T diagonal) to its diagonal entry, 1 for a row
+    orthogonal to the ones before it and 0 for a linearly dependent one.
     """
     m = a.shape[-1]
     aug = jnp.concatenate([a, b[:, None]], axis=1)
@@ -50,4 +50,4 @@ def gauss_jordan_spd(a, b):
         ratios.append(aug[k, k] / a[k, k])
         row = aug[k : k + 1] / aug[k : k + 1, k : k + 1]
         aug = jnp.where(rows == k, row, aug - aug[:, k : k + 1] * row)
-    return aug[:, m], jnp.min(jnp.stack(ratios))
+    return aug[:, m], jnp.stack(ratios)
