@@ -1,5 +1,6 @@
 """Symmetric positive definite solves for the Schur complement and projections."""
 
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
@@ -11,14 +12,35 @@ UNROLL_MAX = 12
 SINGULAR_PIVOT = 1e-12
 
 
-def solve_spd_rows(a, b):
-    """Solve a x = b for SPD a (m, m), b (m,); returns (x, pivot ratios (m,)): each row's
-    elimination pivot over its diagonal entry, near 0 for a row dependent on the rows before."""
-    m = a.shape[-1]
-    if m <= UNROLL_MAX:
+def _solve_with_ratios(a, b):
+    if a.shape[-1] <= UNROLL_MAX:
         return gauss_jordan_spd(a, b)
     factor = jsl.cho_factor(a, lower=True)
     return jsl.cho_solve(factor, b), jnp.diagonal(factor[0]) ** 2 / jnp.diagonal(a)
+
+
+@jax.custom_jvp
+def solve_spd_rows(a, b):
+    """Solve a x = b for SPD a (m, m), b (m,); returns (x, pivot ratios (m,)): each row's
+    elimination pivot over its diagonal entry, near 0 for a row dependent on the rows before.
+    Derivatives solve the same system again (dx = a^-1 (db - da x), transposed by
+    `lax.custom_linear_solve`) instead of differentiating through the elimination; the ratios
+    are diagnostics without derivatives."""
+    return _solve_with_ratios(a, b)
+
+
+@solve_spd_rows.defjvp
+def _solve_spd_rows_jvp(primals, tangents):
+    a, b = primals
+    da, db = tangents
+    x, ratios = solve_spd_rows(a, b)
+    dx = jax.lax.custom_linear_solve(
+        lambda v: jnp.sum(a * v[None, :], axis=1),
+        db - jnp.sum(da * x[None, :], axis=1),
+        lambda _, rhs: _solve_with_ratios(a, rhs)[0],
+        symmetric=True,
+    )
+    return (x, ratios), (dx, jnp.zeros_like(ratios))
 
 
 def solve_spd(a, b):
