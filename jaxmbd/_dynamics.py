@@ -12,7 +12,7 @@ import jax.numpy as jnp
 
 from ._linalg import solve_spd_rows
 from ._model import Model
-from ._system import ConstraintSystem, augment, constraint_system, generalized_forces
+from ._system import ConstraintSystem, augment, constraint_system, generalized_forces, gravity_forces
 
 
 class Accelerations(NamedTuple):
@@ -29,11 +29,26 @@ class Accelerations(NamedTuple):
     pivot_row: jax.Array
 
 
-def accelerations(model: Model, q, qd, t) -> Accelerations:
-    """Solve the stabilised equations of motion at q, qd (nbody, 3), time t (s)."""
+class MassTerms(NamedTuple):
+    """Constant parts of the equations of motion: inv_mass (3 nbody,) the diagonal of M^-1;
+    weight (nbody, 3) the gravity forces."""
+
+    inv_mass: jax.Array
+    weight: jax.Array
+
+
+def mass_terms(model: Model) -> MassTerms:
+    """`MassTerms` of a model, to compute once outside a time loop."""
+    return MassTerms(1.0 / model.mass_diagonal(), gravity_forces(model))
+
+
+def accelerations(model: Model, q, qd, t, constants: MassTerms | None = None) -> Accelerations:
+    """Solve the stabilised equations of motion at q, qd (nbody, 3), time t (s); `constants`
+    may pass `mass_terms(model)` computed once."""
+    constants = mass_terms(model) if constants is None else constants
     system = constraint_system(model, q, qd, t)
-    force = generalized_forces(model, q, qd, t).reshape(-1)
-    minv = 1.0 / model.mass_diagonal()
+    force = generalized_forces(model, q, qd, t, constants.weight).reshape(-1)
+    minv = constants.inv_mass
     qd_flat = qd.reshape(-1)
     if system.phi.shape[0] == 0:
         qdd, lam, ratios = minv * force, jnp.zeros((0,), q.dtype), jnp.ones((1,), q.dtype)

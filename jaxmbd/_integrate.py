@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import check_constraint_rank
-from ._dynamics import accelerations
+from ._dynamics import accelerations, mass_terms
 from ._linalg import SINGULAR_PIVOT, min_norm_correction
 from ._model import Model
 from ._reactions import driver_names, driver_reactions, reaction_names, reactions_in_body_frames, split_reactions
@@ -35,28 +35,28 @@ def unpack(y):
     return y[..., : 3 * n].reshape(*lead, n, 3), y[..., 3 * n : 6 * n].reshape(*lead, n, 3), y[..., -1]
 
 
-def _rhs(model, t, y):
+def _rhs(model, t, y, constants=None):
     q, qd, _ = unpack(y)
-    acc = accelerations(model, q, qd, t)
+    acc = accelerations(model, q, qd, t, constants)
     return pack(qd, acc.qdd, acc.power), (acc.pivot, acc.pivot_row)
 
 
-def rk4_step(model, t, y, h):
+def rk4_step(model, t, y, h, constants=None):
     """One classical Runge-Kutta step of the flat state y; returns (y_next, (pivot, row)), the
     Schur complement's smallest pivot ratio at t and its constraint row."""
-    k1, pivot = _rhs(model, t, y)
-    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1)
-    k3, _ = _rhs(model, t + h / 2, y + (h / 2) * k2)
-    k4, _ = _rhs(model, t + h, y + h * k3)
+    k1, pivot = _rhs(model, t, y, constants)
+    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1, constants)
+    k3, _ = _rhs(model, t + h / 2, y + (h / 2) * k2, constants)
+    k4, _ = _rhs(model, t + h, y + h * k3, constants)
     return y + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4), pivot
 
 
-def gill_step(model, t, y, h):
+def gill_step(model, t, y, h, constants=None):
     """One Runge-Kutta-Gill step (Gill 1951, as in seed 000); returns (y_next, (pivot, row))."""
-    k1, pivot = _rhs(model, t, y)
-    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1)
-    k3, _ = _rhs(model, t + h / 2, y + h * ((-0.5 + _S2) * k1 + (1 - _S2) * k2))
-    k4, _ = _rhs(model, t + h, y + h * (-_S2 * k2 + (1 + _S2) * k3))
+    k1, pivot = _rhs(model, t, y, constants)
+    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1, constants)
+    k3, _ = _rhs(model, t + h / 2, y + h * ((-0.5 + _S2) * k1 + (1 - _S2) * k2), constants)
+    k4, _ = _rhs(model, t + h, y + h * (-_S2 * k2 + (1 + _S2) * k3), constants)
     return y + (h / 6) * (k1 + (2 - 2 * _S2) * k2 + (2 + 2 * _S2) * k3 + k4), pivot
 
 
@@ -86,9 +86,10 @@ def _steps(t0, t1, dt, save_every):
 
 def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll):
     nsaves = nsteps // save_every
+    constants = mass_terms(model)
 
-    def advance(model, t, y):
-        y_new, pivot = step(model, t, y, dt)
+    def advance(model, constants, t, y):
+        y_new, pivot = step(model, t, y, dt, constants)
         if do_project:
             q, qd, work = unpack(y_new)
             y_new = pack(*project(model, q, qd, t + dt), work)
@@ -101,7 +102,7 @@ def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpo
     def one(carry, i):
         y, status, t_fail, row = carry
         t = t0 + i * dt
-        y_new, pivot = advance(model, t, y)
+        y_new, pivot = advance(model, constants, t, y)
         pivot, pivot_row = pivot
         status, t_fail, row = first_failure(
             status, t_fail, row, RESULTS.singular_jacobian, pivot < SINGULAR_PIVOT, t, pivot_row

@@ -77,10 +77,16 @@ def constraint_residual(model: Model, q, t):
     return constraint_system(model, q, jnp.zeros_like(q), t).phi
 
 
-def generalized_forces(model: Model, q, qd, t):
-    """Q (nbody, 3): gravity and all force elements, [Fx N, Fy N, torque N m about the centre]."""
+def gravity_forces(model: Model):
+    """Weights as generalized forces (nbody, 3): [m g_x, m g_y, 0] (N)."""
     weight = model.mass[:, None] * model.gravity[None, :]
-    total = jnp.concatenate([weight, jnp.zeros((model.nbody, 1), q.dtype)], axis=1)
+    return jnp.concatenate([weight, jnp.zeros((model.nbody, 1), weight.dtype)], axis=1)
+
+
+def generalized_forces(model: Model, q, qd, t, weight=None):
+    """Q (nbody, 3): gravity and all force elements, [Fx N, Fy N, torque N m about the centre].
+    `weight` may pass `gravity_forces(model)` computed once outside a time loop."""
+    total = gravity_forces(model) if weight is None else weight
     if model.forces:
         qa, qda = augment(q), augment(qd)
         total = total + sum(f.generalized(qa, qda, t) for f in model.forces)[1:]
