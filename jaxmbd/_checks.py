@@ -11,6 +11,11 @@ from ._system import constraint_system, prepare
 RANK_TOL = 1e-9
 
 
+@jax.jit
+def _jacobian(model, q, t):
+    return constraint_system(prepare(model), q, jax.numpy.zeros_like(q), t).jac
+
+
 def _concrete(tree) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
@@ -21,8 +26,7 @@ def check_constraint_rank(model: Model, q, t: float, analysis: str):
     Skipped when the model or q are traced (inside a user's jit/vmap/grad)."""
     if model.nconstraints == 0 or not _concrete((model, q)):
         return
-    model = prepare(model)
-    jac = np.asarray(constraint_system(model, q, np.zeros_like(q), t).jac)
+    jac = np.asarray(_jacobian(model, q, t))
     scale = max(np.abs(jac).max(), 1e-300)
     names = model.row_names()
     kept, redundant = [], []

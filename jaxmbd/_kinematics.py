@@ -97,6 +97,11 @@ def assemble(model: Model, t=0.0, *, q=None, qd=None, tol=1e-12, max_iter=50):
     (default `model.qd0`) is projected onto Phi_q qd + Phi_t = 0 with the least change.
     Returns (q, qd, converged); use `model.replace(q0=q, qd0=qd)` to keep them.
     """
+    return _assemble(model, t, q, qd, tol=tol, max_iter=max_iter)
+
+
+@functools.partial(jax.jit, static_argnames=("tol", "max_iter"))
+def _assemble(model, t, q, qd, *, tol, max_iter):
     model = prepare(model)
     q = model.q0 if q is None else jnp.asarray(q, dtype=float)
     qd = model.qd0 if qd is None else jnp.asarray(qd, dtype=float)
