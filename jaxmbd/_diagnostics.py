@@ -1,5 +1,7 @@
 """Diagnostics along a solution: energies and the distance to singular postures."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,6 +11,7 @@ from ._solution import Solution
 from ._system import augment, constraint_system, prepare
 
 
+@jax.jit
 def energy(model: Model, solution: Solution):
     """Energies along a solution, each (ns,) J.
 
@@ -33,13 +36,14 @@ def energy(model: Model, solution: Solution):
     }
 
 
+@functools.partial(jax.jit, static_argnames="threshold")
 def singularity(model: Model, solution: Solution, threshold: float = 1e-3):
     """Smallest singular value and condition number of Phi_q along a solution.
 
     For a driven model Phi_q is square and a singular posture (a locking configuration, seed 001
     fig. 7) is where its smallest singular value collapses. Returns a dict: `sigma_min` (ns,),
     `condition` (ns,), and `first_below` the first saved time (s) with sigma_min < threshold
-    (nan if none, host-side float when not traced).
+    (nan if none).
     """
     model = prepare(model)
 

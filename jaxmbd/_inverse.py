@@ -19,6 +19,7 @@ def multipliers(model: Model, q, qd, qdd, t, system=None):
     return jnp.linalg.lstsq(jt, rhs)[0]
 
 
+@jax.jit
 def inverse_dynamics(model: Model, t, q, qd, qdd):
     """Reactions along a motion t (ns,), q, qd, qdd (ns, nbody, 3) of a driven model.
 
