@@ -1,1 +1,68 @@
-"""jaxmbd.datasets: gait data access (installed as `jaxmbd.datasets`)."""
+"""jaxmbd.datasets: gait data access (installed as ``jaxmbd.datasets``; host-side NumPy only).
+
+Readers (frozen records; values as documented per reader):
+  read_storage(path) -> Storage            OpenSim .mot/.sto, raw values + header (inDegrees, ...)
+  read_trc(path) -> MarkerTrajectory       .trc markers, metres, NaN for missing
+  read_grf(path, external_loads=None) -> GroundReactions   GRF .mot force groups ("", "1", "l", "r")
+  read_external_loads(xml) -> {body: ExternalLoad}          OpenSim ExternalLoads .xml
+  read_csu(path) -> PlanarGaitTrial        Cleveland State planar rawdata.txt
+  read_c3d(path) -> MarkerTrajectory       C3D via the optional ezc3d (pip install 'jaxmbd[c3d]')
+Conventions (engine: SI, radians, knee flexion positive, x forward, y up):
+  opensim_coordinates_to_engine, engine_coordinates_to_opensim,
+  opensim_generalized_forces_to_engine, engine_generalized_forces_to_opensim,
+  OPENSIM_KNEE_FLEXION_SIGN, knee_flexion_sign, sagittal, ENGINE_CONVENTION
+Processing:
+  lowpass, resample, time_grid, common_time_grid, gait_events (GaitEvents), strides,
+  cut_strides, normalise_stride, normalise_strides, mask_cop
+Registry:
+  REGISTRY, DataSet, RemoteFile, get, fetch, verify, sha256, mirror_dir, default_cache_dir,
+  embedded_path, load_default
+Errors:
+  DataFormatError (ValueError: file, line, field), ChecksumError (ValueError)
+"""
+
+from ._records import AnalogData as AnalogData
+from ._records import ExternalLoad as ExternalLoad
+from ._records import ForceGroup as ForceGroup
+from ._records import GroundReactions as GroundReactions
+from ._records import MarkerTrajectory as MarkerTrajectory
+from ._records import PlanarGaitTrial as PlanarGaitTrial
+from ._records import Storage as Storage
+from .c3d import read_c3d as read_c3d
+from .conventions import ENGINE_CONVENTION as ENGINE_CONVENTION
+from .conventions import OPENSIM_KNEE_FLEXION_SIGN as OPENSIM_KNEE_FLEXION_SIGN
+from .conventions import engine_coordinates_to_opensim as engine_coordinates_to_opensim
+from .conventions import engine_generalized_forces_to_opensim as engine_generalized_forces_to_opensim
+from .conventions import knee_flexion_sign as knee_flexion_sign
+from .conventions import opensim_coordinates_to_engine as opensim_coordinates_to_engine
+from .conventions import opensim_generalized_forces_to_engine as opensim_generalized_forces_to_engine
+from .conventions import sagittal as sagittal
+from .csu import read_csu as read_csu
+from .errors import ChecksumError as ChecksumError
+from .errors import DataFormatError as DataFormatError
+from .grf import read_external_loads as read_external_loads
+from .grf import read_grf as read_grf
+from .opensim import read_storage as read_storage
+from .processing import GaitEvents as GaitEvents
+from .processing import common_time_grid as common_time_grid
+from .processing import cut_strides as cut_strides
+from .processing import gait_events as gait_events
+from .processing import lowpass as lowpass
+from .processing import mask_cop as mask_cop
+from .processing import normalise_stride as normalise_stride
+from .processing import normalise_strides as normalise_strides
+from .processing import resample as resample
+from .processing import strides as strides
+from .processing import time_grid as time_grid
+from .registry import REGISTRY as REGISTRY
+from .registry import DataSet as DataSet
+from .registry import RemoteFile as RemoteFile
+from .registry import default_cache_dir as default_cache_dir
+from .registry import embedded_path as embedded_path
+from .registry import fetch as fetch
+from .registry import get as get
+from .registry import load_default as load_default
+from .registry import mirror_dir as mirror_dir
+from .registry import sha256 as sha256
+from .registry import verify as verify
+from .trc import read_trc as read_trc

@@ -1,0 +1,43 @@
+"""Errors raised by the data readers and the registry."""
+
+from __future__ import annotations
+
+import os
+
+
+class DataFormatError(ValueError):
+    """A data file that does not parse: the message names the file, the line and the field.
+
+    Attributes: ``path`` (str), ``line`` (1-based int, or None where no line applies),
+    ``field`` (column or header key, or None) and ``reason`` (str).
+    """
+
+    def __init__(self, path, line: int | None, field: str | None, reason: str):
+        self.path = os.fspath(path) if path is not None else "<unknown>"
+        self.line = line
+        self.field = field
+        self.reason = reason
+        where = self.path
+        if line is not None:
+            where += f", line {line}"
+        if field is not None:
+            where += f", field {field!r}"
+        super().__init__(f"{where}: {reason}")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.line, self.field, self.reason))
+
+
+class ChecksumError(ValueError):
+    """A fetched or mirrored file whose sha256 differs from the registry's: names the file."""
+
+    def __init__(self, path, expected: str, actual: str, url: str | None = None):
+        self.path = os.fspath(path)
+        self.expected = expected
+        self.actual = actual
+        self.url = url
+        src = f" (from {url})" if url else ""
+        super().__init__(f"{self.path}{src}: sha256 {actual} does not match the registry's {expected}")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.expected, self.actual, self.url))

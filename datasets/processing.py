@@ -1,0 +1,207 @@
+"""Signal processing for gait data (host-side NumPy/SciPy): filtering, resampling, gait events,
+stride cutting and normalisation, centre-of-pressure masking. Time axis is axis 0 throughout."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _interp_nan(x: np.ndarray) -> np.ndarray:
+    """Linear interpolation over interior NaN runs along axis 0 (x is (n, k))."""
+    out = x.copy()
+    idx = np.arange(x.shape[0])
+    for k in range(x.shape[1]):
+        bad = np.isnan(x[:, k])
+        if not bad.any():
+            continue
+        if bad.all() or bad[0] or bad[-1]:
+            raise ValueError(f"column {k}: NaN at the start or end of the signal cannot be interpolated")
+        out[bad, k] = np.interp(idx[bad], idx[~bad], x[~bad, k])
+    return out
+
+
+def lowpass(values, rate: float, cutoff: float = 6.0, order: int = 4, *, nan: str = "raise") -> np.ndarray:
+    """Zero-lag low-pass Butterworth along axis 0 (design ``order``, run forward and back).
+
+    ``values`` (n, ...) sampled at ``rate`` Hz; ``cutoff`` Hz (OpenSim filters coordinates at
+    6 Hz) must lie below Nyquist. The two passes double the effective order and put the
+    cut-off at -6 dB. ``nan``: "raise" (ValueError naming the column), "interpolate"
+    (interior gaps filled linearly, output has no NaN) or "keep" (interpolate, filter, then
+    put the NaN back). Uses ``scipy.signal.butter(..., output="sos")`` and ``sosfiltfilt``.
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim == 0 or x.shape[0] < 2:
+        raise ValueError("lowpass needs at least two samples along axis 0")
+    if not 0 < cutoff < rate / 2:
+        raise ValueError(f"cutoff {cutoff} Hz must lie in (0, {rate / 2}) Hz (Nyquist of {rate} Hz)")
+    if order < 1:
+        raise ValueError(f"order must be >= 1, got {order}")
+    if nan not in ("raise", "interpolate", "keep"):
+        raise ValueError(f"nan must be 'raise', 'interpolate' or 'keep', got {nan!r}")
+    flat = x.reshape(x.shape[0], -1)
+    holes = np.isnan(flat)
+    if holes.any():
+        if nan == "raise":
+            k = int(np.flatnonzero(holes.any(axis=0))[0])
+            i = int(np.flatnonzero(holes[:, k])[0])
+            raise ValueError(f"NaN in column {k} at sample {i}: pass nan='interpolate' or 'keep'")
+        flat = _interp_nan(flat)
+    sos = butter(order, cutoff / (rate / 2), btype="low", output="sos")
+    padlen = 3 * (2 * len(sos) + 1)
+    if flat.shape[0] <= padlen:
+        raise ValueError(f"signal of {flat.shape[0]} samples is too short for an order-{order} filter (needs > {padlen})")
+    out = sosfiltfilt(sos, flat, axis=0, padlen=padlen)
+    if nan == "keep":
+        out[holes] = np.nan
+    return out.reshape(x.shape)
+
+
+def time_grid(start: float, stop: float, rate: float) -> np.ndarray:
+    """Uniform grid start, start + 1/rate, ... up to stop (inclusive within 1e-9 s)."""
+    n = int(np.floor((stop - start) * rate + 1e-9)) + 1
+    if n < 1:
+        raise ValueError(f"empty grid from {start} to {stop} s")
+    return start + np.arange(n) / rate
+
+
+def common_time_grid(*times, rate: float) -> np.ndarray:
+    """Uniform grid at ``rate`` Hz over the overlap of several time vectors."""
+    start = max(float(np.asarray(t)[0]) for t in times)
+    stop = min(float(np.asarray(t)[-1]) for t in times)
+    if stop < start:
+        raise ValueError("the time vectors do not overlap")
+    return time_grid(start, stop, rate)
+
+
+def resample(time, values, new_time, kind: str = "linear") -> np.ndarray:
+    """Values (n, ...) at ``time`` (n,) s interpolated onto ``new_time`` (k,) s -> (k, ...).
+
+    ``kind`` "linear" (NaN spreads only to the intervals next to it) or "cubic" (not-a-knot
+    cubic spline; refuses NaN). ``new_time`` must lie within ``time``'s range.
+    """
+    t = np.asarray(time, dtype=np.float64)
+    y = np.asarray(values, dtype=np.float64)
+    tn = np.asarray(new_time, dtype=np.float64)
+    if t.ndim != 1 or y.shape[0] != t.shape[0] or t.shape[0] < 2:
+        raise ValueError(f"time (n,) with n >= 2 and values (n, ...) expected, got {t.shape} and {y.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("time must be strictly increasing")
+    tol = 1e-9 * max(1.0, abs(t[-1]))
+    if tn.size and (tn.min() < t[0] - tol or tn.max() > t[-1] + tol):
+        raise ValueError(f"new_time [{tn.min()}, {tn.max()}] leaves the data range [{t[0]}, {t[-1]}]")
+    tn = np.clip(tn, t[0], t[-1])
+    if kind == "cubic":
+        from scipy.interpolate import CubicSpline
+
+        if np.isnan(y).any():
+            raise ValueError("cubic resampling refuses NaN: fill or use kind='linear'")
+        return CubicSpline(t, y, axis=0)(tn)
+    if kind != "linear":
+        raise ValueError(f"kind must be 'linear' or 'cubic', got {kind!r}")
+    i = np.clip(np.searchsorted(t, tn, side="right") - 1, 0, t.shape[0] - 2)
+    w = ((tn - t[i]) / (t[i + 1] - t[i])).reshape((-1,) + (1,) * (y.ndim - 1))
+    lo, hi = y[i], y[i + 1]
+    out = np.where(w == 0, lo, np.where(w == 1, hi, (1 - w) * lo + w * hi))
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class GaitEvents:
+    """Heel strikes and toe-offs (s) of one foot from its vertical force."""
+
+    heel_strikes: np.ndarray
+    toe_offs: np.ndarray
+    threshold: float
+    min_duration: float
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) index runs where mask is True."""
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
+def gait_events(time, vertical_force, threshold: float = 20.0, min_duration: float = 0.1, *, interpolate: bool = True) -> GaitEvents:
+    """Heel strikes (force rises above ``threshold`` N) and toe-offs (falls below it).
+
+    Contact is force > threshold. Gaps in contact shorter than ``min_duration`` s are closed,
+    then contacts shorter than ``min_duration`` are dropped, except those cut by the file's
+    ends (their length is unknown). A contact under way at the first sample gives no heel
+    strike, one under way at the last sample no toe-off.
+    Event times are interpolated linearly between the two samples that bracket the threshold
+    (``interpolate=False``: the first sample above, resp. the first sample below).
+    """
+    t = np.asarray(time, dtype=np.float64)
+    f = np.asarray(vertical_force, dtype=np.float64)
+    if t.ndim != 1 or f.shape != t.shape:
+        raise ValueError(f"time and vertical_force must be (n,), got {t.shape} and {f.shape}")
+    if np.isnan(f).any():
+        raise ValueError("vertical force has NaN: fill it before detecting events")
+    on = f > threshold
+    runs = _runs(on)
+    merged: list[list[int]] = []
+    for a, b in runs:
+        if merged and t[a] - t[merged[-1][1] - 1] < min_duration:
+            merged[-1][1] = b
+        else:
+            merged.append([a, b])
+    n = t.shape[0]
+    runs = [(a, b) for a, b in merged if a == 0 or b == n or t[b - 1] - t[a] >= min_duration]
+
+    def cross(i: int, j: int) -> float:  # threshold crossed between samples i and j = i + 1
+        if not interpolate:
+            return float(t[j])
+        return float(t[i] + (threshold - f[i]) / (f[j] - f[i]) * (t[j] - t[i]))
+
+    hs = [cross(a - 1, a) for a, b in runs if a > 0]
+    to = [cross(b - 1, b) for a, b in runs if b < n]
+    return GaitEvents(np.array(hs), np.array(to), float(threshold), float(min_duration))
+
+
+def strides(heel_strikes) -> list[tuple[float, float]]:
+    """(start, end) times of the strides between successive heel strikes."""
+    hs = np.asarray(heel_strikes, dtype=np.float64)
+    return [(float(a), float(b)) for a, b in zip(hs[:-1], hs[1:])]
+
+
+def cut_strides(time, values, heel_strikes) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The samples of each stride: list of (time (k,), values (k, ...)) with start <= t <= end."""
+    t = np.asarray(time, dtype=np.float64)
+    y = np.asarray(values)
+    out = []
+    for a, b in strides(heel_strikes):
+        sel = (t >= a) & (t <= b)
+        out.append((t[sel], y[sel]))
+    return out
+
+
+def normalise_stride(time, values, start: float, end: float, n_points: int = 101, kind: str = "linear") -> np.ndarray:
+    """Values (n, ...) resampled onto 0..100 % of the stride [start, end]: (n_points, ...)."""
+    if not end > start:
+        raise ValueError(f"stride end {end} must follow its start {start}")
+    return resample(time, values, np.linspace(start, end, n_points), kind=kind)
+
+
+def normalise_strides(time, values, heel_strikes, n_points: int = 101, kind: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+    """Every stride on 0..100 %: (percent (n_points,), values (nstrides, n_points, ...))."""
+    percent = np.linspace(0.0, 100.0, n_points)
+    y = np.asarray(values, dtype=np.float64)
+    cycles = [normalise_stride(time, y, a, b, n_points, kind) for a, b in strides(heel_strikes)]
+    if not cycles:
+        return percent, np.empty((0, n_points) + y.shape[1:])
+    return percent, np.stack(cycles)
+
+
+def mask_cop(cop, vertical_force, threshold: float = 20.0) -> np.ndarray:
+    """Centre of pressure (n, ...) with NaN where |vertical force| (n,) < ``threshold`` N."""
+    c = np.array(cop, dtype=np.float64)
+    f = np.asarray(vertical_force, dtype=np.float64)
+    if f.shape != c.shape[:1]:
+        raise ValueError(f"vertical_force must be ({c.shape[0]},), got {f.shape}")
+    low = ~(np.abs(f) >= threshold)
+    c[low] = np.nan
+    return c
