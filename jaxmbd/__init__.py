@@ -1,6 +1,17 @@
 """jaxmbd: differentiable planar multibody dynamics in JAX for biomechanics."""
 
 import importlib.metadata
+import os
+
+import jax
+
+
+# JAX's asynchronous dispatch on the CPU backend can deadlock intermittently on programs with
+# nested while loops and LAPACK calls, such as the kinematic analysis (JAX issue #25861; seen
+# here on repeated calls). jaxmbd therefore runs CPU computations synchronously; set
+# JAXMBD_CPU_ASYNC_DISPATCH=1 to keep JAX's default.
+if os.environ.get("JAXMBD_CPU_ASYNC_DISPATCH", "0") != "1":
+    jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 from . import models as models
 from ._builder import ModelBuilder as ModelBuilder
