@@ -36,14 +36,18 @@ def unpack(y):
 
 
 def _rhs(model, t, y, constants=None):
+    """dy/dt and the step diagnostics (Schur pivot ratio, its row, max |Phi|, its row)."""
     q, qd, _ = unpack(y)
     acc = accelerations(model, q, qd, t, constants)
-    return pack(qd, acc.qdd, acc.power), (acc.pivot, acc.pivot_row)
+    violation = jnp.abs(acc.system.phi)
+    worst = jnp.argmax(violation) if violation.size else jnp.asarray(-1)
+    largest = jnp.max(violation, initial=0.0)
+    return pack(qd, acc.qdd, acc.power), (acc.pivot, acc.pivot_row, largest, worst)
 
 
 def rk4_step(model, t, y, h, constants=None):
-    """One classical Runge-Kutta step of the flat state y; returns (y_next, (pivot, row)), the
-    Schur complement's smallest pivot ratio at t and its constraint row."""
+    """One classical Runge-Kutta step of the flat state y; returns (y_next, diagnostics at t:
+    Schur pivot ratio and its row, max |Phi| and its row)."""
     k1, pivot = _rhs(model, t, y, constants)
     k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1, constants)
     k3, _ = _rhs(model, t + h / 2, y + (h / 2) * k2, constants)
@@ -52,7 +56,7 @@ def rk4_step(model, t, y, h, constants=None):
 
 
 def gill_step(model, t, y, h, constants=None):
-    """One Runge-Kutta-Gill step (Gill 1951, as in seed 000); returns (y_next, (pivot, row))."""
+    """One Runge-Kutta-Gill step (Gill 1951, as in seed 000); returns (y_next, diagnostics)."""
     k1, pivot = _rhs(model, t, y, constants)
     k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1, constants)
     k3, _ = _rhs(model, t + h / 2, y + h * ((-0.5 + _S2) * k1 + (1 - _S2) * k2), constants)
@@ -84,7 +88,7 @@ def _steps(t0, t1, dt, save_every):
     return nsteps
 
 
-def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll):
+def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll, max_violation):
     nsaves = nsteps // save_every
     constants = mass_terms(model)
 
@@ -100,16 +104,20 @@ def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpo
         advance = jax.checkpoint(advance)
 
     def one(carry, i):
-        y, status, t_fail, row = carry
+        y, y_prev, status, t_fail, row = carry
         t = t0 + i * dt
-        y_new, pivot = advance(model, constants, t, y)
-        pivot, pivot_row = pivot
+        y_new, (pivot, pivot_row, violation, worst) = advance(model, constants, t, y)
         status, t_fail, row = first_failure(
             status, t_fail, row, RESULTS.singular_jacobian, pivot < SINGULAR_PIVOT, t, pivot_row
         )
+        drifted = (status == RESULTS.successful) & (violation > max_violation)
+        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.constraint_violation, drifted, t, worst)
         status, t_fail, row = first_failure(status, t_fail, row, RESULTS.nonfinite, ~jnp.all(jnp.isfinite(y_new)), t + dt)
-        y = jnp.where(status == RESULTS.successful, y_new, y)
-        return (y, status, t_fail, row), None
+        # After a failure the state is held: at the last state within the violation bound when
+        # the constraints drifted away, else at the state where the failure was detected.
+        held = jnp.where(drifted, y_prev, y)
+        ok = status == RESULTS.successful
+        return (jnp.where(ok, y_new, held), jnp.where(ok, y, y_prev), status, t_fail, row), None
 
     def chunk(carry, c):
         if save_every == 1:
@@ -120,8 +128,8 @@ def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpo
 
     if checkpoint and save_every > 1:
         chunk = jax.checkpoint(chunk)
-    carry0 = (y0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
-    (_, status, t_fail, row), ys = jax.lax.scan(chunk, carry0, jnp.arange(nsaves), unroll=unroll if save_every == 1 else 1)
+    carry0 = (y0, y0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
+    (_, _, status, t_fail, row), ys = jax.lax.scan(chunk, carry0, jnp.arange(nsaves), unroll=unroll if save_every == 1 else 1)
     return jnp.concatenate([y0[None], ys]), status, t_fail, row
 
 
@@ -184,6 +192,7 @@ def simulate(
     rtol: float = 1e-8,
     atol: float = 1e-8,
     max_steps: int = 100_000,
+    max_violation: float = 1e-3,
     throw: bool = True,
 ) -> Solution:
     """Integrate the stabilised equations of motion from t0 to t1.
@@ -201,6 +210,9 @@ def simulate(
     - `checkpoint`: recompute each save interval in the backward pass (`jax.checkpoint`), so
       reverse-mode memory grows with the number of saves, not of steps.
     - `unroll`: steps unrolled per loop iteration (speed only).
+    - `max_violation`: the run fails (status `constraint_violation`) when max |Phi| (m or rad)
+      exceeds this: the stabilisation lost the constraints, typically at a locking posture
+      that a driver forces the mechanism through, or with too large a step (fixed-step only).
     - `throw`: raise `SimulationError` on failure (time and constraint named); with False, read
       `Solution.status` (per element under `jax.vmap`).
 
@@ -219,22 +231,28 @@ def simulate(
     options = dict(
         t0=t0, t1=t1, dt=dt, nsteps=nsteps, integrator=integrator, save_every=save_every,
         project_steps=project_steps, checkpoint=checkpoint, unroll=unroll, rtol=rtol, atol=atol, max_steps=max_steps,
+        max_violation=float(max_violation),
     )
     return finish(_simulate(model, q0, qd0, **options), throw)
 
 
 @functools.partial(jax.jit, static_argnames=(
     "t0", "t1", "dt", "nsteps", "integrator", "save_every", "project_steps", "checkpoint", "unroll", "rtol", "atol",
-    "max_steps",
+    "max_steps", "max_violation",
 ))
-def _simulate(model, q0, qd0, *, t0, t1, dt, nsteps, integrator, save_every, project_steps, checkpoint, unroll, rtol, atol, max_steps):
+def _simulate(
+    model, q0, qd0, *, t0, t1, dt, nsteps, integrator, save_every, project_steps, checkpoint, unroll, rtol, atol,
+    max_steps, max_violation,
+):
     model = prepare(model)
     y0 = pack(q0, qd0, jnp.zeros((), q0.dtype))
     nsaves = nsteps // save_every
     ts = t0 + dt * save_every * jnp.arange(nsaves + 1)
     if integrator in FIXED_STEP:
         step = rk4_step if integrator == "rk4" else gill_step
-        ys, status, t_fail, row = _fixed_step(model, y0, t0, dt, nsteps, save_every, step, project_steps, checkpoint, unroll)
+        ys, status, t_fail, row = _fixed_step(
+            model, y0, t0, dt, nsteps, save_every, step, project_steps, checkpoint, unroll, max_violation
+        )
     else:
         ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, integrator, rtol, atol, max_steps, dt)
     return evaluate_dynamics(model, ts, *unpack(ys), status, t_fail, row)

@@ -25,7 +25,7 @@ def _check_square(model: Model, what: str):
         raise ModelError(
             f"{what} needs a kinematically driven system with zero degrees of freedom; this model has "
             f"{3 * model.nbody} coordinates and {model.nconstraints} constraint equations "
-            f"({model.ndof} degrees of freedom{'' if model.ndof > 0 else ' too few'}): "
+            f"({model.ndof} degrees of freedom): "
             + ("add drivers" if model.ndof > 0 else "remove redundant constraints")
         )
 
@@ -169,7 +169,11 @@ def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
         vel = jnp.max(jnp.abs(sys.jac @ qd.reshape(-1) + sys.phi_t), initial=0.0)
         return qd, qdd, lam, reac, driver_reactions(model, q, t, lam), pos, vel
 
-    qds, qdds, lam, reac, drv, pos, vel = jax.vmap(derived)(ts, qs)
+    # Sequential (lax.map), not vmap: batched LAPACK solves (LU) of a few hundred or more
+    # systems run as parallel batch kernels, and two of them scheduled at once on a small
+    # XLA CPU thread pool can deadlock (jaxlib 0.10, 2 cores: both workers block waiting on
+    # sub-tasks queued behind themselves).
+    qds, qdds, lam, reac, drv, pos, vel = jax.lax.map(lambda args: derived(*args), (ts, qs))
     sol = Solution(
         t=ts, q=qs, qd=qds, qdd=qdds, lam=lam, reactions=reac, reactions_local=reactions_in_body_frames(model, qs, reac),
         driver_reactions=drv, position_violation=pos, velocity_violation=vel, work=jnp.zeros_like(ts),

@@ -48,6 +48,9 @@ def gauss_jordan_spd(a, b):
     ratios = []
     for k in range(m):
         ratios.append(aug[k, k] / a[k, k])
-        row = aug[k : k + 1] / aug[k : k + 1, k : k + 1]
+        # A zero (or, by rounding, negative) pivot means a row dependent on the ones before:
+        # drop it (x_k = 0) instead of dividing by zero, so the ratios stay finite and report it.
+        pivot = aug[k : k + 1, k : k + 1]
+        row = aug[k : k + 1] / jnp.where(pivot > 0, pivot, jnp.inf)
         aug = jnp.where(rows == k, row, aug - aug[:, k : k + 1] * row)
     return aug[:, m], jnp.stack(ratios)

@@ -16,12 +16,14 @@ class RESULTS:
     newton_failed = 2
     nonfinite = 3
     max_steps_reached = 4
+    constraint_violation = 5
     messages = {
         0: "successful",
         1: "the constraint Jacobian became singular (dependent constraints or a locking posture)",
         2: "the Newton-Raphson position solve did not converge",
         3: "the state became non-finite (NaN or inf)",
         4: "the adaptive integrator reached its step limit",
+        5: "the constraint violation exceeded max_violation (a locking posture forced by a driver, or too large a step)",
     }
 
 
@@ -40,7 +42,9 @@ class Solution(eqx.Module):
     - `work` (ns,) J: work of non-conservative forces (dampers, actuators, loads, constraint
       forces of drivers and stabilisation) since t0; dynamics only (zeros for kinematics).
     - `status` (): a `RESULTS` code; `t_fail` (): time of the first failure (nan if none);
-      `fail_row` (): constraint row that failed (-1 if unknown).
+      `fail_row` (): constraint row that failed (-1 if unknown). After a failure the state is
+      held: at the last state within `max_violation` when the constraints were lost (the sample
+      at `t_fail` is then the first state found off them), else at the state where it failed.
     """
 
     t: jax.Array
