@@ -6,13 +6,12 @@ import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ._checks import check_constraint_rank
 from ._dynamics import accelerations, mass_terms
 from ._linalg import SINGULAR_PIVOT, min_norm_correction
 from ._model import Model
-from ._reactions import driver_names, driver_reactions, reaction_names, reactions_in_body_frames, split_reactions
+from ._reactions import instant_outputs, make_solution
 from ._solution import RESULTS, Solution, finish, first_failure
 from ._system import constraint_system, prepare
 
@@ -161,19 +160,10 @@ def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row
 
     def at(t, q, qd):
         acc = accelerations(model, q, qd, t)
-        sys = acc.system
-        reac = split_reactions(model, sys, acc.lam)
-        pos = jnp.max(jnp.abs(sys.phi), initial=0.0)
-        vel = jnp.max(jnp.abs(sys.jac @ qd.reshape(-1) + sys.phi_t), initial=0.0)
-        return acc.qdd, acc.lam, reac, driver_reactions(model, q, t, acc.lam), pos, vel
+        return acc.qdd, acc.lam, instant_outputs(model, acc.system, q, qd, t, acc.lam)
 
-    qdd, lam, reac, drv, pos, vel = jax.vmap(at)(ts, qs, qds)
-    return Solution(
-        t=ts, q=qs, qd=qds, qdd=qdd, lam=lam, reactions=reac, reactions_local=reactions_in_body_frames(model, qs, reac),
-        driver_reactions=drv, position_violation=pos, velocity_violation=vel, work=works, status=status,
-        t_fail=t_fail, fail_row=fail_row, body_names=model.body_names, row_names=tuple(model.row_names()),
-        reaction_names=reaction_names(model), driver_names=driver_names(model),
-    )
+    qdd, lam, outputs = jax.vmap(at)(ts, qs, qds)
+    return make_solution(model, ts, qs, qds, qdd, lam, outputs, works, status, t_fail, fail_row)
 
 
 def simulate(

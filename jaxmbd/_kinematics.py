@@ -5,14 +5,13 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from ._checks import check_constraint_rank
 from ._errors import ModelError
-from ._linalg import SINGULAR_PIVOT, min_norm_correction
+from ._linalg import min_norm_correction
 from ._model import Model
-from ._reactions import driver_names, driver_reactions, reaction_names, reactions_in_body_frames, split_reactions
-from ._solution import RESULTS, Solution, finish, first_failure
+from ._reactions import instant_outputs, make_solution
+from ._solution import RESULTS, finish, first_failure
 from ._inverse import multipliers
 from ._system import constraint_system, prepare
 
@@ -164,20 +163,11 @@ def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
         qdd = solve_acceleration(model, q, qd, t)
         sys = constraint_system(model, q, qd, t)
         lam = multipliers(model, q, qd, qdd, t, sys)
-        reac = split_reactions(model, sys, lam)
-        pos = jnp.max(jnp.abs(sys.phi), initial=0.0)
-        vel = jnp.max(jnp.abs(sys.jac @ qd.reshape(-1) + sys.phi_t), initial=0.0)
-        return qd, qdd, lam, reac, driver_reactions(model, q, t, lam), pos, vel
+        return qd, qdd, lam, instant_outputs(model, sys, q, qd, t, lam)
 
     # Sequential (lax.map), not vmap: batched LAPACK solves (LU) of a few hundred or more
     # systems run as parallel batch kernels, and two of them scheduled at once on a small
     # XLA CPU thread pool can deadlock (jaxlib 0.10, 2 cores: both workers block waiting on
     # sub-tasks queued behind themselves).
-    qds, qdds, lam, reac, drv, pos, vel = jax.lax.map(lambda args: derived(*args), (ts, qs))
-    sol = Solution(
-        t=ts, q=qs, qd=qds, qdd=qdds, lam=lam, reactions=reac, reactions_local=reactions_in_body_frames(model, qs, reac),
-        driver_reactions=drv, position_violation=pos, velocity_violation=vel, work=jnp.zeros_like(ts),
-        status=status, t_fail=t_fail, fail_row=row, body_names=model.body_names,
-        row_names=tuple(model.row_names()), reaction_names=reaction_names(model), driver_names=driver_names(model),
-    )
-    return sol
+    qds, qdds, lam, outputs = jax.lax.map(lambda args: derived(*args), (ts, qs))
+    return make_solution(model, ts, qs, qds, qdds, lam, outputs, jnp.zeros_like(ts), status, t_fail, row)

@@ -6,6 +6,7 @@ import numpy as np
 
 from ._math import rotate
 from ._model import Model
+from ._solution import Solution
 from ._system import ConstraintSystem, augment
 
 
@@ -65,3 +66,23 @@ def driver_reactions(model: Model, q, t, lam):
         out.append(jnp.sum(lam[start : start + k * neq].reshape(k, neq) * direction, axis=1))
         start += k * neq
     return jnp.concatenate(out)
+
+
+def instant_outputs(model: Model, system: ConstraintSystem, q, qd, t, lam):
+    """What a `Solution` reports at one instant besides the state: (reactions (nconstraint, 2, 3),
+    driver reactions (ndriver,), max |Phi|, max |Phi_q qd + Phi_t|)."""
+    position = jnp.max(jnp.abs(system.phi), initial=0.0)
+    velocity = jnp.max(jnp.abs(system.jac @ qd.reshape(-1) + system.phi_t), initial=0.0)
+    return split_reactions(model, system, lam), driver_reactions(model, q, t, lam), position, velocity
+
+
+def make_solution(model: Model, t, q, qd, qdd, lam, outputs, work, status, t_fail, fail_row):
+    """Assemble a `Solution` from histories (ns, ...) and the stacked `instant_outputs`."""
+    reactions, drivers, position, velocity = outputs
+    return Solution(
+        t=t, q=q, qd=qd, qdd=qdd, lam=lam, reactions=reactions,
+        reactions_local=reactions_in_body_frames(model, q, reactions), driver_reactions=drivers,
+        position_violation=position, velocity_violation=velocity, work=work, status=status, t_fail=t_fail,
+        fail_row=fail_row, body_names=model.body_names, row_names=tuple(model.row_names()),
+        reaction_names=reaction_names(model), driver_names=driver_names(model),
+    )
