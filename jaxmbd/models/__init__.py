@@ -6,3 +6,4 @@ from .zoo import pendulum as pendulum
 from .zoo import slider_crank as slider_crank
 from .zoo import spring_pendulum as spring_pendulum
 from .zoo import ZOO as ZOO
+from .gait7 import gait7 as gait7
