@@ -113,6 +113,7 @@ def _write_csv(path, sol, reactions):
     if reactions:
         header += [f"{d}.reaction" for d in sol.driver_names]
         columns.append(np.asarray(sol.driver_reactions).reshape(len(sol.t), -1))
+    pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as f:
         csv.writer(f, lineterminator="\n").writerow(header)
         for row in np.concatenate(columns, axis=1).tolist():
@@ -131,6 +132,7 @@ def _write_report(args, model, sol, compile_s, run_s, analysis, extras):
         ndof=model.ndof, **extras, jaxmbd_version=__version__, jax_version=jax.__version__,
         device=str(device), platform=device.platform,
     )
+    pathlib.Path(args.report).parent.mkdir(parents=True, exist_ok=True)
     with open(args.report, "w") as f:
         json.dump(report, f, indent=2)
         f.write("\n")

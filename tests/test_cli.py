@@ -52,6 +52,14 @@ def test_simulate_zoo_name_full_precision(tmp_path):
     assert all(repr(float(v)) == v for v in text.split(","))  # shortest round-trip float64 text
 
 
+def test_outputs_into_new_folders(tmp_path):
+    """README's main job writes into out/, which need not exist yet."""
+    out, report = tmp_path / "out" / "dp.csv", tmp_path / "reports" / "dp.json"
+    argv = ["simulate", "double-pendulum", "--t1", "0.2", "--dt", "0.01", "--out", str(out), "--report", str(report)]
+    assert main(argv) == 0
+    assert out.exists() and json.loads(report.read_text())["steps"] == 20
+
+
 def test_kinematics_reactions(tmp_path):
     out, report = tmp_path / "sc.csv", tmp_path / "sc.json"
     argv = ["kinematics", "slider-crank", "--t1", "1", "--dt", "0.05", "--out", str(out), "--report", str(report)]
