@@ -76,6 +76,13 @@ def test_diffrax_dopri8_matches_reference(model):
     assert angle_error(sol) <= DIFFRAX_TOL
 
 
+@pytest.mark.slow  # the implicit solver compiles for about 10 s
+def test_diffrax_stiff_kvaerno5_matches_reference(model):
+    sol = jaxmbd.simulate(model, 1.0, 1e-2, integrator="kvaerno5", rtol=1e-11, atol=1e-11)
+    assert bool(sol.ok)
+    assert angle_error(sol) <= DIFFRAX_TOL
+
+
 def test_energy_conserved_without_damping(model, runs):
     e = jaxmbd.energy(model, runs["rk4"])
     assert abs(float(e["total"][0])) < 1e-12  # released from rest at the zero of potential
