@@ -66,29 +66,33 @@ class Sine(AbstractFunction):
 
 
 def _not_a_knot_second_derivatives(t, y):
-    """Second derivatives (n,) at the knots of the not-a-knot cubic spline through (t, y)."""
+    """Second derivatives (n,) at the knots of the not-a-knot cubic spline through (t, y).
+
+    Interior rows are the usual continuity of the first derivative, h_{i-1} M_{i-1} +
+    2 (h_{i-1} + h_i) M_i + h_i M_{i+1} = 6 (s_i - s_{i-1}); the first and last rows make the
+    third derivative continuous at the second and second-last knots (a parabola for n = 3).
+    The matrix is built with array operations, so tracing costs the same for any n.
+    """
     n = t.shape[0]
     if n == 2:
         return jnp.zeros_like(y)
     h = jnp.diff(t)
     slope = jnp.diff(y) / h
-    rows = []
-    rhs = []
-    zeros = jnp.zeros(n, dtype=y.dtype)
+    interior = (
+        jnp.diag(h, -1)[1:-1, :]
+        + jnp.diag(jnp.concatenate([jnp.zeros(1), 2 * (h[:-1] + h[1:]), jnp.zeros(1)]))[1:-1, :]
+        + jnp.diag(h, 1)[1:-1, :]
+    )
     if n == 3:
-        rows.append(zeros.at[0].set(1.0).at[1].set(-1.0))
+        first = jnp.array([1.0, -1.0, 0.0])
+        last = jnp.array([0.0, 1.0, -1.0])
     else:
-        rows.append(zeros.at[0].set(h[1]).at[1].set(-(h[0] + h[1])).at[2].set(h[0]))
-    rhs.append(jnp.zeros((), y.dtype))
-    for i in range(1, n - 1):
-        rows.append(zeros.at[i - 1].set(h[i - 1]).at[i].set(2 * (h[i - 1] + h[i])).at[i + 1].set(h[i]))
-        rhs.append(6.0 * (slope[i] - slope[i - 1]))
-    if n == 3:
-        rows.append(zeros.at[1].set(1.0).at[2].set(-1.0))
-    else:
-        rows.append(zeros.at[n - 3].set(h[n - 2]).at[n - 2].set(-(h[n - 3] + h[n - 2])).at[n - 1].set(h[n - 3]))
-    rhs.append(jnp.zeros((), y.dtype))
-    return jnp.linalg.solve(jnp.stack(rows), jnp.stack(rhs))
+        zeros = jnp.zeros(n - 3)
+        first = jnp.concatenate([jnp.stack([h[1], -(h[0] + h[1]), h[0]]), zeros])
+        last = jnp.concatenate([zeros, jnp.stack([h[-1], -(h[-2] + h[-1]), h[-2]])])
+    matrix = jnp.concatenate([first[None], interior, last[None]])
+    rhs = jnp.concatenate([jnp.zeros(1), 6.0 * jnp.diff(slope), jnp.zeros(1)])
+    return jnp.linalg.solve(matrix, rhs)
 
 
 class Spline(AbstractFunction):
