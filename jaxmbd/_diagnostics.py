@@ -8,6 +8,7 @@ import numpy as np
 
 from ._model import Model
 from ._solution import Solution
+from ._svd import svd_jacobi
 from ._system import augment, constraint_system, prepare
 
 
@@ -38,7 +39,7 @@ def energy(model: Model, solution: Solution):
 
 @functools.partial(jax.jit, static_argnames="threshold")
 def singularity(model: Model, solution: Solution, threshold: float = 1e-3):
-    """Smallest singular value and condition number of Phi_q along a solution.
+    """Smallest singular value and condition number of Phi_q (m, n), m <= n, along a solution.
 
     For a driven model Phi_q is square and a singular posture (a locking configuration, seed 001
     fig. 7) is where its smallest singular value collapses. Returns a dict: `sigma_min` (ns,),
@@ -48,7 +49,7 @@ def singularity(model: Model, solution: Solution, threshold: float = 1e-3):
     model = prepare(model)
 
     def at(t, q):
-        s = jnp.linalg.svd(constraint_system(model, q, jnp.zeros_like(q), t).jac, compute_uv=False)
+        s = svd_jacobi(constraint_system(model, q, jnp.zeros_like(q), t).jac.T)[0]
         return s[-1], s[0] / s[-1]
 
     smin, cond = jax.vmap(at)(solution.t, solution.q)

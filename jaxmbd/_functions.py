@@ -65,34 +65,56 @@ class Sine(AbstractFunction):
         return self.offset + a * s, a * w * c, -a * w * w * s
 
 
+def _solve_tridiagonal(lower, diag, upper, rhs):
+    """x (k,) of the tridiagonal system lower_i x_{i-1} + diag_i x_i + upper_i x_{i+1} = rhs_i
+    (lower_0 and upper_{k-1} unused), by the Thomas algorithm: no pivoting, so the system must
+    be diagonally dominant. Plain array operations in a scan (no LAPACK call, see `_square.py`)."""
+
+    def forward(carry, row):
+        c_prev, d_prev = carry
+        a, b, c, d = row
+        denom = b - a * c_prev
+        c_new, d_new = c / denom, (d - a * d_prev) / denom
+        return (c_new, d_new), (c_new, d_new)
+
+    zero = jnp.zeros((), rhs.dtype)
+    _, (c, d) = jax.lax.scan(forward, (zero, zero), (lower, diag, upper, rhs))
+
+    def backward(x_next, row):
+        c_i, d_i = row
+        x = d_i - c_i * x_next
+        return x, x
+
+    _, x = jax.lax.scan(backward, zero, (c, d), reverse=True)
+    return x
+
+
 def _not_a_knot_second_derivatives(t, y):
     """Second derivatives (n,) at the knots of the not-a-knot cubic spline through (t, y).
 
     Interior rows are the usual continuity of the first derivative, h_{i-1} M_{i-1} +
-    2 (h_{i-1} + h_i) M_i + h_i M_{i+1} = 6 (s_i - s_{i-1}); the first and last rows make the
-    third derivative continuous at the second and second-last knots (a parabola for n = 3).
-    The matrix is built with array operations, so tracing costs the same for any n.
+    2 (h_{i-1} + h_i) M_i + h_i M_{i+1} = 6 (s_i - s_{i-1}); the end conditions (third derivative
+    continuous at the second and second-last knots) give M_0 and M_{n-1} from their neighbours.
+    Substituting them leaves a strictly diagonally dominant tridiagonal system in M_1..M_{n-2},
+    solved in O(n). For n = 3 the spline is the parabola through the three points.
     """
     n = t.shape[0]
     if n == 2:
         return jnp.zeros_like(y)
     h = jnp.diff(t)
-    slope = jnp.diff(y) / h
-    interior = (
-        jnp.diag(h, -1)[1:-1, :]
-        + jnp.diag(jnp.concatenate([jnp.zeros(1), 2 * (h[:-1] + h[1:]), jnp.zeros(1)]))[1:-1, :]
-        + jnp.diag(h, 1)[1:-1, :]
-    )
+    rhs = 6.0 * jnp.diff(jnp.diff(y) / h)
     if n == 3:
-        first = jnp.array([1.0, -1.0, 0.0])
-        last = jnp.array([0.0, 1.0, -1.0])
-    else:
-        zeros = jnp.zeros(n - 3)
-        first = jnp.concatenate([jnp.stack([h[1], -(h[0] + h[1]), h[0]]), zeros])
-        last = jnp.concatenate([zeros, jnp.stack([h[-1], -(h[-2] + h[-1]), h[-2]])])
-    matrix = jnp.concatenate([first[None], interior, last[None]])
-    rhs = jnp.concatenate([jnp.zeros(1), 6.0 * jnp.diff(slope), jnp.zeros(1)])
-    return jnp.linalg.solve(matrix, rhs)
+        return jnp.full(3, rhs[0] / (3.0 * (h[0] + h[1])))
+    lower, diag, upper = h[:-1], 2.0 * (h[:-1] + h[1:]), h[1:]
+    # M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 and its mirror at the last knot
+    h0, h1, a, b = h[0], h[1], h[-2], h[-1]
+    diag = diag.at[0].add(h0 * (h0 + h1) / h1).at[-1].add(b * (a + b) / a)
+    upper = upper.at[0].add(-h0 * h0 / h1)
+    lower = lower.at[-1].add(-b * b / a)
+    inner = _solve_tridiagonal(lower, diag, upper, rhs)
+    first = ((h0 + h1) * inner[0] - h0 * inner[1]) / h1
+    last = ((a + b) * inner[-1] - b * inner[-2]) / a
+    return jnp.concatenate([first[None], inner, last[None]])
 
 
 class Spline(AbstractFunction):

@@ -3,20 +3,23 @@
 import jax
 import jax.numpy as jnp
 
+from ._linalg import solve_spd
 from ._model import Model
 from ._reactions import driver_reactions, split_reactions
+from ._square import solve_square
 from ._system import constraint_system, generalized_forces, prepare
 
 
 def multipliers(model: Model, q, qd, qdd, t, system=None):
-    """lambda (m,) from Phi_q^T lambda = Q - M qdd at one instant (least squares when Phi_q is
-    not square, e.g. redundant closed loops)."""
+    """lambda (m,) from Phi_q^T lambda = Q - M qdd at one instant; least squares when the model
+    has degrees of freedom left (Phi_q (m, n) with m < n: the motion need not be consistent)."""
     system = constraint_system(model, q, qd, t) if system is None else system
     rhs = generalized_forces(model, q, qd, t).reshape(-1) - model.mass_diagonal() * qdd.reshape(-1)
     jt = system.jac.T
     if jt.shape[0] == jt.shape[1]:
-        return jnp.linalg.solve(jt, rhs)
-    return jnp.linalg.lstsq(jt, rhs)[0]
+        return solve_square(jt, rhs)
+    # full row rank (redundant constraints are rejected before tracing): normal equations
+    return solve_spd(system.jac @ jt, system.jac @ rhs)[0]
 
 
 @jax.jit

@@ -12,6 +12,7 @@ from ._linalg import min_norm_correction
 from ._model import Model
 from ._reactions import instant_outputs, make_solution
 from ._solution import RESULTS, finish, first_failure
+from ._square import smallest_singular_estimate, solve_square
 from ._inverse import multipliers
 from ._system import constraint_system, prepare
 
@@ -39,7 +40,7 @@ def _newton(residual_and_jac, q0, tol, max_iter, least_norm):
     def body(state):
         q, it, _ = state
         phi, jac = residual_and_jac(q)
-        dq = min_norm_correction(jac, phi)[0] if least_norm else jnp.linalg.solve(jac, phi)
+        dq = min_norm_correction(jac, phi)[0] if least_norm else solve_square(jac, phi)
         q = q - dq.reshape(q.shape)
         return q, it + 1, jnp.max(jnp.abs(residual_and_jac(q)[0]), initial=0.0)
 
@@ -67,26 +68,27 @@ def solve_position(model: Model, t, q_guess, *, tol=1e-12, max_iter=50):
     q_star = jax.lax.stop_gradient(q_star)
     jac = jax.lax.stop_gradient(residual_and_jac(q_star)[1])
     phi = constraint_system(model, q_star, jnp.zeros_like(q_star), t).phi
-    return q_star - jnp.linalg.solve(jac, phi).reshape(q_star.shape), converged
+    return q_star - solve_square(jac, phi).reshape(q_star.shape), converged
 
 
 def solve_velocity(model: Model, q, t):
     """qd (nbody, 3) from Phi_q qd = -Phi_t (zero-dof model)."""
     sys = constraint_system(model, q, jnp.zeros_like(q), t)
-    return jnp.linalg.solve(sys.jac, -sys.phi_t).reshape(q.shape)
+    return solve_square(sys.jac, -sys.phi_t).reshape(q.shape)
 
 
 def solve_acceleration(model: Model, q, qd, t):
     """qdd (nbody, 3) from Phi_q qdd = gamma (zero-dof model)."""
     sys = constraint_system(model, q, qd, t)
-    return jnp.linalg.solve(sys.jac, sys.gamma).reshape(q.shape)
+    return solve_square(sys.jac, sys.gamma).reshape(q.shape)
 
 
 def _rcond(jac):
-    """Reciprocal condition number of a square jac and the row that most takes part in its
-    near-null direction (the constraint to blame when it is singular)."""
-    u, s, _ = jnp.linalg.svd(jac)
-    return s[-1] / jnp.maximum(s[0], 1e-300), jnp.argmax(jnp.abs(u[:, -1]))
+    """Estimated reciprocal condition number of a square jac (s_min / Frobenius norm, never
+    above the true s_min / s_max) and the row that most takes part in its near-null direction
+    (the constraint to blame when it is singular)."""
+    smin, u = smallest_singular_estimate(jac)
+    return smin / jnp.maximum(jnp.linalg.norm(jac), 1e-300), jnp.argmax(jnp.abs(u))
 
 
 def assemble(model: Model, t=0.0, *, q=None, qd=None, tol=1e-12, max_iter=50):
@@ -165,9 +167,5 @@ def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
         lam = multipliers(model, q, qd, qdd, t, sys)
         return qd, qdd, lam, instant_outputs(model, sys, q, qd, t, lam)
 
-    # Sequential (lax.map), not vmap: batched LAPACK solves (LU) of a few hundred or more
-    # systems run as parallel batch kernels, and two of them scheduled at once on a small
-    # XLA CPU thread pool can deadlock (jaxlib 0.10, 2 cores: both workers block waiting on
-    # sub-tasks queued behind themselves).
-    qds, qdds, lam, outputs = jax.lax.map(lambda args: derived(*args), (ts, qs))
+    qds, qdds, lam, outputs = jax.vmap(derived)(ts, qs)
     return make_solution(model, ts, qs, qds, qdds, lam, outputs, jnp.zeros_like(ts), status, t_fail, row)

@@ -2,21 +2,11 @@
 
 import jax
 import jax.numpy as jnp
-import jax.scipy.linalg as jsl
 
 from ._math import gauss_jordan_spd
 
-# Up to this size the elimination is unrolled into the step (no LAPACK call).
-UNROLL_MAX = 12
 # Pivot ratio (see gauss_jordan_spd) below which the Schur complement counts as singular.
 SINGULAR_PIVOT = 1e-12
-
-
-def _solve_with_ratios(a, b):
-    if a.shape[-1] <= UNROLL_MAX:
-        return gauss_jordan_spd(a, b)
-    factor = jsl.cho_factor(a, lower=True)
-    return jsl.cho_solve(factor, b), jnp.diagonal(factor[0]) ** 2 / jnp.diagonal(a)
 
 
 @jax.custom_jvp
@@ -26,7 +16,7 @@ def solve_spd_rows(a, b):
     Derivatives solve the same system again (dx = a^-1 (db - da x), transposed by
     `lax.custom_linear_solve`) instead of differentiating through the elimination; the ratios
     are diagnostics without derivatives."""
-    return _solve_with_ratios(a, b)
+    return gauss_jordan_spd(a, b)
 
 
 @solve_spd_rows.defjvp
@@ -37,7 +27,7 @@ def _solve_spd_rows_jvp(primals, tangents):
     dx = jax.lax.custom_linear_solve(
         lambda v: jnp.sum(a * v[None, :], axis=1),
         db - jnp.sum(da * x[None, :], axis=1),
-        lambda _, rhs: _solve_with_ratios(a, rhs)[0],
+        lambda _, rhs: gauss_jordan_spd(a, rhs)[0],
         symmetric=True,
     )
     return (x, ratios), (dx, jnp.zeros_like(ratios))

@@ -1,7 +1,7 @@
 """Small planar geometry and linear-algebra helpers shared by the engine."""
 
+import jax
 import jax.numpy as jnp
-import numpy as np
 
 
 def rotation(phi):
@@ -33,24 +33,36 @@ def safe_norm(v, eps=1e-300):
     return jnp.where(sq > eps, jnp.sqrt(safe), 0.0)
 
 
-def gauss_jordan_spd(a, b):
+def gauss_jordan_spd(a, b, unroll_max=12):
     """Solve a x = b for a symmetric positive definite (m, m) `a` and b (m,).
 
-    Gauss-Jordan elimination without pivoting (stable for SPD matrices), unrolled in Python:
-    each of the m eliminations is one vector operation on [a | b], so for small m the whole
-    solve fuses into a few kernels instead of calling LAPACK. Returns (x, ratios): for each row,
-    the ratio of its elimination pivot (the LDL^T diagonal) to its diagonal entry, 1 for a row
-    orthogonal to the ones before it and 0 for a linearly dependent one.
+    Gauss-Jordan elimination without pivoting (stable for SPD matrices), in plain array
+    operations instead of a LAPACK call (see `_square.py`): unrolled in Python up to `unroll_max`
+    rows, so that the whole solve fuses into a few kernels, and a `fori_loop` above. Returns
+    (x, ratios): for each row, the ratio of its elimination pivot (the LDL^T diagonal) to its
+    diagonal entry, 1 for a row orthogonal to the ones before it and 0 for a linearly dependent one.
     """
     m = a.shape[-1]
     aug = jnp.concatenate([a, b[:, None]], axis=1)
-    rows = np.arange(m)[:, None]
-    ratios = []
-    for k in range(m):
-        ratios.append(aug[k, k] / a[k, k])
+    rows = jnp.arange(m)[:, None]
+    diagonal = jnp.diagonal(a)
+
+    def step(k, carry):
+        aug, ratios = carry
+        row = jax.lax.dynamic_index_in_dim(aug, k, axis=0, keepdims=True)
+        pivot = jax.lax.dynamic_index_in_dim(row, k, axis=1, keepdims=True)
+        ratios = ratios.at[k].set(pivot[0, 0] / diagonal[k])
         # A zero (or, by rounding, negative) pivot means a row dependent on the ones before:
         # drop it (x_k = 0) instead of dividing by zero, so the ratios stay finite and report it.
-        pivot = aug[k : k + 1, k : k + 1]
-        row = aug[k : k + 1] / jnp.where(pivot > 0, pivot, jnp.inf)
-        aug = jnp.where(rows == k, row, aug - aug[:, k : k + 1] * row)
-    return aug[:, m], jnp.stack(ratios)
+        row = row / jnp.where(pivot > 0, pivot, jnp.inf)
+        factor = jax.lax.dynamic_index_in_dim(aug, k, axis=1, keepdims=True)
+        return jnp.where(rows == k, row, aug - factor * row), ratios
+
+    carry = (aug, jnp.zeros(m, a.dtype))
+    if m <= unroll_max:
+        for k in range(m):
+            carry = step(k, carry)
+    else:
+        carry = jax.lax.fori_loop(0, m, step, carry)
+    aug, ratios = carry
+    return aug[:, m], ratios

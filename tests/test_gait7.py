@@ -9,11 +9,6 @@ import os
 import numpy as np
 import pytest
 
-# The stride analysis hung intermittently inside XLA's CPU thread pool (jaxlib 0.10.2: workers
-# parked in the LAPACK batch kernels), so this module runs with the slow studies
-# (`pytest -m slow`) until the kinematics path avoids concurrent LAPACK calls.
-pytestmark = pytest.mark.slow
-
 import jaxmbd
 from jaxmbd import gait
 from jaxmbd.io import read_osim_bodies
