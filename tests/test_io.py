@@ -1,5 +1,6 @@
 """Model files: loading, round trips through dump_model, shipped zoo files and bad input."""
 
+import copy
 import json
 import math
 import pathlib
@@ -16,6 +17,7 @@ import jaxmbd
 from jaxmbd import ModelError, dump_model, load_model, loads_model
 from jaxmbd.io import zoo_names, zoo_path
 from jaxmbd.models import ZOO
+from jaxmbd.models.zoo import STANDARD
 
 DOCS = pathlib.Path(__file__).parent.parent / "docs" / "model-format.md"
 
@@ -290,16 +292,17 @@ def _docs_examples():
 
 
 def test_docs_examples_load():
-    examples = _docs_examples()
-    assert len(examples) >= len(ZOO)
     shipped = set()
-    for text in examples:
+    for text in _docs_examples():
         model = loads_model(text, source="docs")
         name = tomllib.loads(text).get("name")
         if name in ZOO:
             assert_same_model(model, ZOO[name]())
             shipped.add(name)
-    assert shipped == set(ZOO)
+    assert shipped == set(STANDARD)
+    # the longer seed-mechanism files are listed by path
+    docs = DOCS.read_text()
+    assert all(f"`jaxmbd/models/{name}.toml`" in docs for name in set(ZOO) - shipped)
 
 
 # bad input -----------------------------------------------------------------------------------
@@ -504,7 +507,9 @@ def mutated(draw):
         if op == "delete":
             del parent[key]
         elif op == "replace" or isinstance(parent, list):
-            parent[key] = draw(VALUES)
+            # a copy: sampled dicts are shared objects, and a shared one mutated into itself
+            # would make the tree cyclic
+            parent[key] = copy.deepcopy(draw(VALUES))
         else:
             parent[draw(KEYS)] = parent.pop(key)
     return _toml_text(data)

@@ -101,7 +101,7 @@ def four_bar(ground=0.4, crank=0.1, coupler=0.35, rocker=0.3, omega=2 * math.pi,
     )
 
 
-ZOO = {
+STANDARD = {
     "pendulum": pendulum,
     "double-pendulum": double_pendulum,
     "spring-pendulum": spring_pendulum,
