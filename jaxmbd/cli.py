@@ -1,6 +1,7 @@
-"""Command line: `jaxmbd simulate` and `jaxmbd kinematics` on a model file or a zoo name.
+"""Command line: `jaxmbd simulate` and `jaxmbd kinematics` on a model file or a zoo name,
+`jaxmbd inverse-dynamics` on gait trials and `jaxmbd fit` (in `jaxmbd.fitting.cli`).
 
-Both write a CSV with one row per time step from t = 0 to t1 inclusive (columns `t`, then
+`simulate` and `kinematics` write a CSV with one row per time step from t = 0 to t1 inclusive (columns `t`, then
 `<body>.x`, `<body>.y`, `<body>.phi` per body in file order; kinematics adds one
 `<driver>.reaction` per driver) and optionally a JSON report with timings and diagnostics.
 """
@@ -47,6 +48,9 @@ def _parser():
     sim.set_defaults(run=_simulate)
     kin.set_defaults(run=_kinematics)
     _inverse_dynamics_parser(commands)
+    from .fitting.cli import add_parser as add_fit_parser
+
+    add_fit_parser(commands)
     return parser
 
 

@@ -1,0 +1,147 @@
+"""`jaxmbd fit`: parameter identification from the command line.
+
+With no arguments it fits the swing knee (problem B) on the embedded Cleveland State trial:
+training swing 7.986-8.404 s, held-out swing 9.173-9.592 s of the right leg. Output folder
+(`--out`, default ./fit-output): fit_report.json (error figures with their units, the fitted
+parameters, identifiability warnings, timings), fit_result.json, parameters.csv, history.csv,
+swing_fit.png, loss.png, correlation.png, checkpoint.json and fit_config.json (what `--resume`
+repeats).
+"""
+
+import json
+import pathlib
+import time
+
+import numpy as np
+
+DEFAULT_OUT = "fit-output"
+CONFIG = "fit_config.json"
+REPORT = "fit_report.json"
+
+
+def add_parser(commands):
+    fit = commands.add_parser(
+        "fit", help="identify model parameters from gait data (default: swing knee on the embedded trial)",
+        description="Fit model parameters to gait data. With no options: the swing-phase knee (problem B) on the "
+        "embedded Cleveland State trial, trained on one swing and tested on another.",
+    )
+    fit.add_argument("--problem", choices=("swing", "residual"), default="swing",
+                     help="swing: knee swing by forward simulation (default); residual: segment parameters from the "
+                     "pelvis residual loads of a stride (OpenSim data)")
+    fit.add_argument("--trial", default="csu", metavar="TRIAL",
+                     help="csu (embedded Cleveland State trial, default), a CSU-format file, or opensim-subject01 "
+                     "(registry name; set JAXMBD_DATA_MIRROR for an offline copy)")
+    fit.add_argument("--ik", metavar="FILE.mot", help="OpenSim IK coordinates (instead of --trial)")
+    fit.add_argument("--grf", metavar="FILE.mot", help="OpenSim ground reactions (residual problem)")
+    fit.add_argument("--model", metavar="FILE.osim", help="OpenSim model with the segment parameters")
+    fit.add_argument("--side", choices=("l", "r"), help="leg of an OpenSim trial (swing problem; default l)")
+    fit.add_argument("--train", nargs=2, type=float, metavar=("T0", "T1"), help="training swing: toe-off, heel strike (s)")
+    fit.add_argument("--heldout", nargs=2, type=float, metavar=("T0", "T1"), help="held-out swing (s)")
+    fit.add_argument("--free", metavar="NAMES", help="comma-separated free parameters (default: all of the problem's)")
+    fit.add_argument("--offset-torque", action="store_true", help="swing: fit a constant knee torque instead of the rest angle")
+    fit.add_argument("--optimizer", choices=("lm", "adam", "lbfgs"), default="lm",
+                     help="lm: Levenberg-Marquardt (default); adam or lbfgs (optax) on the same loss")
+    fit.add_argument("--max-iter", type=int, default=60, metavar="N", help="iterations (default 60)")
+    fit.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})")
+    fit.add_argument("--resume", metavar="DIR", help="continue the interrupted fit in DIR with its saved options")
+    fit.add_argument("--no-progress", action="store_true", help="no progress bar")
+    fit.set_defaults(run=run)
+    return fit
+
+
+OPTIONS = ("problem", "trial", "ik", "grf", "model", "side", "train", "heldout", "free", "offset_torque", "optimizer", "max_iter")
+
+
+def run(args):
+    if args.resume:
+        out = pathlib.Path(args.resume)
+        saved = out / CONFIG
+        if not saved.is_file():
+            raise OSError(f"{saved}: no fit to resume (fit_config.json missing)")
+        for k, v in json.loads(saved.read_text()).items():
+            setattr(args, k, v)
+    else:
+        out = pathlib.Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / CONFIG).write_text(json.dumps({k: getattr(args, k) for k in OPTIONS}, indent=2) + "\n")
+    started = time.perf_counter()
+    if args.problem == "swing":
+        report = _swing(args, out)
+    else:
+        report = _residual(args, out)
+    report["wall_time_s"] = time.perf_counter() - started
+    (out / REPORT).write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    print(f"wrote {out / REPORT} ({report['wall_time_s']:.1f} s)")
+
+
+def _json_default(value):
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _opensim_files(args):
+    if args.ik:
+        return args.ik, args.grf, args.model
+    if args.trial != "opensim-subject01":
+        raise ValueError(f"--trial {args.trial}: the {args.problem} problem needs OpenSim files (--ik/--model) or --trial opensim-subject01")
+    from jaxmbd.datasets import fetch
+
+    folder = fetch("opensim-subject01")
+    return str(folder / "subject01_walk_IK.mot"), str(folder / "subject01_walk_grf.mot"), str(folder / "subject01.osim")
+
+
+def _swing(args, out):
+    from .problems import swing, swing_data
+
+    if args.ik or args.trial == "opensim-subject01":
+        ik, _, osim = _opensim_files(args)
+        side = args.side or "l"
+        windows = swing_data.SUBJECT01_SWINGS[side] if not (args.train or args.heldout) else None
+        train_w, held_w = (windows if windows else (args.train, args.heldout))
+        train, heldout = swing_data.opensim_swings(ik, osim, side, (tuple(train_w), tuple(held_w)))
+    else:
+        trial = None if args.trial == "csu" else args.trial
+        windows = (tuple(args.train or swing_data.CSU_SWINGS[0]), tuple(args.heldout or swing_data.CSU_SWINGS[1]))
+        train, heldout = swing_data.csu_swings(trial, windows)
+    free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
+    fit = swing.fit_swing(train, heldout, free=free, offset_torque=args.offset_torque, optimizer=args.optimizer,
+                          max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress)
+    result = fit.result
+    result.write(out)
+    swing.plot_swings(fit, out / "swing_fit.png")
+    _print_table(result)
+    r = fit.report
+    print(f"training swing {train.time[0]:.3f}-{train.time[-1]:.3f} s: knee RMSE {r['train_rmse_deg']:.2f} deg")
+    print(f"held-out swing {heldout.time[0]:.3f}-{heldout.time[-1]:.3f} s: knee RMSE {r['heldout_rmse_deg']:.2f} deg, "
+          f"largest error {r['heldout_max_error_deg']:.2f} deg, heel strike {r['heldout_heel_strike_error_deg']:.2f} deg")
+    print(f"baselines on the held-out swing: unfitted pendulum {r['pendulum_heldout_rmse_deg']:.2f} deg, "
+          f"replay of the training swing {r['replay_heldout_rmse_deg']:.2f} deg")
+    return {
+        "problem": "swing",
+        "train": {"source": train.label, "t0_s": float(train.time[0]), "t1_s": float(train.time[-1])},
+        "heldout": {"source": heldout.label, "t0_s": float(heldout.time[0]), "t1_s": float(heldout.time[-1])},
+        **r,
+        "fit": result.to_dict(),
+    }
+
+
+def _residual(args, out):
+    from .problems import residual
+
+    ik, grf, osim = _opensim_files(args)
+    if grf is None or osim is None:
+        raise ValueError("the residual problem needs --ik, --grf and --model (or --trial opensim-subject01)")
+    free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
+    kwargs = {} if free is None else {"free": free}
+    result, report = residual.fit_residuals(ik, grf, osim, out=out, progress=not args.no_progress, **kwargs)
+    result.write(out)
+    _print_table(result)
+    return {"problem": "residual", **report, "fit": result.to_dict()}
+
+
+def _print_table(result):
+    print(result.table())
+    print(f"status: {result.status} ({result.message}); {len(result.history)} iterations, loss {result.loss:.6g}")
+    for w in result.identifiability:
+        print(f"identifiability: {w}")

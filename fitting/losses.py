@@ -1,0 +1,76 @@
+"""Residual terms as small pure functions: each returns a flat (n,) vector whose sum of squares
+is the term's contribution, already weighted and masked, so that terms concatenate into one
+least-squares problem (`combine`) or sum into a scalar loss (`sum_of_squares`).
+
+>>> import jax.numpy as jnp
+>>> tracking(jnp.array([1.0, 2.0]), jnp.array([1.0, 1.5]), scale=0.5)
+Array([0., 1.], dtype=float64)
+"""
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmbd._math import rotate
+
+
+def tracking(predicted, measured, *, weight=1.0, mask=None, scale=1.0):
+    """sqrt(weight) * (predicted - measured) / scale where `mask` (same leading shape, bool or
+    0/1) is set, flattened. `scale` makes terms of different units comparable (e.g. 1 deg for
+    angles in rad, 1 % of body weight for forces)."""
+    r = (jnp.asarray(predicted) - jnp.asarray(measured)) / scale
+    if mask is not None:
+        m = jnp.asarray(mask, dtype=r.dtype)
+        r = r * m.reshape(m.shape + (1,) * (r.ndim - m.ndim))
+    return jnp.sqrt(weight) * r.reshape(-1)
+
+
+def angle_tracking(predicted_rad, measured_rad, *, weight=1.0, mask=None, scale_deg=1.0):
+    """Joint-angle tracking (knee, hip, ankle) in units of `scale_deg` degrees."""
+    return tracking(predicted_rad, measured_rad, weight=weight, mask=mask, scale=np.deg2rad(scale_deg))
+
+
+def grf_tracking(predicted_n, measured_n, body_weight_n, *, weight=1.0, mask=None, percent=1.0):
+    """Ground-reaction-force tracking (ns, k) N, in units of `percent` % of body weight."""
+    return tracking(predicted_n, measured_n, weight=weight, mask=mask, scale=0.01 * percent * body_weight_n)
+
+
+def marker_positions(q, bodies, points):
+    """Global positions (ns, nmarker, 2) m of body-fixed points `points` (nmarker, 2) m (from the
+    centre of mass, body frame) on body rows `bodies` (nmarker,) of q (ns, nbody, 3)."""
+    qb = q[:, jnp.asarray(bodies)]
+    return qb[..., :2] + rotate(qb[..., 2], jnp.asarray(points))
+
+
+def marker_tracking(q, bodies, points, measured_m, *, weight=1.0, mask=None, scale_m=0.01):
+    """Marker tracking: model markers against measured (ns, nmarker, 2) m, in units of
+    `scale_m` (default 1 cm); NaN (missing) measured markers are left out."""
+    predicted = marker_positions(q, bodies, points)
+    measured = jnp.asarray(measured_m)
+    present = jnp.isfinite(measured)
+    r = jnp.where(present, predicted - jnp.where(present, measured, 0.0), 0.0)
+    return tracking(r, jnp.zeros_like(r), weight=weight, mask=mask, scale=scale_m)
+
+
+def driver_reaction_residuals(solution_like, drivers, driver_names, *, weight=1.0, mask=None, scale=1.0):
+    """Residual loads: the reactions (ns, ndriver) N or N m of the named drivers (e.g. pelvis
+    tx, ty and tilt: the residual forces and moment an inverse-dynamics analysis needs), as an
+    equation-error residual that vanishes for a perfect model and data."""
+    columns = [list(driver_names).index(d) for d in drivers]
+    reactions = jnp.asarray(solution_like)[:, jnp.asarray(columns)]
+    return tracking(reactions, jnp.zeros_like(reactions), weight=weight, mask=mask, scale=scale)
+
+
+def phase_mask(time, start, stop):
+    """Boolean (ns,) mask of start <= time <= stop (a swing or a stance window), s."""
+    time = np.asarray(time)
+    return (time >= start) & (time <= stop)
+
+
+def combine(*terms):
+    """One residual vector from several terms."""
+    return jnp.concatenate([jnp.reshape(t, -1) for t in terms])
+
+
+def sum_of_squares(*terms):
+    """0.5 * sum of squares of all terms: the scalar loss of the same problem."""
+    return 0.5 * jnp.sum(combine(*terms) ** 2)

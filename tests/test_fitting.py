@@ -1,0 +1,188 @@
+"""The fitting toolkit: parameter paths and transforms, Levenberg-Marquardt and optax against
+closed-form least squares, standard errors against the textbook formula, identifiability,
+divergence, checkpoints and resume."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmbd
+from jaxmbd import ModelError
+from jaxmbd.fitting import Parameter, ParameterSet, least_squares, minimize
+from jaxmbd.fitting.params import to_physical, to_unconstrained
+
+
+def _line_data(seed=0, n=40):
+    rng = np.random.default_rng(seed)
+    x = np.linspace(0.0, 2.0, n)
+    y = 1.5 + 0.7 * x + 0.05 * rng.normal(size=n)
+    return x, y
+
+
+def _line_params():
+    model = jaxmbd.models.spring_pendulum(k=1.0, c=1.0)
+    return ParameterSet(model, [Parameter("forces.spring.k"), Parameter("forces.spring.c")])
+
+
+@pytest.mark.parametrize("transform", ["identity", "log", "softplus", ("box", -1.0, 3.0)])
+def test_transforms_round_trip(transform):
+    values = np.array([0.3, 1.0, 2.5])
+    z = to_unconstrained(transform, values, "p")
+    np.testing.assert_allclose(to_physical(transform, jnp.asarray(z)), values, rtol=1e-12)
+
+
+def test_paths_set_the_named_leaves_only():
+    model = jaxmbd.models.four_bar()
+    params = ParameterSet(
+        model,
+        [
+            Parameter("bodies.coupler.mass", transform="log", initial=2.5),
+            Parameter("joints.B.points_i[1]", initial=0.01),
+            Parameter("drivers.motor.function.rate", initial=3.0),
+        ],
+    )
+    assert params.names == ("bodies.coupler.mass", "joints.B.points_i[1]", "drivers.motor.function.rate")
+    fitted = params.apply(None, params.z0)
+    assert float(fitted.mass[1]) == pytest.approx(2.5)
+    np.testing.assert_array_equal(np.asarray(fitted.mass)[[0, 2]], np.asarray(model.mass)[[0, 2]])
+    family = [g for g in fitted.joints if "B" in g.names][0]
+    row = list(family.names).index("B")
+    assert float(family.points_i[row, 1]) == pytest.approx(0.01)
+    assert float(family.points_i[row, 0]) == float([g for g in model.joints if "B" in g.names][0].points_i[row, 0])
+    assert float(fitted.drivers[0].function.rate[0]) == pytest.approx(3.0)
+    assert jax.tree.structure(fitted) == jax.tree.structure(model)
+
+
+def test_centre_of_mass_shift_keeps_the_mechanism():
+    """Moving a body's centre of mass must leave every joint closed and the initial motion
+    consistent: Phi(q0) = 0 and Phi_q qd0 + Phi_t = 0 still hold (the four-bar is driven)."""
+    model = jaxmbd.models.four_bar()
+    q, qd, _ = jaxmbd.assemble(model)
+    model = model.replace(q0=q, qd0=jaxmbd.solve_velocity(model, q, 0.0))
+    params = ParameterSet(model, [Parameter("bodies.coupler.com", initial=(0.05, -0.02))])
+    moved = params.apply(None, params.z0)
+    system = jaxmbd.constraint_system(moved, moved.q0, moved.qd0, 0.0)
+    assert float(jnp.max(jnp.abs(system.phi))) < 1e-14
+    assert float(jnp.max(jnp.abs(system.jac @ moved.qd0.reshape(-1) + system.phi_t))) < 1e-13
+    assert float(jnp.linalg.norm(moved.q0[1, :2] - model.q0[1, :2])) == pytest.approx(np.hypot(0.05, 0.02))
+
+
+def test_total_mass_is_held():
+    model = jaxmbd.models.double_pendulum(m1=2.0, m2=1.0)
+    params = ParameterSet(model, [Parameter("bodies.rod2.mass", transform="log", initial=2.0)], total_mass=3.0)
+    fitted = params.apply(None, params.z0)
+    assert float(jnp.sum(fitted.mass)) == pytest.approx(3.0)
+    assert float(fitted.mass[0]) == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize(
+    "parameter, message",
+    [
+        (Parameter("bodies.femur.mass"), "no body named 'femur'"),
+        (Parameter("bodies.rod.volume"), "mass, inertia and com"),
+        (Parameter("forces.spring.stiffness"), "no such field"),
+        (Parameter("joints.elbow.points_i"), "no joint named 'elbow'"),
+        (Parameter("mass"), "not understood"),
+        (Parameter("forces.spring.k", transform="log", initial=-1.0), "positive start value"),
+        (Parameter("forces.spring.k", transform=("box", 0.0, 1.0), initial=5.0), "not inside its box"),
+        (Parameter("forces.spring.k", transform="cube"), "unknown transform"),
+    ],
+)
+def test_bad_parameters_are_named(parameter, message):
+    with pytest.raises(ModelError, match=message):
+        ParameterSet(jaxmbd.models.spring_pendulum(), [parameter])
+
+
+def test_least_squares_matches_closed_form_with_textbook_errors():
+    """A straight-line fit y = a + b x through the parameter set: the LM optimum equals the
+    normal-equation solution and the standard errors equal s^2 (X^T X)^-1."""
+    x, y = _line_data()
+    params = _line_params()
+    residuals = lambda z: (lambda v: v[0] + v[1] * x - y)(jnp.stack(list(params.values(z).values())))
+    result = least_squares(residuals, params, progress=False)
+    X = np.column_stack([np.ones_like(x), x])
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    r = y - X @ coef
+    s2 = r @ r / (len(x) - 2)
+    se = np.sqrt(np.diag(s2 * np.linalg.inv(X.T @ X)))
+    assert result.status == "converged"
+    np.testing.assert_allclose(list(result.values.values()), coef, rtol=1e-9)
+    np.testing.assert_allclose(list(result.stderr.values()), se, rtol=1e-6)
+    corr = s2 * np.linalg.inv(X.T @ X)
+    assert result.correlation[0][1] == pytest.approx(corr[0, 1] / np.sqrt(corr[0, 0] * corr[1, 1]), rel=1e-6)
+    assert result.identifiability == ()
+
+
+@pytest.mark.parametrize("optimizer", ["adam", "lbfgs"])
+def test_optax_reaches_the_same_optimum(optimizer):
+    x, y = _line_data()
+    params = _line_params()
+    residuals = lambda z: (lambda v: v[0] + v[1] * x - y)(jnp.stack(list(params.values(z).values())))
+    loss = lambda z: 0.5 * jnp.sum(residuals(z) ** 2)
+    steps, lr = (3000, 0.05) if optimizer == "adam" else (100, 1.0)
+    result = minimize(loss, params, optimizer=optimizer, steps=steps, learning_rate=lr, residuals=residuals, progress=False)
+    coef = np.linalg.lstsq(np.column_stack([np.ones_like(x), x]), y, rcond=None)[0]
+    np.testing.assert_allclose(list(result.values.values()), coef, rtol=1e-4 if optimizer == "adam" else 1e-8)
+    assert np.all(np.isfinite(list(result.stderr.values())))
+
+
+def test_identifiability_names_the_combination():
+    """y = a b x: only the product is determined; the report must name a and b."""
+    x, y = _line_data()
+    params = _line_params()
+    residuals = lambda z: (lambda v: v[0] * v[1] * x - y)(jnp.stack(list(params.values(z).values())))
+    result = least_squares(residuals, params, progress=False)
+    assert any("forces.spring.k" in w and "forces.spring.c" in w for w in result.identifiability), result.identifiability
+
+
+def test_divergence_keeps_the_best_point():
+    params = _line_params()
+    calls = {"n": 0}
+
+    def loss(z):
+        v = jnp.stack(list(params.values(z).values()))
+        # finite near the start, NaN once the first parameter passes 3
+        return jnp.where(v[0] < 3.0, jnp.sum((v - 10.0) ** 2), jnp.nan)
+
+    result = minimize(loss, params, optimizer="adam", steps=500, learning_rate=0.5, progress=False)
+    assert result.status == "diverged" and "kept the best point" in result.message
+    assert np.isfinite(result.loss) and result.values["forces.spring.k"] < 3.0
+
+
+def test_nan_start_is_reported():
+    params = _line_params()
+    result = least_squares(lambda z: jnp.full(3, jnp.nan), params, progress=False)
+    assert result.status == "diverged" and "not finite" in result.message
+
+
+def test_checkpoint_and_resume(tmp_path):
+    x, y = _line_data()
+    params = _line_params()
+    residuals = lambda z: (lambda v: jnp.exp(v[0] * 0.3) + v[1] * x - y)(jnp.stack(list(params.values(z).values())))
+    full = least_squares(residuals, params, progress=False)
+    partial = least_squares(residuals, params, max_iter=2, out=tmp_path, progress=False)
+    assert partial.status == "max_iter"
+    saved = json.loads((tmp_path / "checkpoint.json").read_text())
+    assert len(saved["history"]) == 2
+    resumed = least_squares(residuals, params, out=tmp_path, resume=True, progress=False)
+    assert resumed.status == "converged"
+    np.testing.assert_allclose(list(resumed.values.values()), list(full.values.values()), rtol=1e-8)
+    with pytest.raises(ValueError, match="checkpoint of a"):
+        other = ParameterSet(params.model, [Parameter("forces.spring.k")])
+        least_squares(lambda z: z, other, out=tmp_path, resume=True, progress=False)
+
+
+def test_result_files(tmp_path):
+    x, y = _line_data()
+    params = _line_params()
+    residuals = lambda z: (lambda v: v[0] + v[1] * x - y)(jnp.stack(list(params.values(z).values())))
+    result = least_squares(residuals, params, progress=False)
+    result.write(tmp_path)
+    for name in ("fit_result.json", "parameters.csv", "history.csv", "loss.png", "correlation.png"):
+        assert (tmp_path / name).is_file(), name
+    data = json.loads((tmp_path / "fit_result.json").read_text())
+    assert [p["name"] for p in data["parameters"]] == list(params.names)
+    assert "parameter" in result.table() and "std. error" in result.table()
