@@ -186,3 +186,22 @@ def test_result_files(tmp_path):
     data = json.loads((tmp_path / "fit_result.json").read_text())
     assert [p["name"] for p in data["parameters"]] == list(params.names)
     assert "parameter" in result.table() and "std. error" in result.table()
+
+
+def test_loss_terms():
+    from jaxmbd.fitting import losses
+
+    # a marker 0.1 m along the body x axis of a body at (1, 2) rotated by 90 deg is at (1, 2.1)
+    q = jnp.array([[[1.0, 2.0, np.pi / 2]]])
+    np.testing.assert_allclose(losses.marker_positions(q, [0], [[0.1, 0.0]]), [[[1.0, 2.1]]], atol=1e-15)
+    measured = jnp.array([[[1.0, 2.11]], [[np.nan, np.nan]]])
+    r = losses.marker_tracking(jnp.concatenate([q, q]), [0], [[0.1, 0.0]], measured, scale_m=0.01)
+    np.testing.assert_allclose(r, [0.0, -1.0, 0.0, 0.0], atol=1e-12)  # 1 cm = 1 unit; missing left out
+    bw = 700.0
+    np.testing.assert_allclose(losses.grf_tracking(jnp.array([707.0]), jnp.array([700.0]), bw), [1.0])
+    np.testing.assert_allclose(losses.angle_tracking(jnp.deg2rad(jnp.array([2.0, 1.0])), jnp.zeros(2), mask=[True, False]), [2.0, 0.0])
+    mask = losses.phase_mask(np.array([0.0, 0.1, 0.2, 0.3, 0.4]), 0.1, 0.3)
+    assert mask.tolist() == [False, True, True, True, False]
+    drv = jnp.array([[3.0, 4.0], [0.0, -2.0]])
+    np.testing.assert_allclose(losses.driver_reaction_residuals(drv, ["b"], ["a", "b"], scale=2.0), [2.0, -1.0])
+    assert float(losses.sum_of_squares(jnp.array([3.0]), jnp.array([4.0]))) == pytest.approx(12.5)
