@@ -35,7 +35,8 @@ def add_parser(commands):
     fit.add_argument("--grf", metavar="FILE.mot", help="OpenSim ground reactions (residual problem)")
     fit.add_argument("--model", metavar="FILE.osim", help="OpenSim model with the segment parameters")
     fit.add_argument("--side", choices=("l", "r"), help="leg of an OpenSim trial (swing problem; default l)")
-    fit.add_argument("--train", nargs=2, type=float, metavar=("T0", "T1"), help="training swing: toe-off, heel strike (s)")
+    fit.add_argument("--train", nargs=2, type=float, metavar=("T0", "T1"),
+                     help="training swing: toe-off, heel strike (s); residual problem: the stride analysed")
     fit.add_argument("--heldout", nargs=2, type=float, metavar=("T0", "T1"), help="held-out swing (s)")
     fit.add_argument("--free", metavar="NAMES", help="comma-separated free parameters (default: all of the problem's)")
     fit.add_argument("--offset-torque", action="store_true", help="swing: fit a constant knee torque instead of the rest angle")
@@ -134,7 +135,9 @@ def _residual(args, out):
         raise ValueError("the residual problem needs --ik, --grf and --model (or --trial opensim-subject01)")
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
     kwargs = {} if free is None else {"free": free}
-    result, report = residual.fit_residuals(ik, grf, osim, out=out, progress=not args.no_progress, **kwargs)
+    if args.train:
+        kwargs.update(t0=args.train[0], t1=args.train[1])
+    result, report = residual.fit_residuals(ik, grf, osim, out=out, progress=not args.no_progress, max_iter=args.max_iter, **kwargs)
     result.write(out)
     _print_table(result)
     return {"problem": "residual", **report, "fit": result.to_dict()}
