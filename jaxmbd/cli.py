@@ -1,5 +1,5 @@
 """Command line: `jaxmbd simulate` and `jaxmbd kinematics` on a model file or a zoo name,
-`jaxmbd inverse-dynamics` on gait trials and `jaxmbd fit` (in `jaxmbd.fitting.cli`).
+`jaxmbd inverse-dynamics` on gait trials, `jaxmbd fit` and `jaxmbd sweep` (in `jaxmbd.fitting`).
 
 `simulate` and `kinematics` write a CSV with one row per time step from t = 0 to t1 inclusive (columns `t`, then
 `<body>.x`, `<body>.y`, `<body>.phi` per body in file order; kinematics adds one
@@ -49,8 +49,10 @@ def _parser():
     kin.set_defaults(run=_kinematics)
     _inverse_dynamics_parser(commands)
     from .fitting.cli import add_parser as add_fit_parser
+    from .fitting.sweep_cli import add_parser as add_sweep_parser
 
     add_fit_parser(commands)
+    add_sweep_parser(commands)
     return parser
 
 
