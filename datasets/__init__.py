@@ -51,6 +51,7 @@ from .processing import lowpass as lowpass
 from .processing import mask_cop as mask_cop
 from .processing import normalise_stride as normalise_stride
 from .processing import normalise_strides as normalise_strides
+from .processing import stride_knee_flexion as stride_knee_flexion
 from .processing import resample as resample
 from .processing import strides as strides
 from .processing import time_grid as time_grid

@@ -205,3 +205,18 @@ def mask_cop(cop, vertical_force, threshold: float = 20.0) -> np.ndarray:
     low = ~(np.abs(f) >= threshold)
     c[low] = np.nan
     return c
+
+
+def stride_knee_flexion(trial, cutoff: float = 6.0, markers=("RGTRO", "RLEK", "RLM")) -> tuple[np.ndarray, np.ndarray]:
+    """Knee flexion over the first full stride of a planar trial (a `PlanarGaitTrial`, e.g. the
+    CSU one): (t (n,) s from the first heel strike, flexion (n,) rad), heel strike to heel strike
+    from the vertical force, flexion = angle of the thigh marker line (hip -> knee) minus that of
+    the shank line (knee -> ankle), markers low-pass filtered at `cutoff` Hz, gaps interpolated."""
+    rate = 1.0 / float(np.median(np.diff(trial.time)))
+    hip, knee, ankle = (lowpass(trial.marker(m), rate, cutoff, nan="interpolate") for m in markers)
+    line = lambda a, b: np.unwrap(np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0]))
+    flexion = line(hip, knee) - line(knee, ankle)
+    hs = gait_events(trial.time, trial.force[:, 1]).heel_strikes
+    keep = (trial.time >= hs[0]) & (trial.time <= hs[1])
+    t = trial.time[keep]
+    return np.round(t - t[0], 9), flexion[keep]

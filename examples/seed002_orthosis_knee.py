@@ -49,15 +49,7 @@ LEG_FRACTION = 2 * (0.100 + 0.0465 + 0.0145)  # both legs' share of body mass (W
 
 def stride_knee_angle(trial=None, cutoff=6.0):
     """(t (n,) s from 0, flexion (n,) rad) of the first full right stride of a CSU trial."""
-    trial = datasets.load_default() if trial is None else trial
-    rate = 1.0 / float(np.median(np.diff(trial.time)))
-    hip, knee, ankle = (datasets.lowpass(trial.marker(m), rate, cutoff, nan="interpolate") for m in ("RGTRO", "RLEK", "RLM"))
-    line = lambda a, b: np.unwrap(np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0]))
-    flexion = line(hip, knee) - line(knee, ankle)
-    hs = datasets.gait_events(trial.time, trial.force[:, 1]).heel_strikes
-    keep = (trial.time >= hs[0]) & (trial.time <= hs[1])
-    t = trial.time[keep]
-    return np.round(t - t[0], 9), flexion[keep]
+    return datasets.stride_knee_flexion(datasets.load_default() if trial is None else trial, cutoff)
 
 
 def stride_models(t, theta, knee=ok.KNEE, orthosis=ok.ORTHOSIS):

@@ -52,18 +52,8 @@ HINGE_BOX = 0.06
 # data ------------------------------------------------------------------------------------------
 def stride_flexion(trial=None, cutoff=6.0):
     """(t (n,) s from 0, flexion (n,) rad) of the first full right stride of a CSU trial (default
-    the embedded one): thigh marker line RGTRO-RLEK minus shank line RLEK-RLM, markers low-pass
-    filtered at `cutoff` Hz, heel strike to heel strike; the definition of
-    examples/seed002_orthosis_knee.py."""
-    trial = datasets.load_default() if trial is None else trial
-    rate = 1.0 / float(np.median(np.diff(trial.time)))
-    hip, knee, ankle = (datasets.lowpass(trial.marker(m), rate, cutoff, nan="interpolate") for m in ("RGTRO", "RLEK", "RLM"))
-    line = lambda a, b: np.unwrap(np.arctan2(b[:, 1] - a[:, 1], b[:, 0] - a[:, 0]))
-    flexion = line(hip, knee) - line(knee, ankle)
-    hs = datasets.gait_events(trial.time, trial.force[:, 1]).heel_strikes
-    keep = (trial.time >= hs[0]) & (trial.time <= hs[1])
-    t = trial.time[keep]
-    return np.round(t - t[0], 9), flexion[keep]
+    the embedded one): `jaxmbd.datasets.stride_knee_flexion`, as examples/seed002_orthosis_knee.py."""
+    return datasets.stride_knee_flexion(datasets.load_default() if trial is None else trial, cutoff)
 
 
 def _span(t):
