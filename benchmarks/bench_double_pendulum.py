@@ -39,21 +39,9 @@ import jaxmbd  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from numpy_baseline import simulate_numpy  # noqa: E402
+from timing import best_time  # noqa: E402
 
 DT = 1e-3
-
-
-def best_time(fn, *args, repeats):
-    """Compile time (first call) and best wall time of `repeats` further calls (s)."""
-    start = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    compile_s = time.perf_counter() - start
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - start)
-    return compile_s, min(times)
 
 
 def with_mass(model, m1):

@@ -54,6 +54,9 @@ import numpy as np  # noqa: E402
 from jaxmbd.fitting import optimize  # noqa: E402
 from jaxmbd.fitting.problems import device, residual, swing, swing_data  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(__file__))
+from timing import best_time  # noqa: E402
+
 IMPORT_S = time.perf_counter() - IMPORT_START
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -75,19 +78,6 @@ def _arguments():
     if unknown:
         parser.error(f"unknown problems {unknown}; choose from {PROBLEMS}")
     return args
-
-
-def best_time(fn, *args, repeats):
-    """Compile time (first call) and best wall time of `repeats` further calls (s)."""
-    start = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    compile_s = time.perf_counter() - start
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - start)
-    return compile_s, min(times)
 
 
 class Recorder:

@@ -61,6 +61,18 @@ def _rebuild(st: Storage, data: np.ndarray, units, in_degrees: bool, convention:
     )
 
 
+def _convert_angles(storage: Storage, knee_sign: int, scale: float, unit: str):
+    """(data, units) with every angle column times `scale` (and the knee columns times
+    `knee_sign`, exact: it is +-1) and labelled `unit`; translations untouched."""
+    data = np.array(storage.data, dtype=np.float64)
+    units = list(storage.units)
+    for k, (name, old) in enumerate(zip(storage.columns, storage.units)):
+        if _is_angle(name, old):
+            data[:, k] *= scale * (knee_sign if _KNEE.match(name) else 1)
+            units[k] = unit
+    return data, units
+
+
 def opensim_coordinates_to_engine(storage: Storage, model: str = "gait10dof18musc", *, in_degrees: bool | None = None) -> Storage:
     """OpenSim coordinates (IK ``.mot``) -> engine convention (radians, knee flexion positive).
 
@@ -71,17 +83,7 @@ def opensim_coordinates_to_engine(storage: Storage, model: str = "gait10dof18mus
     deg = storage.in_degrees if in_degrees is None else in_degrees
     if deg is None:
         raise ValueError(f"{storage.source}: the header has no inDegrees; pass in_degrees=True or False")
-    sign = knee_flexion_sign(model)
-    data = np.array(storage.data, dtype=np.float64)
-    units = list(storage.units)
-    for k, (name, unit) in enumerate(zip(storage.columns, storage.units)):
-        if not _is_angle(name, unit):
-            continue
-        if deg:
-            data[:, k] *= math.pi / 180.0
-        if _KNEE.match(name):
-            data[:, k] *= sign
-        units[k] = "rad"
+    data, units = _convert_angles(storage, knee_flexion_sign(model), math.pi / 180.0 if deg else 1.0, "rad")
     return _rebuild(storage, data, units, False, "engine")
 
 
@@ -89,17 +91,8 @@ def engine_coordinates_to_opensim(storage: Storage, model: str = "gait10dof18mus
     """Inverse of :func:`opensim_coordinates_to_engine`: knee sign back, rad -> deg if ``in_degrees``."""
     if storage.in_degrees:
         raise ValueError(f"{storage.source}: engine coordinates are in radians, but in_degrees is set")
-    sign = knee_flexion_sign(model)
-    data = np.array(storage.data, dtype=np.float64)
-    units = list(storage.units)
-    for k, (name, unit) in enumerate(zip(storage.columns, storage.units)):
-        if not _is_angle(name, unit):
-            continue
-        if _KNEE.match(name):
-            data[:, k] *= sign
-        if in_degrees:
-            data[:, k] *= 180.0 / math.pi
-        units[k] = "deg" if in_degrees else "rad"
+    scale, unit = (180.0 / math.pi, "deg") if in_degrees else (1.0, "rad")
+    data, units = _convert_angles(storage, knee_flexion_sign(model), scale, unit)
     return _rebuild(storage, data, units, in_degrees, "opensim")
 
 
