@@ -39,7 +39,19 @@ class _Columns:
 
 
 @dataclass(frozen=True, eq=False)
-class Storage(_Columns):
+class _Table(_Columns):
+    """The fields every column table has (see the module docstring)."""
+
+    time: np.ndarray
+    columns: tuple[str, ...]
+    data: np.ndarray
+    units: tuple[str, ...]
+    source: str
+    header: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+
+
+@dataclass(frozen=True, eq=False)
+class Storage(_Table):
     """An OpenSim ``.mot``/``.sto`` table, values exactly as in the file.
 
     ``time`` (n,) s; ``data`` (n, ncol) in the file's units (angles in degrees when
@@ -47,28 +59,16 @@ class Storage(_Columns):
     ``in_degrees`` is None when the header does not say.
     """
 
-    time: np.ndarray
-    columns: tuple[str, ...]
-    data: np.ndarray
-    units: tuple[str, ...]
-    source: str
-    header: Mapping[str, str]
     title: str = ""
     in_degrees: bool | None = None
     comments: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
-class AnalogData(_Columns):
+class AnalogData(_Table):
     """Analog channels (C3D): ``time`` (n,) s, ``data`` (n, nchannels) in ``units``, ``rate`` Hz."""
 
-    time: np.ndarray
-    columns: tuple[str, ...]
-    data: np.ndarray
-    units: tuple[str, ...]
-    rate: float
-    source: str
-    header: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
+    rate: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -132,16 +132,10 @@ class ForceGroup:
 
 
 @dataclass(frozen=True, eq=False)
-class GroundReactions(_Columns):
+class GroundReactions(_Table):
     """A ground reaction ``.mot``: the whole table plus its force groups keyed by prefix."""
 
-    time: np.ndarray
-    columns: tuple[str, ...]
-    data: np.ndarray
-    units: tuple[str, ...]
-    source: str
-    header: Mapping[str, str]
-    groups: Mapping[str, ForceGroup]
+    groups: Mapping[str, ForceGroup] = field(default_factory=lambda: MappingProxyType({}))
     title: str = ""
 
     def group(self, key: str) -> ForceGroup:

@@ -107,39 +107,28 @@ def main(argv=None):
     mechanical = np.asarray(e["kinetic"] + e["gravity"])
     change = mechanical - mechanical[0]
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    ax.plot(knee, travel, "b-")
-    ax.set_xlabel("knee angle (deg)")
-    ax.set_ylabel("slider displacement (mm)")
-    ax.set_title("Fig. 2: slider distance against knee angle")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "fig2_slider_vs_knee.png"), dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.plot(t, fx, "r-", label="X")
-    ax.plot(t, fy, "b-", label="Y")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("force on the slider (N)")
-    ax.set_title("Fig. 3: X and Y constraint forces at the slider (eq. 2)")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "fig3_slider_xy.png"), dpi=120)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    ax.plot(t, axial, "k-", label="along the slider axis (towards the knee)")
-    ax.plot(t, lateral, "g--", label="normal to the axis (guide force)")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("force in the slider frame (N)")
-    ax.set_title("Fig. 4: slider axis force")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "fig4_slider_axis.png"), dpi=120)
-    plt.close(fig)
+    figures = (
+        ("fig2_slider_vs_knee.png", (6, 4.5), knee, [(travel, "b-", None)], "knee angle (deg)",
+         "slider displacement (mm)", "Fig. 2: slider distance against knee angle"),
+        ("fig3_slider_xy.png", (7, 4.5), t, [(fx, "r-", "X"), (fy, "b-", "Y")], "time (s)",
+         "force on the slider (N)", "Fig. 3: X and Y constraint forces at the slider (eq. 2)"),
+        ("fig4_slider_axis.png", (7, 4.5), t,
+         [(axial, "k-", "along the slider axis (towards the knee)"), (lateral, "g--", "normal to the axis (guide force)")],
+         "time (s)", "force in the slider frame (N)", "Fig. 4: slider axis force"),
+    )
+    for name, size, x, curves, xlabel, ylabel, title in figures:
+        fig, ax = plt.subplots(figsize=size)
+        for y, style, label in curves:
+            ax.plot(x, y, style, label=label)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        if len(curves) > 1:
+            ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(os.path.join(args.out, name), dpi=120)
+        plt.close(fig)
 
     draw_postures(q, (0.0, 1.0, 2.0, 3.0), t, os.path.join(args.out, "mechanism.png"), params)
 
