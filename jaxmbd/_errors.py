@@ -2,8 +2,14 @@
 
 
 class ModelError(ValueError):
-    """A model is malformed: unknown or duplicate names, bad shapes or values, wrong structure."""
+    """A model is malformed: unknown or duplicate names, bad shapes or values, wrong structure.
+
+    The message names the offending entry (body, joint, driver, force, file line or parameter
+    path) and what was expected; `print(model)` shows the bodies, constraints and dof."""
 
 
 class SimulationError(RuntimeError):
-    """An analysis failed during a run (singular Jacobian, Newton not converging, non-finite state)."""
+    """An analysis failed during a run (singular Jacobian, Newton not converging, non-finite state).
+
+    The message gives the time and constraint of the first failure and what to try next; pass
+    `throw=False` to get the `Solution` anyway and read its `status`, `t_fail` and `fail_row`."""

@@ -100,12 +100,37 @@ class Model(eqx.Module):
         return jnp.stack([self.mass, self.mass, self.inertia], -1).reshape(-1)
 
     def __repr__(self):
+        """First line: counts; then aligned tables of bodies, joints, drivers and forces."""
+        bodies = ["ground", *self.body_names]
         lines = [f"Model: {self.nbody} bodies, {self.nconstraints} constraint equations, {self.ndof} dof"]
-        for name, m, j in zip(self.body_names, np.asarray(self.mass), np.asarray(self.inertia)):
-            lines.append(f"  body {name}: mass {m:g} kg, inertia {j:g} kg m^2")
-        for name, family, kind, bi, bj, neq in self.constraint_rows():
-            bodies = ["ground", *self.body_names]
-            lines.append(f"  {kind} {name} ({family}, {neq} eq): {bodies[bi]} - {bodies[bj]}")
-        for force in self.forces:
-            lines.append(f"  force {force.name} ({type(force).__name__})")
+        if any(isinstance(x, jax.core.Tracer) for x in (self.mass, self.inertia, self.q0)):
+            rows = [(name,) for name in self.body_names]  # values unknown while tracing
+            lines += _table("bodies", ("name",), rows)
+        else:
+            rows = [(name, f"{m:.6g}", f"{j:.6g}", *(f"{v:.4g}" for v in q))
+                    for name, m, j, q in zip(self.body_names, np.asarray(self.mass), np.asarray(self.inertia), np.asarray(self.q0))]  # fmt: skip
+            lines += _table("bodies", ("name", "mass kg", "inertia kg m^2", "x0 m", "y0 m", "phi0 rad"), rows)
+        for kind, title in (("joint", "joints"), ("driver", "drivers")):
+            merged = {}  # entries sharing a name (an absolute joint fixing x, y, phi) as one row
+            for name, family, k, bi, bj, neq in self.constraint_rows():
+                if k == kind:
+                    merged.setdefault((name, family, f"{bodies[bi]} - {bodies[bj]}"), []).append(neq)
+            rows = [(*key, str(sum(neqs))) for key, neqs in merged.items()]
+            lines += _table(title, ("name", "type", "bodies", "equations"), rows)
+        rows = [(f.name, type(f).__name__, " - ".join(bodies[b] for b in _force_bodies(f))) for f in self.forces]
+        lines += _table("forces", ("name", "type", "bodies"), rows)
         return "\n".join(lines)
+
+
+def _force_bodies(force) -> list[int]:
+    """Body indices a force element acts on (its `body`, `body_i`, `body_j` fields)."""
+    return [getattr(force, a) for a in ("body", "body_i", "body_j") if isinstance(getattr(force, a, None), int)]
+
+
+def _table(title: str, header: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
+    """Lines of an aligned text table under `title` (none when there are no rows)."""
+    if not rows:
+        return []
+    widths = [max(len(r[k]) for r in [header, *rows]) for k in range(len(header))]
+    fmt = "    " + "  ".join(f"{{:<{w}}}" for w in widths)
+    return [f"  {title} ({len(rows)}):", fmt.format(*header).rstrip(), *(fmt.format(*r).rstrip() for r in rows)]

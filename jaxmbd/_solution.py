@@ -1,5 +1,8 @@
 """Solution of an analysis and the status codes of runs that can fail."""
 
+import csv
+import pathlib
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -9,7 +12,8 @@ from ._errors import SimulationError
 
 
 class RESULTS:
-    """Status codes of a run (per element under vmap)."""
+    """Status codes of a run (per element under vmap), their `messages` and the `hints` that
+    `Solution.raise_for_status` appends (what to try next)."""
 
     successful = 0
     singular_jacobian = 1
@@ -24,6 +28,15 @@ class RESULTS:
         3: "the state became non-finite (NaN or inf)",
         4: "the adaptive integrator reached its step limit",
         5: "the constraint violation exceeded max_violation (a locking posture forced by a driver, or too large a step)",
+    }
+    hints = {
+        1: "run with throw=False and look at jaxmbd.singularity(model, solution)['sigma_min'] to see the lock coming; "
+        "change the drivers' range or the geometry, or remove dependent constraints",
+        2: "the driven motion leaves the reachable range or passes a dead point: check the driver functions and q_guess, "
+        "or look at jaxmbd.singularity(model, solution) with throw=False",
+        3: "try a smaller dt, a stiff integrator (integrator='kvaerno5') for stiff springs or contacts, or check the parameters",
+        4: "raise max_steps, loosen rtol/atol, or use integrator='kvaerno5' for a stiff model",
+        5: "try a smaller dt, project_steps=True or larger alpha/beta; if a driver forces a locking posture, change its range",
     }
 
 
@@ -84,7 +97,86 @@ class Solution(eqx.Module):
             row = int(rows[idx])
             culprit = f" (constraint {self.row_names[row]!r})" if 0 <= row < len(self.row_names) else ""
             parts.append(f"{where}{RESULTS.messages[int(status[idx])]} at t = {t_fail[idx]:.6g} s{culprit}")
-        raise SimulationError("; ".join(parts))
+        hints = dict.fromkeys(RESULTS.hints[int(c)] for c in status[status != RESULTS.successful] if int(c) in RESULTS.hints)
+        raise SimulationError("; ".join(parts) + "".join(f". What to do: {h}" for h in hints))
+
+    def __repr__(self):
+        t = np.asarray(self.t)
+        if is_tracing(self.t) or t.size == 0:
+            return f"Solution({len(self.body_names)} bodies, {len(self.reaction_names)} constraints)"
+        status = np.atleast_1d(np.asarray(self.status))
+        failed = int(np.sum(status != RESULTS.successful))
+        batch = f" x {t.shape[:-1]} batch" if t.ndim > 1 else ""
+        if failed == 0:
+            message = "successful"
+        elif status.size == 1:
+            message = f"{RESULTS.messages[int(status[0])]} at t = {float(self.t_fail):.6g} s (see raise_for_status())"
+        else:
+            message = f"{failed} of {status.size} elements failed (see raise_for_status())"
+        return (
+            f"Solution: t = {t.min():.6g} .. {t.max():.6g} s, {_count(t.shape[-1], 'sample')}{batch}, "
+            f"{_count(len(self.body_names), 'body', 'bodies')} {list(self.body_names)}, "
+            f"{_count(len(self.reaction_names), 'constraint')}, {_count(len(self.driver_names), 'driver')}\n  status: {message}"
+        )
+
+    def table(self, model=None) -> dict[str, np.ndarray]:
+        """Tidy columns {name: (ns,) float64}, units in the names: `t_s`; per body `<b>.x_m`,
+        `<b>.y_m`, `<b>.phi_rad`, rates `<b>.xd_m_per_s`, `<b>.yd_m_per_s`, `<b>.phid_rad_per_s`
+        and accelerations `<b>.xdd_m_per_s2`, ...; per constraint its global-frame reaction on
+        its first (i) and second (j) body `<c>.Fx_i_N`, `<c>.Fy_i_N`, `<c>.Tz_i_Nm`, `<c>.Fx_j_N`,
+        ...; per driver `<d>.reaction_Nm` (angle drivers) or `<d>.reaction_N` (others;
+        `<d>.reaction_N_or_Nm` without `model`); `work_J`. One solution only, not a batch."""
+        t = np.asarray(self.t, dtype=np.float64)
+        if t.ndim != 1:
+            raise ValueError(f"a batched solution (t of shape {t.shape}) has no single table: index one element first, e.g. jax.tree.map(lambda x: x[0], solution)")
+        cols = {"t_s": t}
+        for field, suffix in (("q", ("x_m", "y_m", "phi_rad")), ("qd", ("xd_m_per_s", "yd_m_per_s", "phid_rad_per_s")),
+                              ("qdd", ("xdd_m_per_s2", "ydd_m_per_s2", "phidd_rad_per_s2"))):  # fmt: skip
+            values = np.asarray(getattr(self, field), dtype=np.float64)
+            for b, body in enumerate(self.body_names):
+                cols.update({f"{body}.{name}": values[:, b, k] for k, name in enumerate(suffix)})
+        reactions = np.asarray(self.reactions, dtype=np.float64)
+        for c, name in enumerate(self.reaction_names):
+            for side, label in enumerate("ij"):
+                for k, comp in enumerate(("Fx", "Fy", "Tz")):
+                    cols[f"{name}.{comp}_{label}_{'Nm' if comp == 'Tz' else 'N'}"] = reactions[:, c, side, k]
+        drivers = np.asarray(self.driver_reactions, dtype=np.float64)
+        for d, name in enumerate(self.driver_names):
+            cols[f"{name}.reaction_{driver_unit(model, name)}"] = drivers[:, d]
+        cols["work_J"] = np.asarray(self.work, dtype=np.float64)
+        return cols
+
+    def to_pandas(self, model=None):
+        """`pandas.DataFrame` of `table(model)`: one row per saved time, units in column names."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("Solution.to_pandas needs pandas: pip install pandas (Solution.to_csv works without it)") from None
+        return pd.DataFrame(self.table(model))
+
+    def to_csv(self, path, model=None):
+        """Write `table(model)` as CSV to `path` (header row, one row per time, floats written
+        exactly: shortest strings that round-trip float64). Needs no pandas. Returns the path."""
+        cols = self.table(model)
+        path = pathlib.Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "w", newline="") as f:
+            csv.writer(f, lineterminator="\n").writerow(cols)
+            f.writelines(",".join(map(repr, row)) + "\n" for row in np.column_stack(list(cols.values())).tolist())
+        return path
+
+
+def _count(n, one, many=None):
+    """"1 body", "3 bodies"."""
+    return f"{n} {one if n == 1 else many or one + 's'}"
+
+
+def driver_unit(model, name):
+    """Unit suffix of a driver reaction: Nm for angle drivers, N otherwise, N_or_Nm without a model."""
+    if model is None:
+        return "N_or_Nm"
+    family = next(g.family for g in model.drivers if name in g.names)
+    return "Nm" if family in ("angle-driver", "relative-angle-driver") else "N"
 
 
 def first_failure(status, t_fail, fail_row, code, failed, t, row=-1):
