@@ -17,6 +17,13 @@ from . import models as models
 from ._builder import ModelBuilder as ModelBuilder
 from ._constraints import AbstractConstraint as AbstractConstraint
 from ._constraints import AbstractDriver as AbstractDriver
+from ._contact import CircleContact as CircleContact
+from ._contact import ContactSolution as ContactSolution
+from ._contact import GroundContact as GroundContact
+from ._contact import contact_forces as contact_forces
+from ._contact import friction_force as friction_force
+from ._contact import ground_reaction as ground_reaction
+from ._contact import normal_force as normal_force
 from ._diagnostics import energy as energy
 from ._diagnostics import max_constraint_violation as max_constraint_violation
 from ._diagnostics import singularity as singularity

@@ -23,7 +23,7 @@ def driver_names(model: Model) -> tuple[str, ...]:
 def _aggregation(model: Model):
     names = model.row_names()
     unique = reaction_names(model)
-    return np.asarray([[1.0 if r == u else 0.0 for r in names] for u in unique])
+    return np.asarray([[1.0 if r == u else 0.0 for r in names] for u in unique]).reshape(len(unique), len(names))
 
 
 def split_reactions(model: Model, system: ConstraintSystem, lam):
@@ -44,7 +44,7 @@ def reactions_in_body_frames(model: Model, q, reactions):
     first = dict()
     for name, _, _, bi, bj, _ in rows:
         first.setdefault(name, (bi, bj))
-    bodies = np.asarray([first[n] for n in reaction_names(model)])  # (nconstraint, 2)
+    bodies = np.asarray([first[n] for n in reaction_names(model)], dtype=int).reshape(-1, 2)  # (nconstraint, 2)
     phi = augment(q)[..., 2] if q.ndim == 2 else jax.vmap(lambda x: augment(x)[:, 2])(q)
     angles = phi[..., bodies]  # (..., nconstraint, 2)
     force = rotate(-angles, reactions[..., :2])

@@ -191,3 +191,14 @@ def test_joint_forces_newton_euler(runs):
     np.testing.assert_allclose(f2[:, 2], cross(-0.5 * L2 * u(th2), f2[:, :2]), atol=FORCE_TOL)
     np.testing.assert_allclose(f2[:, 2], rod_inertia(M2, L2) * a2, atol=FORCE_TOL)
     np.testing.assert_allclose(f1[:, 2] + f2_on_1[:, 2], rod_inertia(M1, L1) * a1, atol=FORCE_TOL)
+
+
+def test_unconstrained_body_is_a_projectile():
+    """A body with no joints at all: x = x0 + v t, y = y0 + vy t - g t^2 / 2, phi = w t."""
+    b = jaxmbd.ModelBuilder()
+    b.body("stone", 0.5, 1e-3, (0.1, 2.0, 0.0), qd=(1.5, 3.0, 4.0))
+    sol = jaxmbd.simulate(b.build(), 0.5, 1e-2)
+    t = np.asarray(sol.t)
+    expected = np.stack([0.1 + 1.5 * t, 2.0 + 3.0 * t - 0.5 * 9.81 * t**2, 4.0 * t], -1)
+    np.testing.assert_allclose(np.asarray(sol.q[:, 0]), expected, atol=1e-12)
+    assert sol.reactions.shape[1] == 0
