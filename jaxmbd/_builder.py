@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _constraints as C
+from ._contact import FRICTION_MODELS, NEEDS_APPROACH, NORMAL_LAWS, CircleContact, GroundContact
 from ._errors import ModelError
 from ._forces import AppliedLoad, GeneralizedForce, RotationalSpringDamper, SpringDamper
 from ._functions import AbstractFunction, Constant, function_signature, stack_functions
@@ -235,6 +236,77 @@ class ModelBuilder:
         self._forces.append(GeneralizedForce(name, fn))
         return self
 
+    # contacts --------------------------------------------------------------------------------
+    def _contact_parameters(self, where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity):
+        """Validated leaves of a contact's force laws (see `jaxmbd._contact.normal_force`)."""
+        if law not in NORMAL_LAWS:
+            raise ModelError(f"{where}: unknown law {law!r}; choose one of {NORMAL_LAWS}")
+        if friction not in FRICTION_MODELS:
+            raise ModelError(f"{where}: unknown friction {friction!r}; choose one of {FRICTION_MODELS}")
+        if damping is None:
+            damping = _DEFAULT_DAMPING[law]
+        values = dict(
+            stiffness=stiffness, exponent=exponent, damping=damping, mu=mu, smoothing=smoothing,
+            approach_velocity=approach_velocity,
+        )
+        values = {k: float(_vector(v, (), f"{where}: {k}")) for k, v in values.items()}
+        for key in ("stiffness", "exponent", "smoothing", "approach_velocity"):
+            if not values[key] > 0:
+                raise ModelError(f"{where}: {key} must be positive, got {values[key]}")
+        if values["mu"] < 0:
+            raise ModelError(f"{where}: mu must be non-negative, got {values['mu']}")
+        if law in NEEDS_APPROACH and not 0 < values["damping"] <= 1:
+            raise ModelError(f"{where}: the coefficient of restitution (damping) must lie in (0, 1], got {values['damping']}")
+        if law == "hunt-crossley" and values["damping"] < 0:
+            raise ModelError(f"{where}: damping chi must be non-negative, got {values['damping']}")
+        return {k: jnp.asarray(v) for k, v in values.items()}
+
+    def _radius(self, radius, where):
+        radius = float(_vector(radius, (), f"{where}: radius"))
+        if radius < 0:
+            raise ModelError(f"{where}: radius must be non-negative, got {radius}")
+        return jnp.asarray(radius)
+
+    def ground_contact(
+        self, body, point, radius, stiffness, exponent=1.5, law="hunt-crossley", damping=None, mu=0.0,
+        smoothing=0.01, friction="tanh", ground_height=0.0, ground_angle=0.0, approach_velocity=1.0, name=None,
+    ):
+        """A circle of `radius` m at body-fixed `point` (2,) m of `body` against the ground line
+        through (0, `ground_height`) m at `ground_angle` rad. Normal `law` with `stiffness` K
+        (N/m^n), `exponent` n and `damping` (chi s/m for "hunt-crossley", the restitution e for
+        LN and Flores; default 0.3 s/m, e = 0.8); friction `mu`, `smoothing` v_s m/s, `friction`
+        "tanh" or "viscous"; `approach_velocity` m/s for a contact closed at t0."""
+        name = self._name(name, "contact")
+        where = f"contact {name!r}"
+        bj = self._index(body, where)
+        if bj == 0:
+            raise ModelError(f"{where}: the ground cannot touch itself")
+        leaves = self._contact_parameters(where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity)
+        self._forces.append(GroundContact(
+            name, 0, bj, **leaves, law=law, friction=friction,
+            point=jnp.asarray(_vector(point, (2,), f"{where}: point")), radius=self._radius(radius, where),
+            ground_height=jnp.asarray(float(ground_height)), ground_angle=jnp.asarray(float(ground_angle)),
+        ))
+        return self
+
+    def circle_contact(
+        self, bodies, points, radii, stiffness, exponent=1.5, law="hunt-crossley", damping=None, mu=0.0,
+        smoothing=0.01, friction="tanh", approach_velocity=1.0, name=None,
+    ):
+        """Circle radii[0] m at points[0] of bodies[0] against circle radii[1] at points[1] of
+        bodies[1] (both convex); force-law arguments as `ground_contact`."""
+        name = self._name(name, "contact")
+        where = f"contact {name!r}"
+        bi, bj = self._pair(bodies, where)
+        p = self._points(points, where)
+        radii = _vector(radii, (2,), f"{where}: radii")
+        leaves = self._contact_parameters(where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity)
+        self._forces.append(CircleContact(
+            name, bi, bj, **leaves, law=law, friction=friction, point_i=jnp.asarray(p[0]), point_j=jnp.asarray(p[1]),
+            radius_i=self._radius(radii[0], where), radius_j=self._radius(radii[1], where),
+        ))
+        return self
+
     # build -----------------------------------------------------------------------------------
     def build(self) -> Model:
         """The `Model`, with constraints of one family (and driver-function kind) batched."""
@@ -257,6 +329,8 @@ class ModelBuilder:
 
 
 _STATIC_FIELDS = {"component", "coordinate"}
+# Default damping parameter per law: chi (s/m) for Hunt-Crossley, e (-) for LN and Flores.
+_DEFAULT_DAMPING = {"hertz": 0.0, "hunt-crossley": 0.3, "lankarani-nikravesh": 0.8, "flores": 0.8}
 
 
 def _group(entries):

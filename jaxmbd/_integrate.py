@@ -1,6 +1,12 @@
 """Forward dynamics: fixed-step RK4 and Runge-Kutta-Gill in a checkpointed `lax.scan`, or
-diffrax's adaptive and stiff solvers over the stabilised index-1 ODE."""
+diffrax's adaptive and stiff solvers over the stabilised index-1 ODE.
 
+Models with Lankarani-Nikravesh or Flores contacts carry one memory per such contact at the end
+of the state: the approach velocity, held while the contact is closed (docs/contact.md). Fixed
+steps set it at each step's end (`step_memory`); diffrax solvers integrate it (`memory_rate`).
+"""
+
+import dataclasses
 import functools
 import math
 
@@ -8,6 +14,9 @@ import jax
 import jax.numpy as jnp
 
 from ._checks import check_constraint_rank
+from ._contact import (
+    ContactSolution, initial_memory, memory_indices, memory_rate, step_memory, with_memory,
+)
 from ._dynamics import accelerations, mass_terms
 from ._linalg import SINGULAR_PIVOT, min_norm_correction
 from ._model import Model
@@ -20,46 +29,63 @@ DIFFRAX_SOLVERS = {"tsit5": "Tsit5", "dopri5": "Dopri5", "dopri8": "Dopri8", "kv
 INTEGRATORS = FIXED_STEP + tuple(DIFFRAX_SOLVERS)
 
 _S2 = math.sqrt(0.5)
+# Contact memory (docs/contact.md): relaxation time (s) towards the penetration rate while a
+# contact is open, and penetration depth (m) over which it is frozen at impact.
+MEMORY_RELAXATION = 0.01
+MEMORY_RAMP = 1e-5
 
 
-def pack(q, qd, work):
-    """Flat integrator state (6 nbody + 1,): [q, qd, work of non-conservative forces]."""
-    return jnp.concatenate([q.reshape(-1), qd.reshape(-1), jnp.reshape(work, (1,))])
+def pack(q, qd, work, memory=None):
+    """Flat integrator state (6 nbody + 1 + nmemory,): [q, qd, work of non-conservative forces,
+    contact memory (nmemory,) m/s if any]."""
+    parts = [q.reshape(-1), qd.reshape(-1), jnp.reshape(work, (1,))]
+    return jnp.concatenate(parts if memory is None else parts + [memory])
 
 
-def unpack(y):
-    """(q, qd, work) from a flat state (..., 6 nbody + 1)."""
+def unpack(y, nmemory=0):
+    """(q, qd, work) from a flat state (..., 6 nbody + 1 + nmemory); see `memory_of`."""
+    y = y[..., : y.shape[-1] - nmemory]
     n = (y.shape[-1] - 1) // 6
     lead = y.shape[:-1]
     return y[..., : 3 * n].reshape(*lead, n, 3), y[..., 3 * n : 6 * n].reshape(*lead, n, 3), y[..., -1]
 
 
-def _rhs(model, t, y, constants=None):
+def memory_of(y, nmemory):
+    """The contact memory (..., nmemory) m/s at the end of a flat state."""
+    return y[..., y.shape[-1] - nmemory :]
+
+
+def _rhs(model, t, y, constants=None, memory_params=(MEMORY_RELAXATION, MEMORY_RAMP)):
     """dy/dt and the step diagnostics (Schur pivot ratio, its row, max |Phi|, its row)."""
-    q, qd, _ = unpack(y)
+    nmemory = len(memory_indices(model))
+    q, qd, _ = unpack(y, nmemory)
+    memory = memory_of(y, nmemory)
+    if nmemory:
+        model = with_memory(model, memory)
     acc = accelerations(model, q, qd, t, constants)
     violation = jnp.abs(acc.system.phi)
     worst = jnp.argmax(violation) if violation.size else jnp.asarray(-1)
     largest = jnp.max(violation, initial=0.0)
-    return pack(qd, acc.qdd, acc.power), (acc.pivot, acc.pivot_row, largest, worst)
+    dmemory = memory_rate(model, q, qd, acc.qdd, memory, *memory_params) if nmemory else None
+    return pack(qd, acc.qdd, acc.power, dmemory), (acc.pivot, acc.pivot_row, largest, worst)
 
 
-def rk4_step(model, t, y, h, constants=None):
+def rk4_step(model, t, y, h, constants=None, memory_params=(MEMORY_RELAXATION, MEMORY_RAMP)):
     """One classical Runge-Kutta step of the flat state y; returns (y_next, diagnostics at t:
     Schur pivot ratio and its row, max |Phi| and its row)."""
-    k1, pivot = _rhs(model, t, y, constants)
-    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1, constants)
-    k3, _ = _rhs(model, t + h / 2, y + (h / 2) * k2, constants)
-    k4, _ = _rhs(model, t + h, y + h * k3, constants)
+    k1, pivot = _rhs(model, t, y, constants, memory_params)
+    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1, constants, memory_params)
+    k3, _ = _rhs(model, t + h / 2, y + (h / 2) * k2, constants, memory_params)
+    k4, _ = _rhs(model, t + h, y + h * k3, constants, memory_params)
     return y + (h / 6) * (k1 + 2 * k2 + 2 * k3 + k4), pivot
 
 
-def gill_step(model, t, y, h, constants=None):
+def gill_step(model, t, y, h, constants=None, memory_params=(MEMORY_RELAXATION, MEMORY_RAMP)):
     """One Runge-Kutta-Gill step (Gill 1951, as in seed 000); returns (y_next, diagnostics)."""
-    k1, pivot = _rhs(model, t, y, constants)
-    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1, constants)
-    k3, _ = _rhs(model, t + h / 2, y + h * ((-0.5 + _S2) * k1 + (1 - _S2) * k2), constants)
-    k4, _ = _rhs(model, t + h, y + h * (-_S2 * k2 + (1 + _S2) * k3), constants)
+    k1, pivot = _rhs(model, t, y, constants, memory_params)
+    k2, _ = _rhs(model, t + h / 2, y + (h / 2) * k1, constants, memory_params)
+    k3, _ = _rhs(model, t + h / 2, y + h * ((-0.5 + _S2) * k1 + (1 - _S2) * k2), constants, memory_params)
+    k4, _ = _rhs(model, t + h, y + h * (-_S2 * k2 + (1 + _S2) * k3), constants, memory_params)
     return y + (h / 6) * (k1 + (2 - 2 * _S2) * k2 + (2 + 2 * _S2) * k3 + k4), pivot
 
 
@@ -87,15 +113,22 @@ def _steps(t0, t1, dt, save_every):
     return nsteps
 
 
-def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll, max_violation):
+def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll, max_violation, memory_params):
     nsaves = nsteps // save_every
     constants = mass_terms(model)
+    nmemory = len(memory_indices(model))
 
     def advance(model, constants, t, y):
-        y_new, pivot = step(model, t, y, dt, constants)
-        if do_project:
-            q, qd, work = unpack(y_new)
-            y_new = pack(*project(model, q, qd, t + dt), work)
+        y_new, pivot = step(model, t, y, dt, constants, memory_params)
+        if do_project or nmemory:
+            q, qd, work = unpack(y_new, nmemory)
+            if do_project:
+                q, qd = project(model, q, qd, t + dt)
+            memory = None
+            if nmemory:
+                q_old, qd_old, _ = unpack(y, nmemory)
+                memory = step_memory(model, q_old, qd_old, q, qd, memory_of(y, nmemory), dt)
+            y_new = pack(q, qd, work, memory)
         return y_new, pivot
 
     if checkpoint:
@@ -132,11 +165,11 @@ def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpo
     return jnp.concatenate([y0[None], ys]), status, t_fail, row
 
 
-def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt):
+def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt, memory_params):
     import diffrax
 
     solver = getattr(diffrax, DIFFRAX_SOLVERS[solver_name])()
-    term = diffrax.ODETerm(lambda t, y, args: _rhs(model, t, y)[0])
+    term = diffrax.ODETerm(lambda t, y, args: _rhs(model, t, y, memory_params=memory_params)[0])
     sol = diffrax.diffeqsolve(
         term,
         solver,
@@ -155,15 +188,22 @@ def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt):
     return sol.ys, status, jnp.where(failed, t1, jnp.nan), jnp.asarray(-1)
 
 
-def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row) -> Solution:
-    """Accelerations, multipliers, reactions and violations at saved states (ns, nbody, 3)."""
+def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row, memory=None) -> Solution:
+    """Accelerations, multipliers, reactions and violations at saved states (ns, nbody, 3);
+    `memory` (ns, nmemory) m/s the contact memory, for models with LN or Flores contacts (a
+    `ContactSolution` is then returned)."""
 
-    def at(t, q, qd):
-        acc = accelerations(model, q, qd, t)
-        return acc.qdd, acc.lam, instant_outputs(model, acc.system, q, qd, t, acc.lam)
+    def at(t, q, qd, m):
+        mod = model if m is None else with_memory(model, m)
+        acc = accelerations(mod, q, qd, t)
+        return acc.qdd, acc.lam, instant_outputs(mod, acc.system, q, qd, t, acc.lam)
 
-    qdd, lam, outputs = jax.vmap(at)(ts, qs, qds)
-    return make_solution(model, ts, qs, qds, qdd, lam, outputs, works, status, t_fail, fail_row)
+    qdd, lam, outputs = jax.vmap(at)(ts, qs, qds, memory)
+    solution = make_solution(model, ts, qs, qds, qdd, lam, outputs, works, status, t_fail, fail_row)
+    if memory is None:
+        return solution
+    fields = {f.name: getattr(solution, f.name) for f in dataclasses.fields(solution)}
+    return ContactSolution(**fields, contact_memory=memory)
 
 
 def simulate(
@@ -184,6 +224,8 @@ def simulate(
     max_steps: int = 100_000,
     max_violation: float = 1e-3,
     throw: bool = True,
+    memory_relaxation: float = MEMORY_RELAXATION,
+    memory_ramp: float = MEMORY_RAMP,
 ) -> Solution:
     """Integrate the stabilised equations of motion from t0 to t1.
 
@@ -205,6 +247,9 @@ def simulate(
       that a driver forces the mechanism through, or with too large a step (fixed-step only).
     - `throw`: raise `SimulationError` on failure (time and constraint named); with False, read
       `Solution.status` (per element under `jax.vmap`).
+    - `memory_relaxation`, `memory_ramp`: relaxation time (s) of the approach-velocity memory of
+      LN and Flores contacts towards the penetration rate while open, and the depth (m) over which
+      it freezes at impact (docs/contact.md).
 
     **Returns:** a `Solution` at t0, t0 + save_every dt, ..., t1.
 
@@ -221,28 +266,30 @@ def simulate(
     options = dict(
         t0=t0, t1=t1, dt=dt, nsteps=nsteps, integrator=integrator, save_every=save_every,
         project_steps=project_steps, checkpoint=checkpoint, unroll=unroll, rtol=rtol, atol=atol, max_steps=max_steps,
-        max_violation=float(max_violation),
+        max_violation=float(max_violation), memory_params=(float(memory_relaxation), float(memory_ramp)),
     )
     return finish(_simulate(model, q0, qd0, **options), throw)
 
 
 @functools.partial(jax.jit, static_argnames=(
     "t0", "t1", "dt", "nsteps", "integrator", "save_every", "project_steps", "checkpoint", "unroll", "rtol", "atol",
-    "max_steps", "max_violation",
+    "max_steps", "max_violation", "memory_params",
 ))
 def _simulate(
     model, q0, qd0, *, t0, t1, dt, nsteps, integrator, save_every, project_steps, checkpoint, unroll, rtol, atol,
-    max_steps, max_violation,
+    max_steps, max_violation, memory_params=(MEMORY_RELAXATION, MEMORY_RAMP),
 ):
     model = prepare(model)
-    y0 = pack(q0, qd0, jnp.zeros((), q0.dtype))
+    nmemory = len(memory_indices(model))
+    y0 = pack(q0, qd0, jnp.zeros((), q0.dtype), initial_memory(model, q0, qd0) if nmemory else None)
     nsaves = nsteps // save_every
     ts = t0 + dt * save_every * jnp.arange(nsaves + 1)
     if integrator in FIXED_STEP:
         step = rk4_step if integrator == "rk4" else gill_step
         ys, status, t_fail, row = _fixed_step(
-            model, y0, t0, dt, nsteps, save_every, step, project_steps, checkpoint, unroll, max_violation
+            model, y0, t0, dt, nsteps, save_every, step, project_steps, checkpoint, unroll, max_violation, memory_params
         )
     else:
-        ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, integrator, rtol, atol, max_steps, dt)
-    return evaluate_dynamics(model, ts, *unpack(ys), status, t_fail, row)
+        ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, integrator, rtol, atol, max_steps, dt, memory_params)
+    memory = memory_of(ys, nmemory) if nmemory else None
+    return evaluate_dynamics(model, ts, *unpack(ys, nmemory), status, t_fail, row, memory)

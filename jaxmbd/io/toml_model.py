@@ -19,13 +19,15 @@ import numpy as np
 from .. import _constraints as C
 from .._builder import ModelBuilder
 from .._errors import ModelError
+from .._contact import FRICTION_MODELS, NORMAL_LAWS, CircleContact, GroundContact
 from .._forces import AppliedLoad, RotationalSpringDamper, SpringDamper
 from .._functions import Constant, Linear, Sine, Spline
 from .._model import Model
 
 # Kinds of values a key may hold; `_parse_value` converts and checks each.
-BODY, PAIR, POINTS, VEC2, NUMBER, POSITIVE, FUNCTION, FIX, VALUES, AXIS, FRAME = (
-    "body", "pair", "points", "vec2", "number", "positive", "function", "fix", "values", "axis", "frame",
+BODY, PAIR, POINTS, VEC2, NUMBER, POSITIVE, FUNCTION, FIX, VALUES, AXIS, FRAME, LAW, FRICTION = (
+    "body", "pair", "points", "vec2", "number", "positive", "function", "fix", "values", "axis", "frame", "law",
+    "friction",
 )
 
 # file type -> (ModelBuilder method, required keys, optional keys); keys are the method's arguments.
@@ -58,7 +60,19 @@ FORCES = {
         {"fx": FUNCTION, "fy": FUNCTION, "px": FUNCTION, "py": FUNCTION, "tz": FUNCTION, "point_frame": FRAME},
     ),
 }
-SECTIONS = {"joints": JOINTS, "drivers": DRIVERS, "forces": FORCES}
+# [[contact]] tables (docs/contact.md); the builder checks the values.
+_CONTACT_LAWS = {
+    "stiffness": NUMBER, "exponent": NUMBER, "law": LAW, "damping": NUMBER, "mu": NUMBER, "smoothing": NUMBER,
+    "friction": FRICTION, "approach_velocity": NUMBER,
+}
+CONTACTS = {
+    "ground": (
+        "ground_contact", {"body": BODY, "point": VEC2, "radius": NUMBER, "stiffness": NUMBER},
+        {**_CONTACT_LAWS, "ground_height": NUMBER, "ground_angle": NUMBER},
+    ),
+    "circle": ("circle_contact", {"bodies": PAIR, "points": POINTS, "radii": VEC2, "stiffness": NUMBER}, _CONTACT_LAWS),
+}
+SECTIONS = {"joints": JOINTS, "drivers": DRIVERS, "forces": FORCES, "contact": CONTACTS}
 # function kind -> (class, {key: default}); spline keys are required (default None).
 FUNCTIONS = {
     "constant": (Constant, {"value": 0.0}),
@@ -66,7 +80,7 @@ FUNCTIONS = {
     "sine": (Sine, {"amplitude": 1.0, "omega": 1.0, "phase": 0.0, "offset": 0.0}),
     "spline": (Spline, {"t": None, "value": None}),
 }
-TOP_KEYS = ("name", "gravity", "alpha", "beta", "bodies", "joints", "drivers", "forces")
+TOP_KEYS = ("name", "gravity", "alpha", "beta", "bodies", "joints", "drivers", "forces", "contact")
 BODY_KEYS = {"name": None, "mass": POSITIVE, "inertia": POSITIVE, "q": (3,), "qd": (3,)}
 
 
@@ -175,7 +189,7 @@ class _Reader:
         try:
             call()
         except ModelError as e:  # the builder names the entry itself: keep only the message
-            self.fail(where, re.sub(r"^(body|joint|driver|force) '[^']*': ", "", str(e)))
+            self.fail(where, re.sub(r"^(body|joint|driver|force|contact) '[^']*': ", "", str(e)))
 
     # values ------------------------------------------------------------------------------------
     def value(self, where, kind, value, previous):
@@ -202,7 +216,7 @@ class _Reader:
             return value
         if kind == VALUES:
             return self.array(where, value, (len(previous.get("fix", "xyz")),))
-        choices = ("x", "y") if kind == AXIS else ("body", "global")
+        choices = {AXIS: ("x", "y"), FRAME: ("body", "global"), LAW: NORMAL_LAWS, FRICTION: FRICTION_MODELS}[kind]
         if value not in choices:
             self.fail(where, f"expected one of {list(choices)}, got {_show(value)}")
         return value
@@ -299,8 +313,12 @@ def dump_model(model: Model, name: str | None = None) -> str:
     for section, families, types in (("joints", host.joints, _JOINT_TYPES), ("drivers", host.drivers, _DRIVER_TYPES)):
         for entry in _entries(families, types, bodies):
             out += ["", f"[[{section}]]", *(f"{k} = {_toml(v)}" for k, v in entry.items())]
+    contacts = [f for f in host.forces if isinstance(f, (GroundContact, CircleContact))]
     for force in host.forces:
-        out += ["", "[[forces]]", *(f"{k} = {_toml(v)}" for k, v in _force(force, bodies).items())]
+        if not isinstance(force, (GroundContact, CircleContact)):
+            out += ["", "[[forces]]", *(f"{k} = {_toml(v)}" for k, v in _force(force, bodies).items())]
+    for contact in contacts:
+        out += ["", "[[contact]]", *(f"{k} = {_toml(v)}" for k, v in _contact(contact, bodies).items())]
     return "\n".join(out) + "\n"
 
 
@@ -354,6 +372,17 @@ def _force(force, bodies):
                 entry[key] = _function(getattr(force, key))
         return entry
     raise ModelError(f"force {force.name!r} ({type(force).__name__}) has no model-file form")
+
+
+def _contact(contact, bodies):
+    entry = {"name": contact.name}
+    if isinstance(contact, GroundContact):
+        entry |= {"type": "ground", "body": bodies[contact.body_j], "point": contact.point, "radius": contact.radius}
+        entry |= {"ground_height": contact.ground_height, "ground_angle": contact.ground_angle}
+    else:
+        entry |= {"type": "circle", "bodies": [bodies[contact.body_i], bodies[contact.body_j]]}
+        entry |= {"points": [contact.point_i, contact.point_j], "radii": [contact.radius_i, contact.radius_j]}
+    return entry | {key: getattr(contact, key) for key in _CONTACT_LAWS}
 
 
 def _function(fn):
