@@ -7,7 +7,7 @@ The contact spheres are first fitted to the right stance's GRF on the prescribed
 (--contacts out/fit_grf_contact/contact-fit.toml). Then the 7-body sagittal model
 (jaxmbd.models.gait7 geometry, knee centres fixed at their 0-flexion place, torso welded at the
 mean lumbar angle) has its six joint angles prescribed by relative-angle drivers through the
-filtered IK, the pelvis x and y free, the fitted spheres on both feet and gravity. The pelvis tilt is prescribed too by default (its
+IK (filtered at the fit's cutoff, `grf.CUTOFF`), the pelvis x and y free, the fitted spheres on both feet and gravity. The pelvis tilt is prescribed too by default (its
 driver's torque is the residual moment that balances the body, reported); with --free-tilt it
 is free as well (3 degrees of freedom): with every joint angle prescribed nothing then balances
 the body, which tips over within the stance. It starts from the measured pose and velocity at
@@ -93,7 +93,7 @@ def simulate_stance(data, stance, contacts, *, duration=None, free_tilt=False, m
     files = [os.path.join(data, f) for f in ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")]
     t0 = round(stance.heel_strike, 3)
     t1 = t0 + round((stance.toe_off - stance.heel_strike if duration is None else duration) / (DT * SAVE_EVERY)) * DT * SAVE_EVERY
-    _, knots, coords, segments, _ = gait.trial_model(*files, window=(t0, t1), moving_knee=False)
+    _, knots, coords, segments, _ = gait.trial_model(*files, cutoff=grf.CUTOFF, window=(t0, t1), moving_knee=False)
     model = stance_model(segments, knots, coords, contacts, free_tilt=free_tilt, mu=mu, smoothing=smoothing)
     q0, qd0 = initial_state(segments, knots, coords, t0, stance.belt_velocity)
     sol = jaxmbd.simulate(model, t1, DT, t0=t0, q0=q0, qd0=qd0, save_every=SAVE_EVERY, throw=False)
@@ -116,8 +116,10 @@ def simulate_stance(data, stance, contacts, *, duration=None, free_tilt=False, m
 
 def summary(sol, curves, body_weight):
     """Status, finiteness, GRF r and RMS (% BW), peak vertical force (BW), COP RMS (m, where the
-    measured vertical force exceeds 20 % BW) and pelvis height drift (m) against IK."""
-    loaded = curves["measured_fy"] > 0.2 * body_weight
+    measured vertical force exceeds 20 % BW and the predicted one is positive; `cop_loaded_fraction`
+    the share of those samples) and pelvis height drift (m) against IK."""
+    measured_loaded = curves["measured_fy"] > 0.2 * body_weight
+    loaded = measured_loaded & (curves["fy"] > 0) & np.isfinite(curves["cop"])
     drift = curves["pelvis_ty"] - curves["ik_pelvis_ty"]
     return {
         "body_weight_n": body_weight,
@@ -127,6 +129,7 @@ def summary(sol, curves, body_weight):
         "ap": grf.metrics(curves["fx"], curves["measured_fx"], body_weight),
         "peak_vertical_bw": float(np.max(curves["fy"]) / body_weight),
         "cop_rms_m": float(np.sqrt(np.mean((curves["cop"] - curves["measured_cop"])[loaded] ** 2))),
+        "cop_loaded_fraction": float(np.sum(loaded) / max(np.sum(measured_loaded), 1)),
         "pelvis_height_max_drift_m": float(np.max(np.abs(drift))),
         "pelvis_height_final_drift_m": float(drift[-1]),
         "pelvis_tilt_max_drift_deg": float(np.rad2deg(np.max(np.abs(curves["pelvis_tilt"] - curves["ik_pelvis_tilt"])))),
@@ -144,7 +147,7 @@ def plot(curves, numbers, out):
         ax.set_title(f"right foot {label} GRF: r = {m['r']:.3f}, RMS = {m['rms_bw_pct']:.1f} % BW", fontsize=9)
         ax.set_ylabel("N")
     axes[0].legend(fontsize=8)
-    loaded = curves["measured_fy"] > 0.2 * numbers["body_weight_n"]
+    loaded = (curves["measured_fy"] > 0.2 * numbers["body_weight_n"]) & (curves["fy"] > 0)
     axes[2].plot(t[loaded], curves["measured_cop"][loaded], "k-", label="measured")
     axes[2].plot(t[loaded], curves["cop"][loaded], "r--", label="forward simulation")
     axes[2].set_title(f"centre of pressure: RMS {100 * numbers['cop_rms_m']:.1f} cm", fontsize=9)

@@ -40,6 +40,11 @@ from ..optimize import least_squares
 from ..params import Parameter, ParameterSet
 
 G = 9.80665
+# Normal force law and IK low-pass cutoff (Hz) of the default fit: chosen on the training stance
+# only (lowest training cost of hunt-crossley / lankarani-nikravesh / flores at 6 and 12 Hz; see
+# docs/contact-fitting.md). 12 Hz keeps the heel-strike rise that 6 Hz smooths away.
+LAW = "flores"
+CUTOFF = 12.0
 # Evaluation rate (Hz): every third sample of the 600 Hz force plates.
 RATE = 200.0
 # Time kept before heel strike and after toe-off (s), so that force predicted in swing costs.
@@ -55,6 +60,9 @@ RADIUS = 0.03
 # and Flores), friction coefficient, smoothing velocity m/s, ground height m (the force plate's
 # py), depth m.
 START = {"stiffness": 2e5, "exponent": 1.5, "damping": 1.0, "restitution": 0.5, "mu": 0.5, "smoothing": 0.05, "ground_height": -0.0075, "depth": 0.01}
+# Multi-start of `fit_grf` (overrides of START; the lowest training cost is kept): the default
+# start and a softer, deeper one.
+STARTS = ({}, {"stiffness": 2e4, "exponent": 1.2, "depth": 0.02})
 # Boxes that keep the fit physical: ground height (m, the plate's py +- 1 cm), exponent, friction
 # coefficient, smoothing velocity (m/s) and each sphere's height (m) about the height at which it
 # just touches at its lowest in the training stance (it may sink 3 cm, plus the ground's range);
@@ -65,6 +73,7 @@ MU_BOX = (0.0, 1.5)
 SMOOTHING_BOX = (0.005, 0.5)
 SINK_BOX = (-0.03, 0.01)
 POSITION_SD = 0.03
+POSITION_BOX = None
 # Shared force-law leaves of all contacts, fitted as one parameter each.
 SHARED = ("exponent", "damping", "mu", "smoothing", "ground_height")
 
@@ -149,7 +158,7 @@ def foot_state(osim, splines, side, t, com):
     return pose(t), (pose(t + FD_STEP) - pose(t - FD_STEP)) / (2 * FD_STEP)
 
 
-def load_trial(folder, *, cutoff=6.0, order=4, rate=RATE, margin=MARGIN):
+def load_trial(folder, *, cutoff=CUTOFF, order=4, rate=RATE, margin=MARGIN):
     """The complete stances of both feet in OpenSim's subject01 walk (or a folder with the same
     files): {"r": [Stance, ...], "l": [...]}, each from heel strike - margin to toe-off + margin."""
     osim = read_osim(os.path.join(folder, "subject01.osim"))
@@ -204,7 +213,7 @@ def contact_states(model, stance: Stance):
     return [_along(f.kinematics, q, qd) for f in contacts(model)]
 
 
-def foot_model(stance: Stance, spheres=None, *, radius=RADIUS, law="hunt-crossley", friction="tanh", start=None):
+def foot_model(stance: Stance, spheres=None, *, radius=RADIUS, law=LAW, friction="tanh", start=None):
     """The stance's foot as one free body with a `GroundContact` per sphere {name: (x, y) m in the segment frame}
     (default `SPHERES`), each sphere's height set so that it sinks `start["depth"]` at its lowest
     in `stance`. Returns (model, touch {name: y m from the centre of mass at which it would just
@@ -262,7 +271,7 @@ def _shared(field):
     return set_
 
 
-def default_parameters(model, touch, free=None):
+def default_parameters(model, touch, free=None, shared_stiffness=False):
     """The free parameters: per contact the point's x (m, prior sd `POSITION_SD` about the
     start), y (m, box `SINK_BOX` about its touching height) and stiffness (log); shared by all
     contacts the exponent, damping (log; restitution in a (0, 1) box), mu, smoothing and ground
@@ -271,14 +280,19 @@ def default_parameters(model, touch, free=None):
     for f in contacts(model):
         n, x = f.name, float(f.point[0])
         params += [
-            Parameter(f"forces.{n}.point[0]", unit="m", prior=(x, POSITION_SD), name=f"{n}.x"),
+            Parameter(f"forces.{n}.point[0]", unit="m", prior=(x, POSITION_SD), name=f"{n}.x")
+            if POSITION_BOX is None
+            else Parameter(f"forces.{n}.point[0]", ("box", x - POSITION_BOX, x + POSITION_BOX), unit="m", name=f"{n}.x"),
             Parameter(f"forces.{n}.point[1]", ("box", touch[n] + SINK_BOX[0], touch[n] + SINK_BOX[1]), unit="m", name=f"{n}.y"),
-            Parameter(f"forces.{n}.stiffness", "log", unit="N/m^n", name=f"{n}.stiffness"),
         ]
+        if not shared_stiffness:
+            params.append(Parameter(f"forces.{n}.stiffness", "log", unit="N/m^n", name=f"{n}.stiffness"))
     first = contacts(model)[0]
     lnf = first.needs_memory
     boxes = {"exponent": ("box", *EXPONENT_BOX), "damping": ("box", 0.0, 1.0) if lnf else "log", "mu": ("box", *MU_BOX), "smoothing": ("box", *SMOOTHING_BOX), "ground_height": ("box", *GROUND_BOX)}
     units = {"exponent": "", "damping": "" if lnf else "s/m", "mu": "", "smoothing": "m/s", "ground_height": "m"}
+    if shared_stiffness:
+        params.append(Parameter("contact.stiffness", "log", float(first.stiffness), "N/m^n", setter=_shared("stiffness")))
     for field in SHARED:
         params.append(Parameter(f"contact.{field}", boxes[field], float(getattr(first, field)), units[field], setter=_shared(field)))
     labels = [p.label for p in params]
@@ -303,13 +317,29 @@ def grf_residuals(model, stance: Stance, ap_weight=1.0):
     return jnp.concatenate([(p["fy"] - stance.fy) / scale, ap_weight * (p["fx"] - stance.fx) / scale])
 
 
-def level(stance: Stance, reference: Stance, model):
+def level(stance: Stance, reference: Stance, model, rotate=False):
     """`stance` with its foot raised by the mean difference (m) of the contacts' deepest
     penetration in stance between it and `reference`: the foot height calibrated from the
-    kinematics alone (no force data)."""
-    deepest = lambda s: np.array([np.max(np.asarray(k.depth)[s.in_stance]) for k in contact_states(model, s)])
+    kinematics alone (no force data). With `rotate` (and >= 2 contacts) the foot is also turned
+    about its centre of mass by the constant angle that, with the raise, best matches (least
+    squares) each contact's deepest penetration to the reference's."""
+    def deepest(s):
+        out = []
+        for k in contact_states(model, s):
+            d = np.asarray(k.depth)
+            i = int(np.argmax(np.where(s.in_stance, d, -np.inf)))
+            out.append((d[i], float(np.asarray(k.point)[i, 0]) - s.q[i, 0]))
+        return np.array(out)
+
+    here, there = deepest(stance), deepest(reference)
     q = stance.q.copy()
-    q[:, 1] += float(np.mean(deepest(stance) - deepest(reference)))
+    if rotate and len(here) > 1:
+        a = np.column_stack([np.ones(len(here)), here[:, 1]])
+        dy, dphi = np.linalg.lstsq(a, here[:, 0] - there[:, 0], rcond=None)[0]
+        q[:, 1] += float(dy)
+        q[:, 2] += float(dphi)
+    else:
+        q[:, 1] += float(np.mean(here[:, 0] - there[:, 0]))
     return dataclasses.replace(stance, q=q)
 
 
@@ -340,18 +370,29 @@ class GrfFit:
     report: dict
 
 
-def fit_grf(train: Stance, heldout: Stance, *, spheres=None, law="hunt-crossley", friction="tanh", start=None, free=None, ap_weight=1.0, max_iter=150, levelled=True, progress=False):
+def fit_grf(train: Stance, heldout: Stance, *, spheres=None, radius=None, law=LAW, friction="tanh", start=None, free=None, ap_weight=1.0, max_iter=150, levelled=True, rotate=False, shared_stiffness=False, progress=False):
     """Fit the foot contacts to `train`'s measured vertical and AP GRF (Levenberg-Marquardt with
     the position priors) from `foot_model(train, spheres, ...)` and evaluate them on `heldout`
-    (levelled to `train` first unless `levelled` is False)."""
-    model, touch = foot_model(train, spheres, law=law, friction=friction, start=start)
-    params = ParameterSet(model, default_parameters(model, touch, free))
+    (levelled to `train` first unless `levelled` is False; `rotate`: see `level`).
 
-    def residuals(z):
-        return jnp.concatenate([grf_residuals(params.apply(None, z), train, ap_weight), params.prior_residuals(z)])
+    `start`: overrides of `START` (dict), or a list of them for a multi-start that keeps the fit
+    of lowest training cost (default `STARTS`); the held-out stance plays no part in the choice.
+    `shared_stiffness`: one stiffness for all spheres instead of one each."""
+    starts = STARTS if start is None else [start] if isinstance(start, dict) else list(start)
+    best = None
+    for overrides in starts:
+        model, touch = foot_model(train, spheres, radius=RADIUS if radius is None else radius, law=law, friction=friction, start=overrides)
+        params = ParameterSet(model, default_parameters(model, touch, free, shared_stiffness))
 
-    result = least_squares(jax.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * train.time.shape[0])
+        def residuals(z, params=params):
+            return jnp.concatenate([grf_residuals(params.apply(None, z), train, ap_weight), params.prior_residuals(z)])
+
+        result = least_squares(jax.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * train.time.shape[0])
+        cost = float(np.sum(np.asarray(result.residuals) ** 2))
+        if best is None or cost < best[0]:
+            best = (cost, result, params)
+    _, result, params = best
     fitted = params.apply(None, jnp.asarray(result.z))
-    heldout = level(heldout, train, fitted) if levelled else heldout
+    heldout = level(heldout, train, fitted, rotate) if levelled else heldout
     curves, report = evaluate(fitted, train, heldout)
     return GrfFit(result, params, fitted, train, heldout, curves, report)
