@@ -32,16 +32,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxmbd  # noqa: E402
-from jaxmbd import ModelBuilder, Spline, gait  # noqa: E402
+from jaxmbd import Spline, gait  # noqa: E402
 from jaxmbd._contact import ground_reaction  # noqa: E402
 from jaxmbd.fitting.problems import grf  # noqa: E402
-from jaxmbd.models.gait7 import COORDINATES, SIDES, pose  # noqa: E402
+from jaxmbd.models.gait7 import COORDINATES, SIDES, gait7, pose  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 # RK4 step (s; the fitted contacts are soft, about 1e4 N/m) and steps per saved sample.
 DT = 2e-3
 SAVE_EVERY = 2
-JOINTS = ("hip_flexion", "knee_angle", "ankle_angle")
 
 
 def stance_model(segments, knots, coords, contacts, *, free_tilt=False, mu=None, smoothing=None):
@@ -49,30 +48,19 @@ def stance_model(segments, knots, coords, contacts, *, free_tilt=False, mu=None,
     driven by splines through `coords` (n, 9) at `knots` (n,) s, and a copy of each foot
     `contacts` element (from the fitted one-body foot model) on both feet (`mu`, `smoothing`
     override the fitted friction)."""
-    s = segments
-    mb = ModelBuilder(gravity=(0.0, -grf.G))
-    q0 = pose(s, dict(zip(COORDINATES, coords[0])))
-    mb.body("hat", s.hat.mass, s.hat.izz, q0[0])
-    for k, side in enumerate(SIDES):
-        for j, (part, seg) in enumerate((("thigh", s.thigh), ("shank", s.shank), ("foot", s.foot))):
-            mb.body(f"{part}_{side}", seg.mass, seg.izz, q0[1 + 3 * k + j])
-    hat_c = np.asarray(s.hat.com)
-    if not free_tilt:
-        mb.angle_driver("hat", Spline(knots, coords[:, COORDINATES.index("pelvis_tilt")]), name="pelvis_tilt")
-    for side in SIDES:
-        th, sh, ft = f"thigh_{side}", f"shank_{side}", f"foot_{side}"
-        mb.revolute(("hat", th), (np.asarray(s.hat.distal) - hat_c, -np.asarray(s.thigh.com)), name=f"hip_{side}")
-        mb.revolute((th, sh), (np.asarray(s.thigh.distal) - np.asarray(s.thigh.com), -np.asarray(s.shank.com)), name=f"knee_{side}")
-        mb.revolute((sh, ft), (np.asarray(s.shank.distal) - np.asarray(s.shank.com), -np.asarray(s.foot.com)), name=f"ankle_{side}")
-        for joint, pair in zip(JOINTS, ((th, "hat"), (sh, th), (ft, sh))):
-            name = f"{joint}_{side}"
-            mb.relative_angle_driver(pair, Spline(knots, coords[:, COORDINATES.index(name)]), name=name)
-        for c in contacts:
-            mb.ground_contact(
-                ft, c.point, c.radius, c.stiffness, c.exponent, c.law, c.damping, c.mu if mu is None else mu,
-                c.smoothing if smoothing is None else smoothing, c.friction, c.ground_height, name=f"{c.name}_{side}",
-            )  # fmt: skip
-    return mb.build()
+    free = ("pelvis_tx", "pelvis_ty") + (("pelvis_tilt",) if free_tilt else ())
+    motion = {name: Spline(knots, coords[:, k]) for k, name in enumerate(COORDINATES) if name not in free}
+    feet = {
+        side: [
+            dict(point=c.point, radius=c.radius, stiffness=c.stiffness, exponent=c.exponent, law=c.law,
+                 damping=c.damping, mu=c.mu if mu is None else mu, smoothing=c.smoothing if smoothing is None else smoothing,
+                 friction=c.friction, ground_height=c.ground_height, name=f"{c.name}_{side}")
+            for c in contacts
+        ]
+        for side in SIDES
+    }  # fmt: skip
+    q0 = pose(segments, dict(zip(COORDINATES, coords[0])))
+    return gait7(segments, motion, q0=q0, gravity=(0.0, -grf.G), free=free, contacts=feet)
 
 
 def initial_state(segments, knots, coords, t0, belt_velocity, h=1e-6):

@@ -147,7 +147,8 @@ def pose(segments, coordinates):
     return q
 
 
-def gait7(segments, motion=None, loads=None, q0=None, gravity=(0.0, -9.80665), knee_distances=None):
+def gait7(segments, motion=None, loads=None, q0=None, gravity=(0.0, -9.80665), knee_distances=None, free=(),
+          contacts=None):
     """Build the driven 7-body model.
 
     `motion`: mapping OpenSim coordinate name -> jaxmbd function of time (rad, m), or a number;
@@ -163,7 +164,14 @@ def gait7(segments, motion=None, loads=None, q0=None, gravity=(0.0, -9.80665), k
     origin at the hip) to the shank frame origin, of lengths fA(t), fB(t). With both knees moving
     the model has 4 revolutes and 13
     drivers (still zero dof).
+
+    `free`: pelvis coordinates ("pelvis_tx", "pelvis_ty", "pelvis_tilt") left undriven, one dof
+    each, for forward simulation. `contacts`: mapping side -> list of keyword dicts of
+    `ModelBuilder.ground_contact` (without `body`) added to that foot, e.g. heel and forefoot.
     """
+    unknown = set(free) - {"pelvis_tx", "pelvis_ty", "pelvis_tilt"}
+    if unknown:
+        raise ValueError(f"gait7: free coordinates must be pelvis_tx, pelvis_ty or pelvis_tilt, not {sorted(unknown)}")
     s = segments
     motion = dict(motion or {})
     fns = {}
@@ -190,9 +198,11 @@ def gait7(segments, motion=None, loads=None, q0=None, gravity=(0.0, -9.80665), k
         else:
             mb.revolute((th, sh), (np.asarray(s.thigh.distal) - np.asarray(s.thigh.com), -np.asarray(s.shank.com)), name=f"knee_{side}")
         mb.revolute((sh, ft), (np.asarray(s.shank.distal) - np.asarray(s.shank.com), -np.asarray(s.foot.com)), name=f"ankle_{side}")
-    mb.coordinate_driver("hat", "x", fns["pelvis_tx"], point=-hat_c, name="pelvis_tx")
-    mb.coordinate_driver("hat", "y", fns["pelvis_ty"], point=-hat_c, name="pelvis_ty")
-    mb.angle_driver("hat", fns["pelvis_tilt"], name="pelvis_tilt")
+    for name, axis in (("pelvis_tx", "x"), ("pelvis_ty", "y")):
+        if name not in free:
+            mb.coordinate_driver("hat", axis, fns[name], point=-hat_c, name=name)
+    if "pelvis_tilt" not in free:
+        mb.angle_driver("hat", fns["pelvis_tilt"], name="pelvis_tilt")
     for side in SIDES:
         th, sh, ft = f"thigh_{side}", f"shank_{side}", f"foot_{side}"
         mb.relative_angle_driver((th, "hat"), fns[f"hip_flexion_{side}"], name=f"hip_flexion_{side}")
@@ -200,4 +210,7 @@ def gait7(segments, motion=None, loads=None, q0=None, gravity=(0.0, -9.80665), k
         mb.relative_angle_driver((ft, sh), fns[f"ankle_angle_{side}"], name=f"ankle_angle_{side}")
     for side, load in (loads or {}).items():
         mb.applied_load(f"foot_{side}", point_frame="global", name=f"grf_{side}", **load)
+    for side, elements in (contacts or {}).items():
+        for element in elements:
+            mb.ground_contact(f"foot_{side}", **element)
     return mb.build()
