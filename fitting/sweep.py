@@ -2,20 +2,29 @@
 
 A `Design` names the free model leaves (`Variable`: a `ParameterSet` path with a range) and draws
 design points from a sampler (grid, random, Latin hypercube, or an explicit table). `sweep` runs
-one analysis ("kinematics" for driven models, "simulate" for forward dynamics) on every design:
+one analysis ("kinematics" for driven models, "simulate" for forward dynamics, "inverse_dynamics"
+along a measured motion: the model's drivers replaced by an angle driver through data) on every design:
 jit once, `vmap` over chunks of designs, each chunk sharded over all local devices along a 1-D
 mesh, and appends each chunk's rows to a CSV at once (flushed), so an interrupted sweep loses
 only the chunk in flight and `resume=True` continues after the rows already written. Each design
-carries its own status (`jaxmbd.RESULTS`) and failure time; a failing design never stops others.
+carries its own status (`STATUS`: the `jaxmbd.RESULTS` codes 0-5, plus the sweep's own checks
+10 "near-singular posture" (singularity margin below `Analysis.min_margin`) and 11 "branch jump"
+(a body coordinate moving more than `Analysis.max_jump` between two samples)) and failure time;
+a failing design never stops the others. With several `jax.distributed` processes, process p
+runs the designs with index % nprocess == p and writes sweep-<p>.csv (`merge_tables` joins them).
 
 Metrics per design (names carry the quantity; units in `units.json` beside the CSV):
 `<driver>_reaction_peak`, `<driver>_reaction_rms` (N or N m: the driver's force or torque),
+`<driver>_work` (J: integral of the power P = reaction * f'(t), f the driver's prescribed
+coordinate, trapezoid rule; P > 0 when the driver feeds energy in), `<driver>_power_peak` (W, max |P|),
 `<joint>_force_peak`, `<joint>_force_rms` (N: |(Fx, Fy)| of each joint's reaction on its first
 body), `<coordinate>_range` (m or rad: max - min of a chosen body coordinate), `max_violation`
 (m or rad: max |Phi|) and `singularity_margin` (min over the saved times of the smallest singular
 value of the constraint Jacobian Phi_q, exact by `jaxmbd._svd.svd_jacobi`; the cheaper inverse-
 iteration `smallest_singular_estimate` overestimated it by 45-85 % on the slider-crank, so it is
-not used). Metrics use only the samples before `t_fail_s`; a design failing at t0 has nan ones.
+not used) and `<name>_tracking_rms` (m or rad: RMS of a coordinate minus data interpolated
+linearly at the saved times, over the samples inside the data's time span). Metrics use only
+the samples before `t_fail_s`; a design failing at t0 has nan ones.
 """
 
 import csv
@@ -30,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxmbd import RESULTS, ModelError
+from jaxmbd import RESULTS, ModelBuilder, ModelError, Spline
 from jaxmbd._checks import check_constraint_rank
 from jaxmbd._constraints.drivers import AngleDriver, RelativeAngleDriver
 from jaxmbd._integrate import _simulate, _steps
@@ -41,9 +50,20 @@ from jaxmbd._system import constraint_system, prepare
 from .params import Parameter, ParameterSet
 
 SAMPLERS = ("grid", "random", "lhs", "table")
-ANALYSES = ("kinematics", "simulate")
+ANALYSES = ("kinematics", "simulate", "inverse_dynamics")
 COORDINATES = {"x": 0, "y": 1, "phi": 2}
 CSV_NAME, UNITS_NAME = "sweep.csv", "units.json"
+MOTION_DRIVER = "motion"  # the angle driver that "inverse_dynamics" puts in place of the model's drivers
+
+
+class SWEEP_RESULTS:
+    """Status codes of the sweep's own checks, after `jaxmbd.RESULTS`' 0-5."""
+
+    near_singular = 10
+    branch_jump = 11
+
+
+STATUS = {**RESULTS.messages, SWEEP_RESULTS.near_singular: "near-singular posture", SWEEP_RESULTS.branch_jump: "branch jump"}
 
 
 # design ------------------------------------------------------------------------------------------
@@ -137,11 +157,28 @@ class Design:
 
 # analysis and metrics -------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
+class Motion:
+    """A measured motion: body `body`'s angle phi = offset + scale * value(t) (rad), through the
+    samples `t` (s) and `value` by a cubic spline (e.g. knee flexion theta with scale -1 and
+    offset -pi/2 for a tibia hanging from a fixed femur)."""
+
+    body: str
+    t: tuple
+    value: tuple
+    scale: float = 1.0
+    offset: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
 class Analysis:
-    """What to run on each design: "kinematics" (zero-dof models) or "simulate" (dynamics with
-    `integrator` "rk4" or "gill", from `model.q0`, `qd0` assembled onto the design's constraints),
-    on t0, t0 + dt, ..., t1 (s). `max_violation` (m or rad) fails a simulation that loses its
-    constraints."""
+    """What to run on each design: "kinematics" (zero-dof models), "simulate" (dynamics with
+    `integrator` "rk4" or "gill", from `model.q0`, `qd0` assembled onto the design's constraints)
+    or "inverse_dynamics" (the kinematics and multipliers of the model with its drivers replaced
+    by `motion`: the driver "motion" then carries the moment the measured motion needs), on
+    t0, t0 + dt, ..., t1 (s). `max_violation` (m or rad) fails a simulation that loses its
+    constraints. Sweep checks (None: off): `min_margin` flags a design whose singularity margin
+    falls below it (status 10), `max_jump` (m or rad) one whose body coordinates move more than
+    that between consecutive samples (status 11, a jump of assembly branch)."""
 
     type: str = "kinematics"
     t1: float = 1.0
@@ -149,21 +186,63 @@ class Analysis:
     t0: float = 0.0
     integrator: str = "rk4"
     max_violation: float = 1e-3
+    min_margin: float | None = None
+    max_jump: float | None = None
+    motion: Motion | None = None
 
     def __post_init__(self):
         if self.type not in ANALYSES:
             raise ModelError(f"unknown analysis {self.type!r}; use one of {ANALYSES}")
+        if (self.type == "inverse_dynamics") != (self.motion is not None):
+            raise ModelError('analysis "inverse_dynamics" needs a motion, and only it takes one')
+
+
+def analysis_model(model, analysis: Analysis):
+    """The model an analysis runs: for "inverse_dynamics" its drivers replaced by one angle
+    driver "motion" through the measured data (idempotent); else the model itself."""
+    motion = analysis.motion
+    if motion is None:
+        return model
+    if motion.body not in model.body_names:
+        raise ModelError(f"motion body {motion.body!r} is not one of {list(model.body_names)}")
+    values = motion.offset + motion.scale * np.asarray(motion.value, float)
+    helper = ModelBuilder()
+    for name in model.body_names:
+        helper.body(name, 1.0, 1.0, (0.0, 0.0, 0.0))
+    helper.angle_driver(motion.body, Spline(np.asarray(motion.t, float), values), name=MOTION_DRIVER)
+    return model.replace(drivers=helper.build().drivers)
+
+
+@dataclasses.dataclass(frozen=True)
+class Tracking:
+    """Data to track: body coordinate `coordinate` ("body.x|y|phi") against samples (`t` s,
+    `value` m or rad); metric `<name>_tracking_rms`, name default the coordinate."""
+
+    coordinate: str
+    t: tuple
+    value: tuple
+    name: str | None = None
+
+    @property
+    def label(self):
+        return self.name or self.coordinate
 
 
 @dataclasses.dataclass(frozen=True)
 class Metrics:
     """Which metrics: `coordinate` "body.x|y|phi" for a range of motion (None: none),
-    `drivers`, `joints` (peak and RMS reactions), `singularity` (the margin)."""
+    `drivers`, `joints` (peak and RMS reactions), `power` (drivers' work and peak power),
+    `singularity` (the margin), `tracking` (a tuple of `Tracking`)."""
 
     coordinate: str | None = None
     drivers: bool = True
     joints: bool = True
     singularity: bool = True
+    power: bool = True
+    tracking: tuple = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "tracking", tuple(self.tracking))
 
 
 def _driver_unit(model, name):
@@ -189,6 +268,9 @@ def metric_units(model, metrics: Metrics) -> dict:
             u = _driver_unit(model, n)
             units[f"{n}_reaction_peak"] = u
             units[f"{n}_reaction_rms"] = u
+            if metrics.power:
+                units[f"{n}_work"] = "J"
+                units[f"{n}_power_peak"] = "W"
     if metrics.joints:
         for n in dict.fromkeys(model.row_names()):
             if n not in driver_names:
@@ -196,6 +278,8 @@ def metric_units(model, metrics: Metrics) -> dict:
                 units[f"{n}_force_rms"] = "N"
     if metrics.coordinate:
         units[f"{metrics.coordinate}_range"] = "rad" if metrics.coordinate.endswith(".phi") else "m"
+    for tr in metrics.tracking:
+        units[f"{tr.label}_tracking_rms"] = "rad" if tr.coordinate.endswith(".phi") else "m"
     units["max_violation"] = "m or rad"
     if metrics.singularity:
         units["singularity_margin"] = "mixed (Phi_q entries are 1 or m)"
@@ -216,14 +300,55 @@ def _masked(x, valid, how):
     return jnp.where(empty, jnp.nan, out)
 
 
+def _margins(model, sol):
+    """Smallest singular value of Phi_q at every saved time, (ns,)."""
+    prepared = prepare(model)
+
+    def smin(t, q):
+        return svd_jacobi(constraint_system(prepared, q, jnp.zeros_like(q), t).jac.T)[0][-1]
+
+    return jax.vmap(smin)(sol.t, sol.q)
+
+
+def _checked_status(sol, analysis, margins):
+    """(status, t_fail) after the sweep checks: the earliest flagged sample before the engine's
+    own failure sets code 10 or 11 and its time (ties: near-singular)."""
+    status, t_fail = sol.status, sol.t_fail
+    flags = []
+    if analysis.min_margin is not None:
+        flags.append((SWEEP_RESULTS.near_singular, margins < analysis.min_margin))
+    if analysis.max_jump is not None:
+        jump = jnp.max(jnp.abs(jnp.diff(sol.q, axis=0)), axis=(1, 2)) > analysis.max_jump
+        flags.append((SWEEP_RESULTS.branch_jump, jnp.concatenate([jnp.zeros(1, bool), jump])))
+    for code, flag in flags:
+        t_hit = jnp.min(jnp.where(flag, sol.t, jnp.inf))
+        earlier = jnp.where(status == RESULTS.successful, jnp.isfinite(t_hit), t_hit < t_fail)
+        status, t_fail = jnp.where(earlier, code, status), jnp.where(earlier, t_hit, t_fail)
+    return status, t_fail
+
+
+def _trapezoid(y, t, valid):
+    """Integral of y (ns,) over t where both ends of an interval are valid."""
+    both = valid[1:] & valid[:-1]
+    return jnp.sum(jnp.where(both, 0.5 * (y[1:] + y[:-1]) * jnp.diff(t), 0.0))
+
+
 def _design_metrics(model, sol, analysis, metrics):
     """(metric vector (nmetric,) in `metric_units` order, status, t_fail) of one solution."""
-    valid = (sol.status == RESULTS.successful) | (sol.t < sol.t_fail)
+    margins = _margins(model, sol) if metrics.singularity or analysis.min_margin is not None else None
+    status, t_fail = _checked_status(sol, analysis, margins)
+    valid = (status == RESULTS.successful) | (sol.t < t_fail)
     out = []
     driver_names = list(sol.driver_names)
-    if metrics.drivers:
+    if metrics.drivers and driver_names:
+        drivers = prepare(model).drivers
+        rates = jax.vmap(lambda t: jnp.concatenate([jnp.reshape(g.function(t)[1], -1) for g in drivers]))(sol.t)
         for k in range(len(driver_names)):
             out += [_masked(sol.driver_reactions[:, k], valid, "peak"), _masked(sol.driver_reactions[:, k], valid, "rms")]
+            if metrics.power:
+                power = sol.driver_reactions[:, k] * rates[:, k]
+                work = jnp.where(jnp.sum(valid) > 0, _trapezoid(power, sol.t, valid), jnp.nan)
+                out += [work, _masked(power, valid, "peak")]
     if metrics.joints:
         for k, n in enumerate(sol.reaction_names):
             if n not in driver_names:
@@ -232,42 +357,50 @@ def _design_metrics(model, sol, analysis, metrics):
     if metrics.coordinate:
         body, axis = _coordinate(model, metrics.coordinate)
         out.append(_masked(sol.q[:, body, axis], valid, "range"))
+    for tr in metrics.tracking:
+        body, axis = _coordinate(model, tr.coordinate)
+        td, vd = np.asarray(tr.t, float), np.asarray(tr.value, float)
+        inside = valid & (sol.t >= td[0]) & (sol.t <= td[-1])
+        out.append(_masked(sol.q[:, body, axis] - jnp.interp(sol.t, td, vd), inside, "rms"))
     out.append(_masked(sol.position_violation, valid, "peak"))
     if metrics.singularity:
-        prepared = prepare(model)
+        out.append(jnp.min(jnp.where(valid, margins, jnp.inf)))
+    return jnp.stack(out), status, t_fail
 
-        def smin(t, q):
-            return svd_jacobi(constraint_system(prepared, q, jnp.zeros_like(q), t).jac.T)[0][-1]
 
-        s = jax.vmap(smin)(sol.t, sol.q)
-        out.append(jnp.min(jnp.where(valid, s, jnp.inf)))
-    return jnp.stack(out), sol.status, sol.t_fail
+def solve_design(model, pset, analysis, z):
+    """The `Solution` of one design z (nvar,) (traceable: vmap, grad)."""
+    t0, t1, dt = float(analysis.t0), float(analysis.t1), float(analysis.dt)
+    m = pset.apply(None, z)
+    if analysis.type == "simulate":
+        q0, qd0, _ = _assemble(m, t0, None, None, tol=1e-12, max_iter=50)
+        sol = _simulate(
+            m, q0, qd0, t0=t0, t1=t1, dt=dt, nsteps=_steps(t0, t1, dt, 1), integrator=analysis.integrator, save_every=1,
+            project_steps=False, checkpoint=False, unroll=1, rtol=1e-8, atol=1e-8, max_steps=100_000,
+            max_violation=float(analysis.max_violation),
+        )
+    else:
+        sol = _kinematics(m, m.q0, t0=t0, dt=dt, nsteps=_kinematic_steps(analysis), tol=1e-12, max_iter=50)
+    return m, sol
+
+
+def _kinematic_steps(analysis):
+    t0, t1, dt = float(analysis.t0), float(analysis.t1), float(analysis.dt)
+    nsteps = (t1 - t0) / dt
+    if not (dt > 0 and t1 >= t0) or abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
+        raise ValueError(f"need t1 >= t0, dt > 0 and (t1 - t0)/dt whole, got t0={t0}, t1={t1}, dt={dt}")
+    return round(nsteps)
 
 
 def evaluator(model, design: Design, analysis: Analysis, metrics: Metrics):
     """A jitted f(values (batch, nvar)) -> (metrics (batch, nmetric), status (batch,), t_fail (batch,))."""
+    model = analysis_model(model, analysis)
     pset = design.parameter_set(model)
-    t0, t1, dt = float(analysis.t0), float(analysis.t1), float(analysis.dt)
-    if analysis.type == "kinematics":
-        nsteps = (t1 - t0) / dt
-        if not (dt > 0 and t1 >= t0) or abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
-            raise ValueError(f"need t1 >= t0, dt > 0 and (t1 - t0)/dt whole, got t0={t0}, t1={t1}, dt={dt}")
-        nsteps = round(nsteps)
-    else:
-        nsteps = _steps(t0, t1, dt, 1)
+    if analysis.type != "simulate":
+        _kinematic_steps(analysis)  # fail early on a bad time grid
 
     def one(z):
-        m = pset.apply(None, z)
-        if analysis.type == "kinematics":
-            sol = _kinematics(m, m.q0, t0=t0, dt=dt, nsteps=nsteps, tol=1e-12, max_iter=50)
-        else:
-            q0, qd0, _ = _assemble(m, t0, None, None, tol=1e-12, max_iter=50)
-            sol = _simulate(
-                m, q0, qd0, t0=t0, t1=t1, dt=dt, nsteps=nsteps, integrator=analysis.integrator, save_every=1,
-                project_steps=False, checkpoint=False, unroll=1, rtol=1e-8, atol=1e-8, max_steps=100_000,
-                max_violation=float(analysis.max_violation),
-            )
-        return _design_metrics(m, sol, analysis, metrics)
+        return _design_metrics(*solve_design(model, pset, analysis, z), analysis, metrics)
 
     return jax.jit(jax.vmap(one))
 
@@ -277,7 +410,8 @@ _LAST = {}  # the last evaluator, so that a resumed or repeated sweep in one pro
 
 def _cached_evaluator(model, design, analysis, metrics):
     leaves, treedef = jax.tree_util.tree_flatten(model)
-    key = (design, analysis, metrics, treedef, tuple((np.shape(x), np.asarray(x).tobytes()) for x in leaves))
+    paths = tuple(v.path for v in design.variables)  # names, ranges and levels do not change the function
+    key = (paths, analysis, metrics, treedef, tuple((np.shape(x), np.asarray(x).tobytes()) for x in leaves))
     if key not in _LAST:
         _LAST.clear()
         _LAST[key] = evaluator(model, design, analysis, metrics)
@@ -323,28 +457,33 @@ def sweep(model, design: Design, values, analysis: Analysis, metrics: Metrics = 
     **Arguments:** `values` (ndesign, nvar) from a `Design` sampler; `chunk` designs per vmapped
     call (rounded up to a multiple of the device count); `devices` default `jax.local_devices()`,
     a chunk is split over them along a 1-D mesh; `resume` keeps the rows already in the CSV and
-    runs only the missing designs. **Returns** `read_table` of the finished CSV.
+    runs only the missing designs. Under `jax.distributed` with P > 1 processes, process p takes
+    the designs with index % P == p and writes `out`/sweep-<p>.csv. Also writes sweep.parquet
+    when pyarrow is importable. **Returns** `read_table` of this process's finished CSV.
     """
     values = np.asarray(values, float).reshape(-1, len(design.variables))
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    if analysis.type == "kinematics":
+    model = analysis_model(model, analysis)
+    if analysis.type != "simulate":
         _check_square(model, "a kinematics sweep")
     check_constraint_rank(model, model.q0, analysis.t0, "sweep")
     units = metric_units(model, metrics)
     columns = ["index", *design.names, *units, "status", "status_message", "t_fail_s"]
     (out / UNITS_NAME).write_text(json.dumps(
         {**{v.label: v.unit for v in design.variables}, **units, "t_fail_s": "s"}, indent=2) + "\n")
-    path = out / CSV_NAME
+    nproc, proc = jax.process_count(), jax.process_index()
+    path = out / (CSV_NAME if nproc == 1 else f"sweep-{proc}.csv")
     kept = _read_rows(path, columns) if resume and path.is_file() else []
     done = {int(r[0]) for r in kept}
-    todo = np.array([i for i in range(len(values)) if i not in done], int)
+    mine = range(proc, len(values), nproc)
+    todo = np.array([i for i in mine if i not in done], int)
 
     devices = list(jax.local_devices() if devices is None else devices)
     sharding = NamedSharding(Mesh(np.array(devices), ("designs",)), PartitionSpec("designs"))
     size = max(1, math.ceil(int(chunk) / len(devices))) * len(devices)
     evaluate = _cached_evaluator(model, design, analysis, metrics)
-    bar = _progress(len(values), len(done), progress)
+    bar = _progress(len(mine), len(mine) - len(todo), progress)
     with open(path, "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerows([columns, *kept])  # resume: the complete rows again, a cut one dropped
@@ -356,11 +495,36 @@ def sweep(model, design: Design, values, analysis: Analysis, metrics: Metrics = 
             for r, i in enumerate(idx):
                 code = int(status[r])
                 writer.writerow([int(i), *map(repr, values[i].tolist()), *map(repr, np.asarray(m[r], float).tolist()),
-                                 code, RESULTS.messages.get(code, "unknown status"), repr(float(t_fail[r]))])
+                                 code, STATUS.get(code, "unknown status"), repr(float(t_fail[r]))])
             handle.flush()
             bar.update(len(idx))
     bar.close()
-    return read_table(path)
+    table = read_table(path)
+    _write_parquet(table, path.with_suffix(".parquet"))
+    return table
+
+
+def merge_tables(out) -> dict:
+    """Join the per-process sweep-<p>.csv of a multi-process sweep into `out`/sweep.csv (by index);
+    returns its `read_table`."""
+    out = pathlib.Path(out)
+    parts = sorted(out.glob("sweep-*.csv"))
+    if not parts:
+        raise ModelError(f"{out}: no sweep-<process>.csv to merge")
+    header = parts[0].read_text().splitlines()[0].split(",")
+    rows = sorted((r for p in parts for r in _read_rows(p, header)), key=lambda r: int(r[0]))
+    with open(out / CSV_NAME, "w", newline="") as handle:
+        csv.writer(handle).writerows([header, *rows])
+    return read_table(out / CSV_NAME)
+
+
+def _write_parquet(table, path):
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return
+    pq.write_table(pa.table({k: np.asarray(v) for k, v in table.items()}), path)
 
 
 class _NoBar:

@@ -240,3 +240,156 @@ def test_bad_config_names_the_table(tmp_path):
     config.write_text('model = "slider-crank"\n[[design]]\npath = "x"\nlow = 0\n')
     with pytest.raises(jaxmbd.ModelError, match=r"\[\[design\]\]"):
         sweep_cli.load_config(config)
+
+
+# sweep checks: near-singular postures and branch jumps ---------------------------------------------
+KNEE_CONFIG = ROOT / "examples" / "slider-knee-sweep.toml"
+LOCKING = [0.03, 0.03]  # lever = guide offset = 0.03 m: near locking at full flexion, t = 3 s
+LOCKING_RUN = {"type": "kinematics", "t1": 3.5, "dt": 0.05}  # past the locking posture and the jump
+LOCKING_METRICS = Metrics(coordinate="shank.phi", joints=False)
+
+
+@pytest.fixture(scope="module")
+def locking_run():
+    """The locking design's own kinematic run (numpy SVD of its Phi_q, its coordinate jumps)."""
+    model, design, _, _, _, _ = sweep_cli.load_config(KNEE_CONFIG)
+    m = design.parameter_set(model).apply(None, np.array(LOCKING))
+    sol = jaxmbd.kinematics(m, LOCKING_RUN["t1"], LOCKING_RUN["dt"], throw=False)
+    jacs = jax.vmap(lambda t, q: jaxmbd.constraint_system(m, q, 0 * q, t).jac)(sol.t, sol.q)
+    smin = np.linalg.svd(np.asarray(jacs), compute_uv=False)[:, -1]
+    jump = np.abs(np.diff(np.asarray(sol.q), axis=0)).max(axis=(1, 2))
+    return model, design, np.asarray(sol.t), smin, jump, int(sol.status)
+
+
+def test_locking_knee_is_flagged_near_singular(tmp_path, locking_run):
+    """The engine passes the locking design (status 0); its margin (numpy SVD) dips to ~1e-8 at
+    t = 3 s and Newton lands on the other branch at the next sample (a jump of hundreds of rad).
+    The sweep flags it at the first sample below min_margin, and leaves the default design
+    (margin 0.011, largest jump 0.03) alone."""
+    model, design, t, smin, jump, engine_status = locking_run
+    assert engine_status == 0 and smin.min() < 1e-6 and jump.max() > 10  # the failure is real, and missed
+    t_near = t[np.argmax(smin < 1e-4)]
+    assert t_near < t[1 + np.argmax(jump > 0.5)]
+    both = sweep(model, design, [LOCKING, [0.04, 0.04]], Analysis(**LOCKING_RUN, min_margin=1e-4, max_jump=0.5),
+                 LOCKING_METRICS, out=tmp_path, chunk=2, progress=False)
+    assert list(both["status"]) == [10, 0] and both["status_message"][0] == "near-singular posture"
+    np.testing.assert_allclose(both["t_fail_s"][0], t_near, atol=1e-12)
+    assert np.isnan(both["t_fail_s"][1])
+    # metrics stop before the flagged sample: no 1e12 N reaction, a knee range below pi
+    assert both["drive_reaction_peak"][0] < 1e4 and both["shank.phi_range"][0] < 3.2
+
+
+@pytest.mark.slow
+def test_locking_knee_branch_jump_alone_and_unchecked(tmp_path, locking_run):
+    """max_jump alone flags the locking design at the first sample after the jump; without
+    checks it passes with a knee 'range' of hundreds of rad."""
+    model, design, t, _, jump, _ = locking_run
+    values = [LOCKING, [0.04, 0.04]]
+    jumped = sweep(model, design, values, Analysis(**LOCKING_RUN, max_jump=0.5), LOCKING_METRICS,
+                   out=tmp_path / "jump", chunk=2, progress=False)
+    assert list(jumped["status"]) == [11, 0] and jumped["status_message"][0] == "branch jump"
+    np.testing.assert_allclose(jumped["t_fail_s"][0], t[1 + np.argmax(jump > 0.5)], atol=1e-12)
+    plain = sweep(model, design, values, Analysis(**LOCKING_RUN), LOCKING_METRICS, out=tmp_path / "plain",
+                  chunk=2, progress=False)
+    assert list(plain["status"]) == [0, 0] and plain["shank.phi_range"][0] > 100
+
+
+# driver work and power, tracking, inverse dynamics on a measured motion ----------------------------
+def _energy(model, sol):
+    e = jaxmbd.energy(model, sol)
+    return np.asarray(e["kinetic"] + e["gravity"])
+
+
+def test_slider_crank_motor_work_and_peak_power_against_energy_change(tmp_path):
+    """Ideal joints, gravity and the motor only: over half a crank turn the motor's work equals
+    the change of kinetic + potential energy and its peak power the largest rate of change of
+    that energy (central differences of the energy of the design's own kinematic run)."""
+    design, analysis = _crank_design(2), Analysis("kinematics", t1=0.5, dt=0.005)
+    table = sweep(jaxmbd.models.slider_crank(), design, [[0.05], [0.15]], analysis, out=tmp_path, chunk=2, progress=False)
+    for row, pin in enumerate((0.05, 0.15)):
+        m = design.parameter_set(jaxmbd.models.slider_crank()).apply(None, np.array([pin]))
+        sol = jaxmbd.kinematics(m, analysis.t1, analysis.dt)
+        total = _energy(m, sol)
+        assert abs(total[-1] - total[0]) > 0.5  # the crank's and rod's centres rise
+        np.testing.assert_allclose(table["motor_work"][row], total[-1] - total[0], rtol=1e-3)
+        rate = np.gradient(total, np.asarray(sol.t))[1:-1]
+        np.testing.assert_allclose(table["motor_power_peak"][row], np.abs(rate).max(), rtol=5e-3)
+    units = json.loads((tmp_path / "units.json").read_text())
+    assert units["motor_work"] == "J" and units["motor_power_peak"] == "W"
+
+
+@pytest.mark.slow
+def test_slider_knee_actuator_work_and_peak_power_against_energy_change(tmp_path):
+    """The knee is conservative (gravity only) and driven by its actuator alone: the actuator's
+    work over the flexion half-cycle equals the change of kinetic + potential energy (energy from
+    the kinematic run), and its power the rate of that energy (central differences)."""
+    model, design, _, _, _, _ = sweep_cli.load_config(KNEE_CONFIG)
+    analysis = Analysis("kinematics", t1=3.0, dt=0.01)
+    table = sweep(model, design, [[0.04, 0.04], [0.045, 0.05]], analysis, Metrics(joints=False, singularity=False),
+                  out=tmp_path, chunk=2, progress=False)
+    for row, z in enumerate(([0.04, 0.04], [0.045, 0.05])):
+        m = design.parameter_set(model).apply(None, np.array(z))
+        sol = jaxmbd.kinematics(m, analysis.t1, analysis.dt)
+        e = jaxmbd.energy(m, sol)
+        total = np.asarray(e["kinetic"] + e["gravity"])
+        assert total[-1] - total[0] > 1.0  # the shank is lifted: ~1.9 J
+        np.testing.assert_allclose(table["drive_work"][row], total[-1] - total[0], rtol=1e-3)
+        rate = np.gradient(total, np.asarray(sol.t))[1:-1]
+        np.testing.assert_allclose(table["drive_power_peak"][row], np.abs(rate).max(), rtol=5e-3)
+    units = json.loads((tmp_path / "units.json").read_text())
+    assert units["drive_work"] == "J" and units["drive_power_peak"] == "W"
+
+
+def test_tracking_rms_against_closed_form_slider_position(tmp_path):
+    """Data = closed-form slider position x = a cos(theta) + sqrt(r^2 - a^2 sin^2 theta) plus
+    0.01 m, sampled off the sweep's time grid: the tracking RMS is 0.01 m."""
+    from jaxmbd.fitting.sweep import Tracking
+
+    td = np.linspace(0.0, 1.0, 501)
+    crank, theta = 0.1, THETA0 + OMEGA * td
+    x = crank * np.cos(theta) + np.sqrt(ROD**2 - (crank * np.sin(theta)) ** 2)
+    metrics = Metrics(drivers=False, joints=False, singularity=False,
+                      tracking=[Tracking("slider.x", tuple(td), tuple(x + 0.01), name="slider")])
+    table = sweep(jaxmbd.models.slider_crank(), _crank_design(2), [[0.05], [0.06]], KIN, metrics,
+                  out=tmp_path, progress=False)
+    np.testing.assert_allclose(table["slider_tracking_rms"][0], 0.01, rtol=1e-3)
+    assert table["slider_tracking_rms"][1] > 0.012  # a longer crank misses the data
+
+
+def test_inverse_dynamics_on_measured_motion_against_pendulum_closed_form(tmp_path):
+    """The pendulum's angle measured as phi = -pi/2 + A sin(w t) (samples, spline): the moment the
+    motion needs is J_pivot phi'' + m g (L/2) cos(phi), mass m swept (central inertia kept at
+    1/12 kg m^2: J_pivot = 1/12 + m/4)."""
+    from jaxmbd.fitting.sweep import Motion
+
+    amp, w = 0.4, 2.0
+    td = np.linspace(0.0, 3.0, 301)
+    motion = Motion("rod", tuple(td), tuple(amp * np.sin(w * td)), offset=-math.pi / 2)
+    design = Design([Variable("bodies.rod.mass", 1.0, 2.0, n=2)])
+    analysis = Analysis("inverse_dynamics", t1=3.0, dt=0.01, motion=motion)
+    table = sweep(jaxmbd.models.pendulum(angle=-math.pi / 2), design, design.grid(), analysis,
+                  Metrics(coordinate="rod.phi", joints=False, singularity=False), out=tmp_path, progress=False)
+    t = np.arange(301) * 0.01
+    phi, phidd = -math.pi / 2 + amp * np.sin(w * t), -amp * w**2 * np.sin(w * t)
+    for row, m in enumerate(table["bodies.rod.mass"]):
+        torque = (1 / 12 + m / 4) * phidd + m * 9.81 * 0.5 * np.cos(phi)
+        np.testing.assert_allclose(table["motion_reaction_peak"][row], np.abs(torque).max(), rtol=1e-4)
+        np.testing.assert_allclose(table["motion_reaction_rms"][row], np.sqrt(np.mean(torque**2)), rtol=1e-4)
+    np.testing.assert_allclose(table["rod.phi_range"], 2 * amp, rtol=1e-4)
+    assert np.all(table["status"] == 0)
+
+
+def test_processes_take_their_own_designs_and_merge_to_the_single_process_table(tmp_path, monkeypatch):
+    """Under jax.distributed (faked: process_count 2), process p runs index % 2 == p into
+    sweep-<p>.csv; merge_tables gives the one-process table."""
+    from jaxmbd.fitting.sweep import merge_tables
+
+    model, design = jaxmbd.models.slider_crank(), _crank_design(7)  # as the resume test: one compile
+    one = sweep(model, design, design.grid(), KIN, out=tmp_path / "one", chunk=2, progress=False)
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    for p in (0, 1):
+        monkeypatch.setattr(jax, "process_index", lambda p=p: p)
+        part = sweep(model, design, design.grid(), KIN, out=tmp_path / "two", chunk=2, progress=False)
+        assert list(part["index"]) == list(range(p, 7, 2))
+    assert not (tmp_path / "two" / "sweep.csv").exists()
+    _same(one, merge_tables(tmp_path / "two"))
