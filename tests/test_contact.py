@@ -254,6 +254,7 @@ def gradients(**options):
     return ad, np.asarray(fd)
 
 
+@pytest.mark.slow
 def test_gradient_fixed_step_rk4():
     """RK4 at dt = 0.2 ms (57 steps in contact): autodiff equals the differences of the same
     discrete simulation (measured <= 1e-6), but the discrete map's sensitivity to K is 16 % off the

@@ -34,6 +34,7 @@ def _healthy_translation(theta):
     return np.array([ok.healthy_pose(ok.KNEE, x)["d"] for x in theta])
 
 
+@pytest.mark.slow
 def test_hinge_fit_matches_closed_form_least_squares(stride):
     """LM on the jaxmbd kinematics of the orthosis finds the hinge points of the linear least
     squares d ~ h_f - R h_t on the closed-form four-bar poses; the deviation measure falls from

@@ -120,6 +120,7 @@ def test_com_shift_in_closed_form_matches_a_new_kinematic_analysis(synthetic):
     np.testing.assert_allclose(fast, slow, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_gradients_match_central_differences(synthetic):
     """d residuals / dz of both methods (inverse dynamics; kinematics through the implicit
     function theorem) against central differences, h = 1e-5."""

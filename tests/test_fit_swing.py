@@ -78,6 +78,7 @@ def test_synthetic_recovery_of_the_knee_spring(swings, spring_problem):
     np.testing.assert_allclose([noisy.stderr[n] / v for n, v in TRUE.items()], [0.046, 0.088, 0.016], rtol=0.1)
 
 
+@pytest.mark.slow
 def test_identifiability_flags_the_mass_scale(swings):
     """With the thigh's motion prescribed, shank mass, centre of mass and inertia together with
     the spring cannot all be told apart from one swing: the report must name them."""

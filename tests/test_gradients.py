@@ -97,6 +97,7 @@ def test_reverse_mode_matches_finite_differences(reverse):
         assert abs(g - f) <= FD_RTOL * abs(f) + atol, (name, g, f)
 
 
+@pytest.mark.slow
 def test_checkpoint_does_not_change_gradient(reverse):
     plain = np.asarray(jax.jit(jax.grad(lambda p: loss(p, checkpoint=False)))(jnp.asarray(P0)))
     np.testing.assert_allclose(plain, reverse, rtol=AD_RTOL, atol=AD_RTOL * np.linalg.norm(reverse))

@@ -221,6 +221,7 @@ def test_shipped_slider_knee_config_loads():
     np.testing.assert_allclose(pset.z0, [0.04, 0.04])  # the defaults lever = guide_offset = 0.04 m
 
 
+@pytest.mark.slow
 def test_slider_knee_paths_match_the_builder_parameters(tmp_path):
     """The example's paths are the builder's `lever` and `guide_offset`: a swept design matches the
     knee rebuilt with those values (its own kinematic run). Not to round-off: the builder also
