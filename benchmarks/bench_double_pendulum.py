@@ -10,7 +10,6 @@ host CPU is split into N XLA devices and the batched runs are sharded over them 
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 
@@ -39,7 +38,7 @@ import jaxmbd  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from numpy_baseline import simulate_numpy  # noqa: E402
-from timing import best_time  # noqa: E402
+from timing import best_time, machine_info  # noqa: E402
 
 DT = 1e-3
 
@@ -63,13 +62,7 @@ def main():
     t1 = 3.0
     nsteps = int(round(t1 / DT))
     out = {
-        "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(),
-            "devices": [str(d) for d in jax.devices()],
-            "jax": jax.__version__,
-        },
+        "machine": machine_info(),
         "problem": {"model": "double-pendulum", "integrator": "rk4", "dt": DT, "t1": t1, "dtype": "float64"},
     }
 

@@ -39,7 +39,6 @@ import contextlib
 import json
 import math
 import os
-import platform
 import sys
 import time
 
@@ -55,7 +54,7 @@ from jaxmbd.fitting import optimize  # noqa: E402
 from jaxmbd.fitting.problems import device, residual, swing, swing_data  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
-from timing import best_time  # noqa: E402
+from timing import best_time, machine_info  # noqa: E402
 
 IMPORT_S = time.perf_counter() - IMPORT_START
 
@@ -256,11 +255,7 @@ def main():
     started = time.perf_counter()
     out = {
         "machine": {
-            "platform": platform.platform(),
-            "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count(),
-            "devices": [str(d) for d in jax.devices()],
-            "jax": jax.__version__,
+            **machine_info(),
             "python": sys.version.split()[0],
             "loadavg_start": list(os.getloadavg()),
         },

@@ -1,5 +1,7 @@
-"""Timing helper shared by the benchmark scripts."""
+"""Timing and machine description shared by the benchmark scripts."""
 
+import os
+import platform
 import time
 
 import jax
@@ -16,3 +18,14 @@ def best_time(fn, *args, repeats):
         jax.block_until_ready(fn(*args))
         times.append(time.perf_counter() - start)
     return compile_s, min(times)
+
+
+def machine_info():
+    """The machine a benchmark ran on: platform, processor, CPU count, JAX devices and version."""
+    return {
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "devices": [str(d) for d in jax.devices()],
+        "jax": jax.__version__,
+    }
