@@ -18,7 +18,8 @@ Registry:
   REGISTRY, DataSet, RemoteFile, get, fetch, verify, sha256, mirror_dir, default_cache_dir,
   embedded_path, load_default
 Errors:
-  DataFormatError (ValueError: file, line, field), ChecksumError (ValueError)
+  DataFormatError (ValueError: file, line, field), ChecksumError (ValueError),
+  DataWarning (UserWarning: a file read as OpenSim reads it, not as its header says)
 """
 
 from ._records import AnalogData as AnalogData
@@ -40,6 +41,7 @@ from .conventions import sagittal as sagittal
 from .csu import read_csu as read_csu
 from .errors import ChecksumError as ChecksumError
 from .errors import DataFormatError as DataFormatError
+from .errors import DataWarning as DataWarning
 from .grf import read_external_loads as read_external_loads
 from .grf import read_grf as read_grf
 from .opensim import read_storage as read_storage

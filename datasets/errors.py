@@ -41,3 +41,23 @@ class ChecksumError(ValueError):
 
     def __reduce__(self):
         return (type(self), (self.path, self.expected, self.actual, self.url))
+
+
+class DataWarning(UserWarning):
+    """A file that reads, but not as its header says (counts, ranges, units): names the file,
+    the line and the key. Issued with `warnings.warn`; the command line lists them in its report."""
+
+    def __init__(self, path, line: int | None, field: str | None, reason: str):
+        self.path = os.fspath(path) if path is not None else "<unknown>"
+        self.line = line
+        self.field = field
+        self.reason = reason
+        where = self.path
+        if line is not None:
+            where += f", line {line}"
+        if field is not None:
+            where += f", field {field!r}"
+        super().__init__(f"{where}: {reason}")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.line, self.field, self.reason))

@@ -8,6 +8,7 @@ says ``inDegrees=yes``) together with the header; convert with
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass
 from types import MappingProxyType
 
@@ -15,7 +16,7 @@ import numpy as np
 
 from ._records import Storage
 from ._text import check_rows, number, read_lines, readonly, unique_names
-from .errors import DataFormatError
+from .errors import DataFormatError, DataWarning
 
 _KNOWN_KEYS = {"version", "nrows", "ncolumns", "indegrees", "datarows", "datacolumns", "range", "name", "datatype"}
 _ROWS_KEYS = ("nrows", "datarows")
@@ -108,6 +109,25 @@ def _in_degrees(source, header, key_lines) -> bool | None:
     return None
 
 
+def _drop_repeated_times(source, table, row_lines, time_field):
+    """Rows that repeat the previous row's time exactly are dropped, as OpenSim's Storage does
+    (a warning names the first); other non-increasing times stay errors (`check_rows`)."""
+    if table.shape[0] < 2:
+        return table, row_lines
+    repeat = np.concatenate([[False], table[1:, 0] == table[:-1, 0]])
+    if not repeat.any():
+        return table, row_lines
+    first = int(np.flatnonzero(repeat)[0])
+    same = np.array_equal(table[first], table[first - 1], equal_nan=True)
+    warnings.warn(DataWarning(
+        source, row_lines[first], time_field,
+        f"time {table[first, 0]!r} repeats on {int(repeat.sum())} row(s); the repeated rows are dropped"
+        + ("" if same else " (their values differ from the first row of that time)"),
+    ), stacklevel=4)  # fmt: skip
+    keep = ~repeat
+    return table[keep], [ln for ln, k in zip(row_lines, keep) if k]
+
+
 def parse_storage(path) -> _Parsed:
     """Parse a storage file; also returns the line of the column labels (for callers' errors)."""
     source, lines = read_lines(path)
@@ -129,11 +149,11 @@ def parse_storage(path) -> _Parsed:
     if labels[0].lower() != "time":
         raise DataFormatError(source, label_line, labels[0], "the first column must be 'time'")
     ncol = _declared(source, header, key_lines, _COLS_KEYS)
-    if ncol is not None and ncol[0] != len(labels):
-        raise DataFormatError(
+    if ncol is not None and ncol[0] != len(labels):  # OpenSim warns and reads the labels
+        warnings.warn(DataWarning(
             source, key_lines[ncol[1].lower()], ncol[1],
-            f"header says {ncol[0]} columns but line {label_line} has {len(labels)}",
-        )
+            f"header says {ncol[0]} columns but line {label_line} has {len(labels)} labels; the labels are used",
+        ), stacklevel=3)  # fmt: skip
     rows: list[list[float]] = []
     row_lines: list[int] = []
     width = len(labels)
@@ -148,11 +168,12 @@ def parse_storage(path) -> _Parsed:
         row_lines.append(j + 1)
     nrow = _declared(source, header, key_lines, _ROWS_KEYS)
     if nrow is not None and nrow[0] != len(rows):
-        raise DataFormatError(
+        warnings.warn(DataWarning(
             source, key_lines[nrow[1].lower()], nrow[1],
-            f"header says {nrow[0]} rows but the file has {len(rows)} data rows",
-        )
+            f"header says {nrow[0]} rows but the file has {len(rows)} data rows; all {len(rows)} are read",
+        ), stacklevel=3)  # fmt: skip
     table = np.array(rows, dtype=np.float64).reshape(len(rows), width)
+    table, row_lines = _drop_repeated_times(source, table, row_lines, labels[0])
     check_rows(source, table[:, 0], table[:, 1:], row_lines or [label_line], labels[0])
     columns = tuple(labels[1:])
     storage = Storage(

@@ -24,9 +24,6 @@ def _lines(text, keep):
 CASES = [
     # (id, kind, broken text, line, field)
     ("sto-truncated-mid-row", "storage", STO[: STO.index("-30.0") + 5], 12, "hip_flexion_r"),
-    ("sto-truncated-rows", "storage", _lines(STO, 11), 3, "nRows"),
-    ("sto-nrows-lies", "storage", _sub(STO, "nRows=3", "nRows=5"), 3, "nRows"),
-    ("sto-ncolumns-lies", "storage", _sub(STO, "nColumns=5", "nColumns=4"), 4, "nColumns"),
     ("sto-nrows-not-int", "storage", _sub(STO, "nRows=3", "nRows=three"), 3, "nRows"),
     ("sto-non-numeric", "storage", _sub(STO, "-20.0", "abc"), 11, "knee_angle_r"),
     ("sto-inf", "storage", _sub(STO, "-20.0", "inf"), 11, "knee_angle_r"),
@@ -34,7 +31,7 @@ CASES = [
     ("sto-duplicate-column", "storage", _sub(STO, "hip_flexion_r", "knee_angle_r"), 9, "knee_angle_r"),
     ("sto-empty-column-name", "storage", _sub(STO, "\thip_flexion_r", "\t"), 9, "column 4"),
     ("sto-no-time-column", "storage", _sub(STO, "time\t", "t\t"), 9, "t"),
-    ("sto-time-not-increasing", "storage", _sub(STO, "      0.02", "      0.01"), 12, "time"),
+    ("sto-time-not-increasing", "storage", _sub(STO, "      0.02", "      0.005"), 12, "time"),
     ("sto-time-nan", "storage", _sub(STO, "      0.01", "      nan"), 11, "time"),
     ("sto-nan-row", "storage", _sub(STO, "0.51\t-20.0\t21.0\t-6.0", "nan\tnan\tnan\tNaN"), 11, "(all columns)"),
     ("sto-bad-indegrees", "storage", _sub(STO, "inDegrees=yes", "inDegrees=maybe"), 5, "inDegrees"),
@@ -54,7 +51,6 @@ CASES = [
     ("trc-bad-rate", "trc", _sub(TRC, "100.00\t100.00", "fast\t100.00"), 3, "DataRate"),
     ("grf-missing-column", "grf", _sub(GRF, "\tground_force_vz", "\tground_force_wz"), 7, "ground_force_vz"),
     ("grf-no-groups", "grf", re.sub(r"ground_", "gnd_", GRF), 7, "ground_force_vx"),
-    ("grf-nrows-lies", "grf", _sub(GRF, "nRows=4", "nRows=1501"), 3, "nRows"),
     ("grf-non-numeric", "grf", _sub(GRF, "\t701\t", "\t7o1\t"), 9, "ground_force_vy"),
     ("csu-missing-column", "csu", _sub(CSU, "FP2.ForY", "FP2.Fy"), 1, "FP2.ForY"),
     ("csu-missing-posy", "csu", _sub(CSU, "RMT5.PosY", "RMT5.PosZ"), 1, "RMT5.PosY"),
@@ -86,6 +82,36 @@ def test_bad_file_names_file_line_and_field(tmp_path, kind, text, line, field):
     assert err.field == field, str(err)
     if field is not None:
         assert repr(field) in str(err)
+
+
+# Header counts that disagree with the body: OpenSim reads the data and so does jaxmbd, with a
+# DataWarning that names the file, the line and the key.
+WARNING_CASES = [
+    # (id, kind, text, line, key, rows read)
+    ("sto-truncated-rows", "storage", _lines(STO, 11), 3, "nRows", 2),
+    ("sto-nrows-lies", "storage", _sub(STO, "nRows=3", "nRows=5"), 3, "nRows", 3),
+    ("sto-ncolumns-lies", "storage", _sub(STO, "nColumns=5", "nColumns=4"), 4, "nColumns", 3),
+    ("grf-nrows-lies", "grf", _sub(GRF, "nRows=4", "nRows=1501"), 3, "nRows", 4),
+]
+
+
+@pytest.mark.parametrize("kind,text,line,key,rows", [c[1:] for c in WARNING_CASES], ids=[c[0] for c in WARNING_CASES])
+def test_header_count_mismatch_is_a_warning_and_the_data_decide(tmp_path, kind, text, line, key, rows):
+    path = write(tmp_path, text, SAMPLES[kind][1])
+    with pytest.warns(ds.DataWarning) as record:
+        out = READERS[kind](path)
+    assert out.n == rows
+    warning = next(w.message for w in record if isinstance(w.message, ds.DataWarning))
+    assert (warning.path, warning.line, warning.field) == (str(path), line, key)
+
+
+def test_repeated_time_rows_are_dropped_with_a_warning(tmp_path):
+    lines = STO.split("\n")
+    row = next(k for k, ln in enumerate(lines) if ln.strip().startswith("0.01"))
+    path = write(tmp_path, "\n".join(lines[: row + 1] + [lines[row]] + lines[row + 1 :]), ".sto")
+    with pytest.warns(ds.DataWarning, match="repeats"):
+        st = ds.read_storage(path)
+    assert st.n == 3 and list(st.time) == sorted(set(st.time))
 
 
 def test_grf_external_loads_naming_absent_columns(tmp_path):
