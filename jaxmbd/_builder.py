@@ -185,6 +185,18 @@ class ModelBuilder:
         fn = self._function(function, f"driver {name!r}")
         return self._add(self._drivers, C.CoordinateDriver, name, bi, 0, points_i=point, function=fn, coordinate=("x", "y").index(axis))
 
+    def relative_coordinate_driver(self, bodies, axis, function, points=((0.0, 0.0), (0.0, 0.0)), name=None):
+        """x or y (`axis`) of point points[1] of bodies[1] in the frame of bodies[0], measured from
+        point points[0] of bodies[0], = f(t): a joint centre moving along a path in its parent."""
+        name = self._name(name, "relative_coordinate_driver")
+        bi, bj = self._pair(bodies, f"driver {name!r}")
+        if axis not in ("x", "y"):
+            raise ModelError(f"driver {name!r}: axis must be 'x' or 'y', got {axis!r}")
+        p = self._points(points, f"driver {name!r}")
+        fn = self._function(function, f"driver {name!r}")
+        return self._add(self._drivers, C.RelativeCoordinateDriver, name, bi, bj, points_i=p[0], points_j=p[1], function=fn,
+                         coordinate=("x", "y").index(axis))  # fmt: skip
+
     def distance_driver(self, bodies, points, function, name=None):
         """|P_1 - P_0| = f(t) (a linear actuator)."""
         name = self._name(name, "distance_driver")

@@ -87,6 +87,9 @@ def driver_case(family, fkind, rng):
         b.coordinate_driver("a", "x", fn(0), point=_pt(rng)).coordinate_driver("b", "y", fn(1), point=_pt(rng))
     elif family == "distance_driver":
         b.distance_driver(("a", "b"), _pts(rng), fn(0)).distance_driver(("b", "ground"), _pts(rng), fn(1))
+    elif family == "relative_coordinate_driver":
+        b.relative_coordinate_driver(("a", "b"), "x", fn(0), points=_pts(rng))
+        b.relative_coordinate_driver(("ground", "a"), "y", fn(1), points=_pts(rng))
     elif family == "point_offset_driver":
         b.point_offset_driver(("a", "b"), _pts(rng), rng.normal(size=2), fn(0))
         b.point_offset_driver(("ground", "a"), _pts(rng), rng.normal(size=2) * 0.2, fn(1))
@@ -94,13 +97,17 @@ def driver_case(family, fkind, rng):
 
 
 JOINTS = ["revolute", "translational", "rigid", "absolute", "relative_angle", "distance"]
-DRIVERS = ["angle_driver", "relative_angle_driver", "coordinate_driver", "distance_driver", "point_offset_driver"]
+DRIVERS = [
+    "angle_driver", "relative_angle_driver", "coordinate_driver", "relative_coordinate_driver", "distance_driver",
+    "point_offset_driver",
+]  # fmt: skip
 CASES = [(f, None) for f in JOINTS] + [(f, k) for f in DRIVERS for k in ("linear", "sine", "spline")]
 FAMILY_CLASS = {
     "revolute": "Revolute", "translational": "Translational", "rigid": "Rigid", "absolute": "Absolute",
     "relative_angle": "RelativeAngle", "distance": "Distance", "angle_driver": "AngleDriver",
     "relative_angle_driver": "RelativeAngleDriver", "coordinate_driver": "CoordinateDriver",
     "distance_driver": "DistanceDriver", "point_offset_driver": "PointOffsetDriver",
+    "relative_coordinate_driver": "RelativeCoordinateDriver",
 }
 
 

@@ -10,6 +10,7 @@ from .drivers import CoordinateDriver as CoordinateDriver
 from .drivers import DistanceDriver as DistanceDriver
 from .drivers import PointOffsetDriver as PointOffsetDriver
 from .drivers import RelativeAngleDriver as RelativeAngleDriver
+from .drivers import RelativeCoordinateDriver as RelativeCoordinateDriver
 from .relative_angle import RelativeAngle as RelativeAngle
 from .revolute import Revolute as Revolute
 from .rigid import Rigid as Rigid

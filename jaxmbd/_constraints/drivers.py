@@ -79,6 +79,41 @@ class CoordinateDriver(AbstractDriver):
         return _minus_ones(len(self))
 
 
+class RelativeCoordinateDriver(AbstractDriver):
+    """e_a . A_i^T (P_j - P_i) - f(t) = 0: coordinate a (0: x, 1: y) of point P_j of body j in
+    the frame of body i, measured from point P_i of body i (a prescribed path of a joint centre
+    in the parent's frame; with body i the ground, a global coordinate). points_i, points_j
+    (k, 2) m in their bodies' frames."""
+
+    points_i: jax.Array
+    points_j: jax.Array
+    function: AbstractFunction
+    coordinate: tuple[int, ...] = eqx.field(static=True)
+    family = "relative-coordinate-driver"
+    nequations = 1
+
+    def _axis(self, qi):
+        local = jnp.eye(2)[np.asarray(self.coordinate)]
+        return rotate(qi[:, 2], local)
+
+    def terms(self, qi, qdi, qj, qdj, t):
+        f, fd, fdd = self.function(t)
+        pi = body_point(qi, qdi, self.points_i)
+        pj = body_point(qj, qdj, self.points_j)
+        g = self._axis(qi)  # the measuring axis in the global frame
+        d, dd = pj.position - pi.position, pj.velocity - pi.velocity
+        wi, wj = qdi[:, 2], qdj[:, 2]
+        dot = lambda a, b: jnp.sum(a * b, axis=-1)
+        phi = (dot(g, d) - f)[:, None]
+        jac_j = jnp.concatenate([g, dot(g, perp(pj.arm))[:, None]], axis=-1)[:, None, :]
+        jac_i = jnp.concatenate([-g, (dot(perp(g), d) - dot(g, perp(pi.arm)))[:, None]], axis=-1)[:, None, :]
+        accel = -(wi**2) * dot(g, d) + 2 * wi * dot(perp(g), dd) + dot(g, pi.arm * wi[:, None] ** 2 - pj.arm * wj[:, None] ** 2)
+        return ConstraintTerms(phi, jac_i, jac_j, -fd[:, None], (fdd - accel)[:, None])
+
+    def force_direction(self, qi, qj, t):
+        return _minus_ones(len(self))
+
+
 class DistanceDriver(AbstractDriver):
     """|P_j - P_i| - f(t) = 0 (a linear actuator between two pins); points (k, 2) m."""
 

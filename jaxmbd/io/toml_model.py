@@ -44,6 +44,9 @@ DRIVERS = {
     "relative-angle": ("relative_angle_driver", {"bodies": PAIR, "function": FUNCTION}, {}),
     "coordinate": ("coordinate_driver", {"body": BODY, "axis": AXIS, "function": FUNCTION}, {"point": VEC2}),
     "distance": ("distance_driver", {"bodies": PAIR, "points": POINTS, "function": FUNCTION}, {}),
+    "relative-coordinate": (
+        "relative_coordinate_driver", {"bodies": PAIR, "axis": AXIS, "function": FUNCTION}, {"points": POINTS},
+    ),
     "point-offset": (
         "point_offset_driver", {"bodies": PAIR, "points": POINTS, "direction": VEC2, "function": FUNCTION}, {},
     ),
@@ -294,7 +297,7 @@ _JOINT_TYPES = {
 }
 _DRIVER_TYPES = {
     C.AngleDriver: "angle", C.RelativeAngleDriver: "relative-angle", C.CoordinateDriver: "coordinate",
-    C.DistanceDriver: "distance", C.PointOffsetDriver: "point-offset",
+    C.DistanceDriver: "distance", C.PointOffsetDriver: "point-offset", C.RelativeCoordinateDriver: "relative-coordinate",
 }
 _ONE_BODY = (C.AngleDriver, C.CoordinateDriver)
 
@@ -345,7 +348,7 @@ def _entries(families, types, bodies):
                 entry["points"] = [g.points_i[k], g.points_j[k]]
             elif hasattr(g, "points_i"):
                 entry["point"] = g.points_i[k]
-            if isinstance(g, C.CoordinateDriver):
+            if isinstance(g, (C.CoordinateDriver, C.RelativeCoordinateDriver)):
                 entry["axis"] = ("x", "y")[g.coordinate[k]]
             for field in ("axis", "direction", "angle", "length"):
                 if isinstance(getattr(g, field, None), np.ndarray):
