@@ -161,6 +161,19 @@ class ExternalLoad:
     point_expressed_in_body: str = "ground"
     disabled: bool = False
     datafile: str | None = None
+    data_source_name: str = ""
+    line: int | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ExternalLoadsFile:
+    """An OpenSim ExternalLoads ``.xml``: its ``forces`` in file order (several may act on one
+    body), ``datafile`` (the data file resolved against the xml's folder, or None) and
+    ``source`` (the xml)."""
+
+    forces: tuple[ExternalLoad, ...]
+    datafile: str | None
+    source: str
 
 
 @dataclass(frozen=True, eq=False)

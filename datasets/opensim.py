@@ -29,6 +29,7 @@ class _Parsed:
     storage: Storage
     label_line: int
     key_lines: dict[str, int]
+    row_lines: list[int]
 
 
 def column_units(columns, in_degrees: bool | None) -> tuple[str, ...]:
@@ -187,7 +188,7 @@ def parse_storage(path) -> _Parsed:
         in_degrees=in_degrees,
         comments=tuple(comments),
     )
-    return _Parsed(storage, label_line, key_lines)
+    return _Parsed(storage, label_line, key_lines, row_lines)
 
 
 def read_storage(path) -> Storage:

@@ -60,6 +60,78 @@ def lowpass(values, rate: float, cutoff: float = 6.0, order: int = 4, *, nan: st
     return out.reshape(x.shape)
 
 
+def reflect_pad(values, n: int) -> np.ndarray:
+    """``values`` (m, ...) extended by ``n`` samples at each end by odd reflection about the end
+    points (value and slope continue), as OpenSim's ``Storage::pad``; ``n`` < m."""
+    x = np.asarray(values, dtype=np.float64)
+    if not 0 <= n < x.shape[0]:
+        raise ValueError(f"pad of {n} samples needs more than {n} samples, got {x.shape[0]}")
+    if n == 0:
+        return x.copy()
+    return np.concatenate([2 * x[0] - x[n:0:-1], x, 2 * x[-1] - x[-2 : -n - 2 : -1]])
+
+
+def butterworth3_zero_lag(values, step: float, cutoff: float) -> np.ndarray:
+    """OpenSim's low-pass IIR (``Signal::LowpassIIR``) along axis 0: a 3rd-order Butterworth
+    by the bilinear transform, run forward and then backward, each pass starting from the first
+    three samples as they are. ``step`` s; ``cutoff`` Hz is lowered to 0.49 of the sampling rate
+    where it would reach Nyquist, as OpenSim does."""
+    x = np.asarray(values, dtype=np.float64)
+    rate = 1.0 / step
+    cutoff = min(cutoff, 0.49 * rate)
+    wa = np.tan(np.pi * cutoff * step)
+    wa2, wa3 = wa * wa, wa**3
+    denom = (wa + 1.0) * (wa2 + wa + 1.0)
+    a = np.array([1.0, 3.0, 3.0, 1.0]) * wa3 / denom
+    b = np.array([(3 * wa3 + 2 * wa2 - 2 * wa - 3), (3 * wa3 - 2 * wa2 - 2 * wa + 3), (wa - 1) * (wa2 - wa + 1)]) / denom
+
+    def once(s):
+        out = s.copy()
+        for i in range(3, s.shape[0]):
+            out[i] = a[0] * s[i] + a[1] * s[i - 1] + a[2] * s[i - 2] + a[3] * s[i - 3] - b[0] * out[i - 1] - b[1] * out[i - 2] - b[2] * out[i - 3]
+        return out
+
+    return once(once(x)[::-1])[::-1].copy()
+
+
+def opensim_coordinate_filter(time, values, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+    """What OpenSim's InverseDynamicsTool does to coordinates before it splines them, for
+    ``lowpass_cutoff_frequency_for_coordinates`` = ``cutoff`` Hz >= 0: pad half the samples at
+    each end (`reflect_pad`, the time too) and filter (`butterworth3_zero_lag`).
+
+    ``time`` (n,) s, uniformly sampled; ``values`` (n, k). **Returns** (padded time, filtered
+    padded values): spline the padded signal (`natural_spline`) and evaluate it at the original
+    times. **Raises:** ValueError for fewer than 4 samples or a step that varies by more than 1 %.
+    """
+    t = np.asarray(time, dtype=np.float64)
+    if t.shape[0] < 4:
+        raise ValueError(f"the low-pass filter needs at least 4 samples, got {t.shape[0]}")
+    steps = np.diff(t)
+    if np.max(steps) > 1.01 * np.min(steps):
+        raise ValueError(f"the low-pass filter needs a uniform time step; steps range from {np.min(steps):.6g} to {np.max(steps):.6g} s")
+    n = t.shape[0] // 2
+    padded_t = reflect_pad(t, n)
+    return padded_t, butterworth3_zero_lag(reflect_pad(values, n), float(np.min(np.diff(padded_t))), cutoff)
+
+
+def natural_spline(time, values, degree: int = 5):
+    """The interpolating natural spline of odd ``degree`` through (time, values) along axis 0
+    (derivatives of orders (degree+1)/2 to degree-1 vanish at both ends), as OpenSim's
+    ``GCVSpline`` with zero error variance: degree 5 for coordinates, 3 for external loads.
+    **Returns** a `scipy.interpolate.BSpline`; ``spline(t, nu)`` gives the nu-th derivative."""
+    from scipy.interpolate import make_interp_spline
+
+    if degree % 2 != 1:
+        raise ValueError(f"degree must be odd, got {degree}")
+    y = np.asarray(values, dtype=np.float64)
+    half = (degree + 1) // 2
+    zeros = np.zeros(y.shape[1:])
+    ends = [(order, zeros) for order in range(half, degree)]
+    if len(time) <= degree:
+        raise ValueError(f"a degree-{degree} spline needs more than {degree} samples, got {len(time)}")
+    return make_interp_spline(np.asarray(time, dtype=np.float64), y, k=degree, bc_type=(ends, ends))
+
+
 def time_grid(start: float, stop: float, rate: float) -> np.ndarray:
     """Uniform grid start, start + 1/rate, ... up to stop (inclusive within 1e-9 s)."""
     n = int(np.floor((stop - start) * rate + 1e-9)) + 1

@@ -32,6 +32,7 @@ from ._errors import ModelError as ModelError
 from ._errors import SimulationError as SimulationError
 from ._functions import Constant as Constant
 from ._functions import Linear as Linear
+from ._functions import PiecewiseLinear as PiecewiseLinear
 from ._functions import Sine as Sine
 from ._functions import Spline as Spline
 from ._integrate import INTEGRATORS as INTEGRATORS

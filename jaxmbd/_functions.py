@@ -164,6 +164,25 @@ def _evaluate_spline(knots, y, m2, t):
     return f, fd, fdd
 
 
+class PiecewiseLinear(AbstractFunction):
+    """Linear interpolation of samples `(t, values)`, extended with the end values: a measured
+    signal such as a ground reaction applied as it was sampled. `t` (n,) s increasing, `values`
+    (n,). The first derivative is the segment's slope, the second is zero."""
+
+    t: jax.Array
+    values: jax.Array
+
+    def __init__(self, t, values):
+        self.t = jnp.asarray(t, dtype=float)
+        self.values = jnp.asarray(values, dtype=float)
+
+    def __call__(self, t):
+        f = jnp.interp(t, self.t, self.values)
+        i = jnp.clip(jnp.searchsorted(self.t, t, side="right") - 1, 0, self.t.shape[0] - 2)
+        slope = (self.values[i + 1] - self.values[i]) / (self.t[i + 1] - self.t[i])
+        return f, slope, jnp.zeros_like(f)
+
+
 def prepare_functions(tree):
     """Replace every `Spline` in a pytree by its prepared form (done once per analysis)."""
     return jax.tree_util.tree_map(
@@ -178,5 +197,5 @@ def stack_functions(functions):
 
 def function_signature(function):
     """Grouping key: functions with equal keys can be stacked."""
-    shape = tuple(function.t.shape) if isinstance(function, Spline) else ()
+    shape = tuple(function.t.shape) if isinstance(function, (Spline, PiecewiseLinear)) else ()
     return (type(function).__name__, shape)

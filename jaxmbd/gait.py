@@ -15,8 +15,6 @@ import dataclasses
 import math
 import os
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from . import _functions
@@ -72,24 +70,6 @@ class TrialResult:
         return sto
 
 
-class SampledLoad(_functions.AbstractFunction):
-    """Piecewise-linear interpolation of samples (t, values), as OpenSim applies measured
-    external loads; cheap to compile (applied loads only use the value, not its derivatives)."""
-
-    t: jax.Array
-    values: jax.Array
-
-    def __init__(self, t, values):
-        self.t = jnp.asarray(t, dtype=float)
-        self.values = jnp.asarray(values, dtype=float)
-
-    def __call__(self, t):
-        f = jnp.interp(t, self.t, self.values)
-        i = jnp.clip(jnp.searchsorted(self.t, t, side="right") - 1, 0, self.t.shape[0] - 2)
-        slope = (self.values[i + 1] - self.values[i]) / (self.t[i + 1] - self.t[i])
-        return f, slope, jnp.zeros_like(f)
-
-
 def _grf_loads(grf_path, knots):
     """Loads per foot from an OpenSim GRF .mot at its own samples (linear interpolation); `knots`
     bounds the time range kept."""
@@ -101,10 +81,10 @@ def _grf_loads(grf_path, knots):
     loads = {}
     for side, prefix in (("r", ""), ("l", "1_")):
         get = lambda name: data[:, idx[prefix + name]]
-        load = {k: SampledLoad(t, get(f"ground_force_{c}")) for k, c in (("fx", "vx"), ("fy", "vy"), ("px", "px"), ("py", "py"))}
+        load = {k: _functions.PiecewiseLinear(t, get(f"ground_force_{c}")) for k, c in (("fx", "vx"), ("fy", "vy"), ("px", "px"), ("py", "py"))}
         tz = get("ground_torque_z")
         if np.any(tz != 0):
-            load["tz"] = SampledLoad(t, tz)
+            load["tz"] = _functions.PiecewiseLinear(t, tz)
         loads[side] = load
     return loads
 

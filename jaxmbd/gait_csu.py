@@ -61,7 +61,6 @@ from . import _functions
 from ._builder import ModelBuilder
 from ._kinematics import kinematics
 from .datasets import load_default, read_csu
-from .gait import SampledLoad
 
 MARKERS = ("RSHO", "RGTRO", "RLEK", "RLM", "RHEE", "RMT5")
 # name: (proximal marker, distal marker, joint marker, mass fraction, com fraction, gyration fraction)
@@ -304,7 +303,7 @@ def leg_model(kin, mass=67.2, motion="filter", cop_threshold=20.0, fractions=Non
     stance = np.abs(fy) > cop_threshold
     px = np.where(stance, mz / np.where(stance, fy, 1.0), 0.0)
     load = dict(fx=fx, fy=fy, px=px, py=np.zeros_like(px), tz=mz - px * fy)
-    mb.applied_load("foot", point_frame="global", name="grf", **{k: SampledLoad(t, v) for k, v in load.items()})
+    mb.applied_load("foot", point_frame="global", name="grf", **{k: _functions.PiecewiseLinear(t, v) for k, v in load.items()})
     return mb.build()
 
 

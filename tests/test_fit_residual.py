@@ -50,7 +50,7 @@ def newton_euler(model, q, qdd):
 def plate(t, force, moment):
     """A force plate on the right foot: force (ns, 2) at the centre of pressure (M / Fy, 0)."""
     cop = moment / force[:, 1]
-    return {"r": {"fx": gait.SampledLoad(t, force[:, 0]), "fy": gait.SampledLoad(t, force[:, 1]), "px": gait.SampledLoad(t, cop), "py": 0.0}}
+    return {"r": {"fx": jaxmbd.PiecewiseLinear(t, force[:, 0]), "fy": jaxmbd.PiecewiseLinear(t, force[:, 1]), "px": jaxmbd.PiecewiseLinear(t, cop), "py": 0.0}}
 
 
 @pytest.fixture(scope="module")
