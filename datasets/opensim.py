@@ -200,3 +200,16 @@ def read_storage(path) -> Storage:
     Raises :class:`DataFormatError` naming file, line and field for any malformed content.
     """
     return parse_storage(path).storage
+
+
+def write_storage(path, time, columns, data, *, title: str = "jaxmbd", in_degrees: bool = False) -> None:
+    """Write an OpenSim storage (version 1 header, tab-separated, ``time`` first) that OpenSim
+    and `read_storage` read back: ``time`` (n,) s, ``columns`` names (time excluded), ``data``
+    (n, len(columns)); values with 10 significant digits."""
+    table = np.column_stack([np.asarray(time, dtype=float), np.asarray(data, dtype=float).reshape(len(time), -1)])
+    with open(path, "w") as fh:
+        fh.write(f"{title}\nversion=1\nnRows={table.shape[0]}\nnColumns={table.shape[1]}\n")
+        fh.write(f"inDegrees={'yes' if in_degrees else 'no'}\nendheader\n")
+        fh.write("\t".join(("time", *columns)) + "\n")
+        for row in table:
+            fh.write("\t".join(f"{v:.10g}" for v in row) + "\n")

@@ -38,6 +38,7 @@ JOINT_TYPES = (
     "CustomJoint", "PinJoint", "SliderJoint", "WeldJoint", "PlanarJoint", "UniversalJoint", "GimbalJoint",
     "BallJoint", "FreeJoint",
 )  # fmt: skip
+_FORCE_TAG = re.compile(r"(Force|Muscle|Actuator|Ligament|Spring|Damper|Bushing)$")
 _UNSUPPORTED_JOINTS = ("EllipsoidJoint", "ScapulothoracicJoint", "ConstantCurvatureJoint", "ZeroJoint")
 
 
@@ -166,6 +167,7 @@ class OsimModel:
     coordinates: Mapping[str, OsimCoordinate]
     couplers: tuple[OsimCoupler, ...]
     forces: tuple[tuple[str, str], ...]
+    component_forces: tuple[tuple[str, str], ...]
     source: str
 
     @property
@@ -497,9 +499,10 @@ def read_osim(path) -> OsimModel:
             raise doc.error(model_el, f"body {name!r} has {what} to a parent; every body needs exactly one")
     _check_tree(doc, model_el, joints)
     forces = tuple((f.tag, f.get("name", "")) for f in model_el.findall("ForceSet/objects/*"))
+    component_forces = tuple((f.tag, f.get("name", "")) for f in model_el.findall("components/*") if _FORCE_TAG.search(f.tag))
     return OsimModel(
         model_el.get("name", ""), version, gravity, MappingProxyType(bodies), MappingProxyType(joints),
-        MappingProxyType(coordinates), _couplers(doc, model_el, coordinates), forces, doc.source,
+        MappingProxyType(coordinates), _couplers(doc, model_el, coordinates), forces, component_forces, doc.source,
     )  # fmt: skip
 
 

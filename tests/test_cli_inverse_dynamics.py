@@ -6,8 +6,9 @@ import os
 import numpy as np
 import pytest
 
-from jaxmbd import gait, gait_csu
+from jaxmbd import gait_csu
 from jaxmbd.cli import main
+from jaxmbd.datasets import read_storage
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHARED = os.path.join(ROOT, "..", "shared", "datasets")
@@ -24,7 +25,9 @@ def _error(capsys, argv):
     return code, capsys.readouterr().err
 
 
-def test_csu_end_to_end(tmp_path):
+def test_csu_end_to_end(tmp_path, monkeypatch):
+    if os.path.isdir(SHARED):  # the lab's reference is found in the offline mirror
+        monkeypatch.setenv("JAXMBD_DATA_MIRROR", SHARED)
     out = tmp_path / "csu"
     assert main(["inverse-dynamics", "--trial", "csu", "--refresults-settings", "--out", str(out)]) == 0
     with open(out / "inverse_dynamics_csu.csv") as f:
@@ -55,12 +58,14 @@ def test_csu_data_file_and_mass(tmp_path):
     "argv, message",
     [
         (["--grf", "g.mot", "--model", "m.osim"], "--ik required"),
-        (["--ik", "i.mot"], "--grf, --model required"),
+        (["--ik", "i.mot"], "--model required"),
         (["--trial", "csu", "--ik", "i.mot"], "--ik cannot be used with --trial csu"),
-        (["--ik", "i.mot", "--grf", "g.mot", "--model", "m.osim", "--mass", "60"], "--mass goes with --trial csu"),
+        (["--trial", "csu", "--setup", "s.xml"], "--setup cannot be used with --trial csu"),
+        (["--ik", "i.mot", "--grf", "g.mot", "--model", "m.osim", "--data", "d.txt"], "--data goes with --trial csu"),
         (["--trial", "csu", "--mass", "-3"], "--mass must be positive"),
         (["--trial", "csu", "--data", "no/such/rawdata.txt"], "no such file"),
         (["--ik", "no.mot", "--grf", "no.mot", "--model", "no.osim"], "no such file"),
+        (["--setup", "no/such/setup.xml"], "no such file"),
     ],
 )
 def test_argument_errors(tmp_path, capsys, argv, message):
@@ -74,24 +79,24 @@ def test_missing_out_is_a_usage_error(capsys):
     assert code == 2 and "--out" in err
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(not os.path.isdir(OPENSIM), reason="the OpenSim subject01 files are only in ../shared/datasets, absent here")
 def test_opensim_form_against_opensim_id(tmp_path):
-    """OpenSim's subject01 walk over the right stride, against OpenSim's own ID (compiles for
-    30-60 s: marked slow)."""
+    """OpenSim's subject01 walk over the right stride, against OpenSim's own ID of the same files."""
     f = lambda name: os.path.join(OPENSIM, name)
     out = tmp_path / "id"
-    argv = ["inverse-dynamics", "--ik", f("subject01_walk_IK.mot"), "--grf", f("subject01_walk_grf.mot"),
+    argv = ["inverse-dynamics", "--ik", f("subject01_walk_IK.mot"), "--external-loads", f("subject01_walk_grf.xml"),
             "--model", f("subject01.osim"), "--t0", "0.618", "--t1", "1.853", "--reference", f("subject01_walk_ID.sto"),
             "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
-    cols, _, in_degrees = gait.read_table(out / "inverse_dynamics.sto")
-    assert cols == ("time",) + gait.OUTPUT_COLUMNS and not in_degrees
+    sto = read_storage(out / "inverse_dynamics.sto")
+    assert sto.columns == read_storage(f("subject01_walk_ID.sto")).columns and sto.in_degrees is False
+    np.testing.assert_allclose(sto.time[[0, -1]], [0.616667, 1.85], atol=1e-5)  # OpenSim's findIndex: the sample at or before t0
     with open(out / "inverse_dynamics.csv") as fh:
         header = fh.readline().strip().split(",")
     assert header[0] == "time_s" and "hip_flexion_r_moment_Nm" in header and "pelvis_tx_force_N" in header
     report = json.loads((out / "report.json").read_text())
-    for c in ("hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_r_moment"):
-        assert report["comparison"][c]["r"] >= 0.99, (c, report["comparison"][c])
+    for c, stats in report["comparison"].items():
+        assert stats["r"] >= 0.99999 and stats["rms_rel"] <= 1e-4, (c, stats)
+    assert report["warnings"] == [] and report["angle_unit_from"] == "the header's inDegrees"
     for png in ("inverse_dynamics_moments.png", "inverse_dynamics_forces.png"):
         assert (out / png).stat().st_size > 1000

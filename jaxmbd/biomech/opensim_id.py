@@ -1,0 +1,298 @@
+"""Inverse dynamics of an OpenSim trial on the sagittal model of any OpenSim model, the way
+OpenSim's InverseDynamicsTool processes the same files.
+
+Coordinates: read with one unit rule (`jaxmbd.datasets.read_coordinates`), filtered as OpenSim
+filters them (`opensim_coordinate_filter`: padding and its 3rd-order zero-lag IIR; no filter for
+a negative cut-off), splined by the interpolating natural quintic spline OpenSim uses and
+differentiated from it. External loads: `external_loads.applied_loads`. The motion of every
+planar body follows from the model's exact forward kinematics (`SagittalModel.states`), the
+engine's inverse dynamics (`jaxmbd.inverse_dynamics`) gives the driver reactions, and the
+virtual work of those gives each in-plane coordinate's generalized force, named as OpenSim
+names it (`<coordinate>_moment` for rotational coordinates, `<coordinate>_force` otherwise).
+Model forces (muscles, ligaments, limit forces) are not part of the planar model: the result
+equals OpenSim's with all of them excluded, and the report says which the model has.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+import time as _time
+import warnings
+
+import numpy as np
+
+from .._functions import PiecewiseLinear, Spline
+from .._inverse import inverse_dynamics
+from .._reactions import driver_names
+from jaxmbd.datasets import (
+    gait_events,
+    natural_spline,
+    opensim_coordinate_filter,
+    read_coordinates,
+    read_external_loads_file,
+    read_inverse_dynamics_setup,
+    read_osim,
+    read_storage,
+    write_storage,
+)
+from jaxmbd.datasets.errors import DataWarning
+from jaxmbd.datasets.opensim import parse_storage
+from jaxmbd.datasets.osim import ROTATIONAL
+
+from . import checks
+from .external_loads import STANCE_FORCE, applied_loads, loads_by_nearest_body
+from .sagittal import SagittalModel
+
+#: Coordinate cut-off (Hz) when neither the caller nor a setup file gives one.
+DEFAULT_CUTOFF = 6.0
+#: Out-of-plane coordinates that move more than this (deg) in the analysed window are reported.
+OUT_OF_PLANE_MOTION_DEG = 5.0
+#: Some thing must be massive for the engine; massless OpenSim bodies get this mass (kg) and
+#: inertia (kg m^2), which changes the moments by less than 1e-7 N m.
+MASSLESS = 1e-9
+
+
+class AnalysisWarning(UserWarning):
+    """Something in a gait analysis a user should check; also listed in the report."""
+
+
+@dataclasses.dataclass
+class InverseDynamicsResult:
+    """Generalized forces of an OpenSim trial.
+
+    `time` (n,) s; `columns` OpenSim's names (`hip_flexion_r_moment` N m, `pelvis_tx_force` N),
+    `values` (n, ncol) in those units and OpenSim's signs; `warnings` what to check; `report`
+    everything the run used and found (JSON-ready); `sagittal` the `SagittalModel`; `model` the
+    driven engine model; `states` the planar motion; `loads` the applied `PlanarLoad`s.
+    """
+
+    time: np.ndarray
+    columns: tuple[str, ...]
+    values: np.ndarray
+    warnings: list[str]
+    report: dict
+    sagittal: SagittalModel
+    model: object
+    states: object
+    loads: list
+
+    def column(self, name: str) -> np.ndarray:
+        try:
+            return self.values[:, self.columns.index(name)]
+        except ValueError:
+            raise KeyError(f"no column {name!r}; columns are {list(self.columns)}") from None
+
+    def write(self, folder, stem: str = "inverse_dynamics") -> list[str]:
+        """`stem`.sto (OpenSim storage) and `stem`.csv (units in the column names) in `folder`."""
+        folder = pathlib.Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        write_storage(folder / f"{stem}.sto", self.time, self.columns, self.values, title="Inverse Dynamics Generalized Forces")
+        units = [f"{c}_N" if c.endswith("_force") else f"{c}_Nm" for c in self.columns]
+        np.savetxt(folder / f"{stem}.csv", np.column_stack([self.time, self.values]), delimiter=",",
+                   header=",".join(["time_s", *units]), comments="", fmt="%.10g")  # fmt: skip
+        return [f"{stem}.sto", f"{stem}.csv"]
+
+    def compare(self, reference) -> dict:
+        """Pearson r, RMS difference (N m or N) and RMS as a fraction of the reference's peak per
+        column shared with a reference storage (OpenSim's ID result), at its nearest times."""
+        ref = read_storage(reference)
+        rows = np.asarray([int(np.argmin(np.abs(np.asarray(ref.time) - t))) for t in self.time])
+        out = {}
+        for k, col in enumerate(self.columns):
+            if col not in ref.columns:
+                continue
+            r, ours = np.asarray(ref.column(col))[rows], self.values[:, k]
+            rms = float(np.sqrt(np.mean((ours - r) ** 2)))
+            peak = float(np.max(np.abs(r)))
+            corr = float(np.corrcoef(ours, r)[0, 1]) if np.std(r) > 0 and np.std(ours) > 0 else float("nan")
+            out[col] = {"r": corr, "rms": rms, "rms_rel": rms / peak if peak > 0 else float("nan")}
+        return out
+
+
+def _find_index(time, value) -> int:
+    """OpenSim's Storage::findIndex: the last sample at or before `value` (0 before the start)."""
+    return max(int(np.searchsorted(time, value + 1e-9, side="right")) - 1, 0)
+
+
+def _existing(path, what: str) -> str:
+    if path is None:
+        raise ValueError(f"inverse dynamics: no {what} given")
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{what} {path}: no such file")
+    return os.fspath(path)
+
+
+def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=None, grf=None, setup=None, t0=None, t1=None,
+                             cutoff=None, in_degrees=None, mass=None) -> InverseDynamicsResult:  # fmt: skip
+    """Net joint moments of an OpenSim trial (see the module docstring).
+
+    **Arguments:** `model` (.osim of any generation), `coordinates` (IK .mot or states .sto),
+    `external_loads` (ExternalLoads .xml; its datafile unless `grf` is given), `grf` (a ground
+    reaction file; without an xml its force groups go to the bodies nearest their centres of
+    pressure), `setup` (an InverseDynamicsTool setup .xml: the files, time range, cut-off and
+    angle unit; the other arguments override it), `t0`, `t1` s (default: the whole file, or the
+    setup's range), `cutoff` Hz (default: the setup's, else `DEFAULT_CUTOFF`; negative: no
+    filter), `in_degrees` (True/False overrides what the files say), `mass` kg (for the
+    plausibility checks; default the model's mass).
+
+    **Returns:** `InverseDynamicsResult`. **Raises:** `DataFormatError` for files that cannot
+    be read as OpenSim reads them, `FileNotFoundError`, `checks.PlausibilityError` for a result
+    no human motion gives (it names the likely cause).
+    """
+    started = _time.perf_counter()
+    notes: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DataWarning)
+        spec = read_inverse_dynamics_setup(_existing(setup, "setup file")) if setup is not None else None
+        model = _existing(model or (spec.model_file if spec else None), "model file")
+        coordinates = _existing(coordinates or (spec.coordinates_file if spec else None), "coordinates file")
+        external_loads = external_loads or (spec.external_loads_file if spec else None)
+        if spec is not None:
+            t0 = spec.time_range[0] if t0 is None else t0
+            t1 = spec.time_range[1] if t1 is None else t1
+            cutoff = spec.cutoff_hz if cutoff is None else cutoff
+        cutoff = DEFAULT_CUTOFF if cutoff is None else float(cutoff)
+        osim = read_osim(model)
+        sag = SagittalModel(osim)
+        parsed = parse_storage(coordinates)
+        coords = read_coordinates(parsed.storage, osim, in_degrees=in_degrees, setup_in_degrees=spec.coordinates_in_degrees if spec else None,
+                                  row_lines=parsed.row_lines)  # fmt: skip
+    notes += [str(w.message) for w in caught]
+    time = coords.time
+    if time.size < 6:
+        raise ValueError(f"{coordinates}: {time.size} samples; inverse dynamics needs at least 6")
+    if cutoff >= 0:
+        padded_t, filtered = opensim_coordinate_filter(time, coords.values, cutoff)
+        spline = natural_spline(padded_t, filtered, 5)
+    else:
+        spline = natural_spline(time, coords.values, 5)
+    start = _find_index(time, -math.inf if t0 is None else t0)
+    stop = _find_index(time, math.inf if t1 is None else t1)
+    ts = time[start : stop + 1]
+    if ts.size < 2:
+        raise ValueError(f"{coordinates}: the time range {t0}-{t1} s holds {ts.size} sample(s) of {time[0]:.4g}-{time[-1]:.4g} s")
+    c = spline(ts)
+    states, jacobian = sag.states(spline, ts)
+
+    loads, load_source = [], None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DataWarning)
+        if external_loads is not None:
+            xml = read_external_loads_file(_existing(external_loads, "external loads file"))
+            data = grf or xml.datafile
+            if data is None:
+                raise ValueError(f"{xml.source}: the ExternalLoads file names no <datafile>; give the ground reaction file")
+            load_source = _existing(data, f"ground reaction file (<datafile> of {xml.source})" if grf is None else "ground reaction file")
+            loads = applied_loads(sag, load_source, list(xml.forces), ts, c, xml.source)
+        elif grf is not None:
+            load_source = _existing(grf, "ground reaction file")
+            entries, assigned = loads_by_nearest_body(sag, load_source, ts, c)
+            notes += assigned
+            loads = applied_loads(sag, load_source, entries, ts, c, load_source)
+        else:
+            notes.append("no external loads given: the moments are those of the motion alone")
+    notes += [str(w.message) for w in caught]
+
+    functions = [[Spline(ts, states.g[:, j, a]) for a in range(3)] for j in range(len(sag.bodies))]
+    planar = [
+        (load.body, {"fx": PiecewiseLinear(ts, load.force[:, 0]), "fy": PiecewiseLinear(ts, load.force[:, 1]),
+                     "px": PiecewiseLinear(ts, load.point[:, 0]), "py": PiecewiseLinear(ts, load.point[:, 1]),
+                     "tz": PiecewiseLinear(ts, load.torque)})
+        for load in loads if load.body in sag.root_of and sag.root_of[load.body] != "ground"
+    ]  # fmt: skip
+    massless = [b.name for b in sag.bodies if b.mass <= 0 or b.izz <= 0]
+    engine_model = sag.build(functions, states.q[0], planar, massless_floor=MASSLESS)
+    out = inverse_dynamics(engine_model, ts, states.q, states.qd, states.qdd)
+    forces = sag.generalized_forces(out["driver_reactions"], driver_names(engine_model), jacobian)
+    index = [sag.coordinates.index(name) for name in sag.in_plane]
+    columns = tuple(name + ("_moment" if osim.coordinates[name].motion_type == ROTATIONAL else "_force") for name in sag.in_plane)
+    values = forces[:, index]
+
+    body_mass = osim.total_mass if mass is None else float(mass)
+    gravity = float(np.linalg.norm(osim.gravity))
+    checks.check_moments(ts, columns, values, body_mass)
+    notes += checks.check_segments(sag, [load.body for load in loads])
+    root = sag.bodies[0].joint
+    residual = [k for k, name in enumerate(sag.in_plane) if osim.coordinates[name].joint == root and osim.coordinates[name].motion_type != ROTATIONAL]
+    notes += checks.check_residuals([columns[k] for k in residual], values[:, residual], body_mass, gravity)
+    if loads:
+        vertical = sum(load.force[:, 1] for load in loads)
+        strikes = gait_events(ts, loads[0].force[:, 1], STANCE_FORCE).heel_strikes if len(ts) > 10 else []
+        notes += checks.check_mass(body_mass, ts, vertical, list(strikes), gravity)
+    if massless:
+        notes.append(f"{osim.source}: {len(massless)} bod(ies) without mass or inertia ({', '.join(massless[:6])}); "
+                     "their inertial loads are zero, as in OpenSim")  # fmt: skip
+    included = _forces_opensim_includes(osim, spec.forces_to_exclude) if spec is not None else []
+    if included:
+        kinds = sorted({kind for kind, _ in included})
+        notes.append(f"with this setup OpenSim's InverseDynamicsTool would include {len(included)} force element(s) of the model "
+                     f"({', '.join(kinds)}) that jaxmbd does not model; jaxmbd's moments equal OpenSim's with them excluded")  # fmt: skip
+    deviation = _deviation(sag, coords, start, stop)
+    notes += deviation.pop("notes")
+    for note in notes:
+        warnings.warn(note, AnalysisWarning, stacklevel=2)
+    report = {
+        "analysis": "inverse-dynamics", "form": "opensim", "model": model, "model_version": osim.version,
+        "coordinates": coordinates, "external_loads": external_loads, "ground_reactions": load_source, "setup": setup,
+        "t0": float(ts[0]), "t1": float(ts[-1]), "samples": int(ts.size), "cutoff_hz": cutoff,
+        "angles_in_degrees": coords.in_degrees, "angle_unit_from": coords.unit_source,
+        "coordinates_at_default": list(coords.missing), "columns": list(columns),
+        "loads": [{"name": load.name, "body": load.body} for load in loads],
+        "planar_bodies": [{"name": b.name, "lumped": list(b.members), "mass_kg": b.mass} for b in sag.bodies],
+        "model_forces_not_modelled": sorted({kind for kind, _ in osim.forces + osim.component_forces}), "body_mass_kg": body_mass,
+        "forces_opensim_would_include": [name for _, name in included],
+        **deviation, "warnings": notes, "run_s": _time.perf_counter() - started,
+    }  # fmt: skip
+    return InverseDynamicsResult(ts, columns, values, notes, report, sag, engine_model, states, loads)
+
+
+#: Force elements that apply nothing without a control signal (inverse dynamics has none).
+_CONTROLLED = ("CoordinateActuator", "PointActuator", "TorqueActuator", "ActivationCoordinateActuator")
+
+
+def _forces_opensim_includes(osim, excluded) -> list[tuple[str, str]]:
+    """(type, name) of the model's force elements that OpenSim's ID applies despite the setup's
+    `forces_to_exclude` (names, or the groups All, Muscles, Actuators): it excludes only from
+    the ForceSet, so forces among the model's components always act."""
+    groups = {e.lower() for e in excluded}
+    out = [f for f in osim.component_forces if f[0] not in _CONTROLLED]
+    for kind, name in osim.forces:
+        muscle = kind.endswith("Muscle")
+        dropped = name in excluded or "all" in groups or (muscle and ("muscles" in groups or "actuators" in groups))
+        if kind not in _CONTROLLED and not dropped:
+            out.append((kind, name))
+    return out
+
+
+def _deviation(sag: SagittalModel, coords, start: int, stop: int) -> dict:
+    """How far the trial leaves the plane: out-of-plane coordinates that move, tilted axes."""
+    window = coords.values[start : stop + 1]
+    moving = {}
+    for k, name in enumerate(sag.coordinates):
+        if name in sag.in_plane:
+            continue
+        spread = float(np.ptp(window[:, k]))
+        if sag.osim.coordinates[name].motion_type == ROTATIONAL:
+            spread = math.degrees(spread)
+        moving[name] = spread
+    tilted = {name: round(sag.axis_tilt_deg[name], 2) for name in sag.in_plane if sag.axis_tilt_deg[name] > 1.0}
+    notes = []
+    big = {n: v for n, v in moving.items() if v > OUT_OF_PLANE_MOTION_DEG and sag.osim.coordinates[n].motion_type == ROTATIONAL}
+    if big:
+        notes.append("out-of-plane coordinates move in this trial (range, deg: "
+                     + ", ".join(f"{n} {v:.1f}" for n, v in sorted(big.items(), key=lambda x: -x[1])[:8])
+                     + "); the planar model follows their effect on the sagittal geometry but not their 3-D dynamics, "
+                     "so the moments deviate from a 3-D analysis (docs/datasets.md gives measured deviations)")  # fmt: skip
+    if tilted:
+        notes.append("joint axes tilted from the sagittal normal in the default pose (deg: "
+                     + ", ".join(f"{n} {v:.1f}" for n, v in tilted.items()) + "); their moments are planar projections")
+    return {"out_of_plane_ranges": moving, "in_plane_axis_tilt_deg": tilted, "notes": notes}
+
+
+def write_report(path, report: dict) -> None:
+    """`report` as JSON (numbers as plain floats)."""
+    pathlib.Path(path).write_text(json.dumps(report, indent=2, default=float) + "\n")
