@@ -18,6 +18,13 @@ from .errors import DataFormatError
 from .processing import mask_cop
 
 
+#: The lab's column order (GaitAnalysisToolKit's rawdata.txt), used for files without a header.
+STANDARD_COLUMNS = (
+    "TimeStamp", "RSHO.PosX", "RSHO.PosY", "RGTRO.PosX", "RGTRO.PosY", "RLEK.PosX", "RLEK.PosY", "RLM.PosX", "RLM.PosY",
+    "RHEE.PosX", "RHEE.PosY", "RMT5.PosX", "RMT5.PosY", "FP2.ForX", "FP2.ForY", "FP2.MomZ",
+)  # fmt: skip
+
+
 def _unit(name: str) -> str:
     if re.search(r"\.Pos[XYZ]$", name):
         return "m"
@@ -31,16 +38,23 @@ def _unit(name: str) -> str:
 def read_csu(path, *, plate: str | None = None, cop_threshold: float = 20.0) -> PlanarGaitTrial:
     """Read a CSU planar ``rawdata.txt``.
 
-    Returns a :class:`PlanarGaitTrial`: ``markers`` (n, m, 2) m with NaN kept where missing,
-    ``force`` (n, 2) N [ForX, ForY], ``moment`` (n,) N m, ``cop`` (n,) m = MomZ / ForY (NaN where
-    |ForY| < ``cop_threshold`` N). ``plate`` picks the force plate prefix when several exist.
+    Returns a :class:`PlanarGaitTrial`: ``markers`` (n, m, 2) m with NaN where missing (NaN in
+    the file, or both coordinates exactly 0, the lab's mark for a lost marker), ``force`` (n, 2)
+    N [ForX, ForY], ``moment`` (n,) N m, ``cop`` (n,) m = MomZ / ForY (NaN where |ForY| <
+    ``cop_threshold`` N). ``plate`` picks the force plate prefix when several exist. A file
+    without its ``%`` header line is read in the lab's column order (`STANDARD_COLUMNS`), as the
+    lab's own code reads it, when it has exactly that many columns.
     """
     source, lines = read_lines(path)
     head = next((i for i, ln in enumerate(lines) if ln.strip()), None)
     if head is None:
         raise DataFormatError(source, 1, None, "empty file")
     if not lines[head].lstrip().startswith("%"):
-        raise DataFormatError(source, head + 1, "TimeStamp", "no header line starting with '%'")
+        width = len(lines[head].split())
+        if width != len(STANDARD_COLUMNS):
+            raise DataFormatError(source, head + 1, "TimeStamp", f"no header line starting with '%', and {width} columns "
+                                  f"where the lab's layout without a header has {len(STANDARD_COLUMNS)}")  # fmt: skip
+        lines = lines[:head] + ["% " + "\t".join(STANDARD_COLUMNS)] + lines[head:]
     labels = [c.strip() for c in lines[head].lstrip()[1:].split("\t")]
     while labels and not labels[-1]:
         labels.pop()
@@ -82,6 +96,7 @@ def read_csu(path, *, plate: str | None = None, cop_threshold: float = 20.0) -> 
     data = table[:, 1:]
     col = {c: k for k, c in enumerate(columns)}
     xy = np.stack([np.stack([data[:, col[f"{m}.PosX"]], data[:, col[f"{m}.PosY"]]], axis=-1) for m in markers], axis=1) if markers else np.zeros((len(rows), 0, 2))
+    xy = np.where((xy == 0.0).all(axis=-1, keepdims=True), np.nan, xy)  # (0, 0): the lab's missing marker
     fx, fy, mz = (data[:, col[f"{plate}.{k}"]] for k in ("ForX", "ForY", "MomZ"))
     with np.errstate(divide="ignore", invalid="ignore"):
         cop = mask_cop(mz / fy, fy, cop_threshold)

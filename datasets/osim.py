@@ -122,6 +122,17 @@ class OsimJoint:
     path: str
     line: int | None
 
+    def translation(self, value) -> np.ndarray:
+        """Translation (3,) of the child frame in the parent frame at coordinate `value` of a
+        one-coordinate joint (a moving knee centre); zero for joints without translations."""
+        from .osim_functions import evaluate
+
+        out = np.zeros(3)
+        for axis in self.axes:
+            if not axis.is_rotation and axis.function is not None:
+                out = out + axis.axis * float(evaluate(axis.function, value if axis.coordinates else 0.0))
+        return out
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class OsimBody:
@@ -134,6 +145,11 @@ class OsimBody:
     inertia: np.ndarray
     path: str
     line: int | None
+
+    @property
+    def izz(self) -> float:
+        """The moment of inertia about the body's z axis (the sagittal one in gait models)."""
+        return float(self.inertia[2])
 
     @property
     def inertia_matrix(self) -> np.ndarray:

@@ -20,7 +20,7 @@ import numpy as np
 from . import _functions
 from .datasets import lowpass, read_storage
 from ._kinematics import kinematics
-from .io.osim import read_osim
+from .datasets import read_osim
 from .models.gait7 import COORDINATES, gait7, pose, segments_from_osim
 
 OUTPUT_COLUMNS = tuple(
@@ -98,7 +98,7 @@ def _knee_path(osim, side, theta):
     """Knee centre T (n, 2) in the femur frame and dT/dtheta (n, 2) along knee angles theta (n,)."""
     knee = osim.joints[f"knee_{side}"]
     h = 1e-6
-    at = lambda th: np.array([knee.location_in_parent[:2] + knee.translation(x)[:2] for x in th])
+    at = lambda th: np.array([knee.parent.translation[:2] + knee.translation(x)[:2] for x in th])
     return at(theta), (at(theta + h) - at(theta - h)) / (2 * h)
 
 
@@ -112,8 +112,8 @@ def _torso_correction(osim, knots, filt, lumbar, times, gravity):
     d = lambda c, k: sp[c](times, k)
     torso, back = osim.bodies["torso"], osim.joints["back"]
     m, izz = torso.mass, torso.izz
-    b = np.asarray(back.location_in_parent[:2])
-    c = np.asarray(torso.com[:2]) - np.asarray(back.location[:2])
+    b = np.asarray(back.parent.translation[:2])
+    c = np.asarray(torso.com[:2]) - np.asarray(back.child.translation[:2])
     g = np.asarray(gravity[:2])
 
     def rot(a, p):
@@ -166,7 +166,7 @@ def trial_model(ik_path, grf_path, osim_path, *, cutoff=6.0, order=4, lumbar_ang
     knee, coupling = None, {}
     if moving_knee:
         knee = {}
-        hip = osim.joints["hip_r"].location[:2]
+        hip = osim.joints["hip_r"].child.translation[:2]
         for side in ("r", "l"):
             path, dpath = _knee_path(osim, side, filt[f"knee_angle_{side}"])
             path = path - hip

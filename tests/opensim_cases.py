@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 
-from jaxmbd.biomech.opensim_functions import evaluate
+from jaxmbd.datasets.osim_functions import evaluate
 from jaxmbd.biomech.sagittal import SagittalModel
 from jaxmbd.datasets import read_osim, write_storage
 from jaxmbd.datasets.osim import ROTATIONAL

@@ -130,7 +130,7 @@ def test_prescribed_foot_matches_engine_kinematics():
     """The closed-form chain (with the moving knee) against jaxmbd.kinematics of the driven
     7-body model of `jaxmbd.gait` (constraint solve), foot_r pose and velocity."""
     from jaxmbd import gait, kinematics
-    from jaxmbd.io.osim import read_osim
+    from jaxmbd.datasets import read_osim
     from jaxmbd.models.gait7 import COORDINATES, pose
 
     paths = [os.path.join(DATA, f) for f in ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")]

@@ -11,7 +11,7 @@ import pytest
 
 import jaxmbd
 from jaxmbd import gait
-from jaxmbd.io import read_osim_bodies
+from jaxmbd.datasets import read_osim
 from jaxmbd.models.gait7 import BODIES, COORDINATES, gait7, pose, segments_from_osim, segments_winter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -33,7 +33,7 @@ def _cross(r, f):
 
 @needs_data
 def test_osim_bodies_match_inertials_csv():
-    osim = read_osim_bodies(OSIM)
+    osim = read_osim(OSIM)
     with open(os.path.join(DATA, "subject01_body_inertials.csv")) as fh:
         rows = [r for r in csv.DictReader(fh) if r["body"] != "TOTAL"]
     assert len(rows) == len(osim.bodies)
@@ -44,10 +44,10 @@ def test_osim_bodies_match_inertials_csv():
         np.testing.assert_allclose(b.inertia[:3], [float(v) for v in r["inertia_xx_yy_zz_xy_xz_yz_kgm2"].split()[:3]], atol=1e-12)
     assert osim.total_mass == pytest.approx(72.6, abs=1e-3)
     knee = osim.joints["knee_r"]
-    assert (knee.parent, knee.child, knee.coordinates) == ("femur_r", "tibia_r", ("knee_angle_r",))
+    assert (knee.parent.body, knee.child.body, knee.coordinates) == ("femur_r", "tibia_r", ("knee_angle_r",))
     # hip to knee 0.454 m and knee to ankle 0.425 m in the default pose (README)
     assert float(np.linalg.norm(knee.translation(0.0)[:2])) == pytest.approx(0.454, abs=1e-3)
-    assert -osim.joints["ankle_r"].location_in_parent[1] == pytest.approx(0.425, abs=1e-3)
+    assert -osim.joints["ankle_r"].parent.translation[1] == pytest.approx(0.425, abs=1e-3)
 
 
 def test_structure_21_coordinates_9_drivers_zero_dof():
@@ -71,7 +71,7 @@ def test_moving_knee_model_has_13_drivers_zero_dof():
 
 @needs_data
 def test_lumped_masses_sum_to_body_mass():
-    seg = segments_from_osim(read_osim_bodies(OSIM), lumbar_angle=-0.3)
+    seg = segments_from_osim(read_osim(OSIM), lumbar_angle=-0.3)
     assert seg.total_mass == pytest.approx(72.6, abs=1e-3)
     assert seg.foot.mass == pytest.approx(0.0966 + 1.2074 + 0.2092, abs=1e-3)
 
@@ -219,12 +219,12 @@ OSIM3 = """<?xml version="1.0" encoding="UTF-8"?>
 def test_read_osim_opensim3_layout(tmp_path):
     path = tmp_path / "two.osim"
     path.write_text(OSIM3)
-    osim = read_osim_bodies(str(path))
+    osim = read_osim(str(path))
     assert list(osim.bodies) == ["thigh"]
     thigh = osim.bodies["thigh"]
     assert (thigh.mass, thigh.izz) == (7.5, 0.11)
     np.testing.assert_allclose(thigh.com, [0.0, -0.17, 0.0])
     hip = osim.joints["hip"]
-    assert (hip.parent, hip.child, hip.coordinates) == ("ground", "thigh", ("hip_flexion",))
-    np.testing.assert_allclose(hip.location_in_parent, [0.1, 0.9, 0.05])
+    assert (hip.parent.body, hip.child.body, hip.coordinates) == ("ground", "thigh", ("hip_flexion",))
+    np.testing.assert_allclose(hip.parent.translation, [0.1, 0.9, 0.05])
     np.testing.assert_allclose(osim.gravity, [0.0, -9.81, 0.0])

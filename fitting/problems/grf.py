@@ -33,7 +33,7 @@ from scipy.interpolate import CubicSpline
 from jaxmbd import ModelBuilder
 from jaxmbd._contact import GroundContact
 from jaxmbd.datasets import gait_events, lowpass, read_storage
-from jaxmbd.io.osim import read_osim
+from jaxmbd.datasets import read_osim
 from jaxmbd.models.gait7 import COORDINATES, Segment, segments_from_osim
 
 from ..optimize import least_squares
@@ -138,14 +138,14 @@ def foot_pose(osim, splines, side, t):
     c = {k: splines[k](t) for k in COORDINATES}
     hip_j, knee_j, ankle_j = (osim.joints[f"{j}_{side}"] for j in ("hip", "knee", "ankle"))
     tilt = c["pelvis_tilt"]
-    hip = np.stack([c["pelvis_tx"], c["pelvis_ty"]], -1) + _rot(tilt, np.asarray(hip_j.location_in_parent[:2]))
+    hip = np.stack([c["pelvis_tx"], c["pelvis_ty"]], -1) + _rot(tilt, np.asarray(hip_j.parent.translation[:2]))
     a_thigh = tilt + c[f"hip_flexion_{side}"]
     theta = c[f"knee_angle_{side}"]
-    knee_local = np.array([knee_j.location_in_parent[:2] + knee_j.translation(x)[:2] for x in theta]) - hip_j.location[:2]
+    knee_local = np.array([knee_j.parent.translation[:2] + knee_j.translation(x)[:2] for x in theta]) - hip_j.child.translation[:2]
     knee = hip + _rot(a_thigh, knee_local)
     a_shank = a_thigh + theta
-    ankle = knee + _rot(a_shank, np.asarray(ankle_j.location_in_parent[:2]) - knee_j.location[:2])
-    return ankle - ankle_j.location[:2], a_shank + c[f"ankle_angle_{side}"]
+    ankle = knee + _rot(a_shank, np.asarray(ankle_j.parent.translation[:2]) - knee_j.child.translation[:2])
+    return ankle - ankle_j.child.translation[:2], a_shank + c[f"ankle_angle_{side}"]
 
 
 def foot_state(osim, splines, side, t, com):

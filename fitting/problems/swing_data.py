@@ -15,7 +15,7 @@ import numpy as np
 
 from jaxmbd import gait_csu
 from jaxmbd.datasets import lowpass, opensim_coordinates_to_engine, read_storage
-from jaxmbd.io import read_osim
+from jaxmbd.datasets import read_osim
 from jaxmbd.models.gait7 import Segment, segments_from_osim
 
 # Spline knots reach this far beyond the swing (s), so that the drivers are smooth at its ends.
@@ -118,7 +118,7 @@ def opensim_swings(ik_path, osim_path, side="l", windows=None, *, cutoff=6.0, mo
     hip_flexion, knee, ankle = col(f"hip_flexion_{side}"), col(f"knee_angle_{side}"), col(f"ankle_angle_{side}")
     osim = read_osim(osim_path)
     segments = segments_from_osim(osim, side)
-    hip_in_pelvis = np.asarray(osim.joints[f"hip_{side}"].location_in_parent, float)[:2]
+    hip_in_pelvis = np.asarray(osim.joints[f"hip_{side}"].parent.translation, float)[:2]
     c, s = np.cos(tilt), np.sin(tilt)
     hip = np.column_stack([tx + c * hip_in_pelvis[0] - s * hip_in_pelvis[1], ty + s * hip_in_pelvis[0] + c * hip_in_pelvis[1]])
     thigh_angle = tilt + hip_flexion

@@ -19,7 +19,7 @@ import numpy as np
 from jaxmbd.datasets.errors import DataFormatError
 from jaxmbd.datasets.osim import OsimJoint, OsimModel
 
-from .opensim_functions import evaluate
+from jaxmbd.datasets.osim_functions import evaluate
 
 
 def _cross_matrix(axis) -> np.ndarray:

@@ -82,21 +82,21 @@ def segments_from_osim(osim, side="r", lumbar_angle=0.0, knee_angle=0.0):
     b, j = osim.bodies, osim.joints
     xy = lambda v: np.asarray(v, float)[:2]
     back = j["back"]
-    torso_com = xy(back.location_in_parent) + _rot(lumbar_angle, xy(b["torso"].com) - xy(back.location))
+    torso_com = xy(back.parent.translation) + _rot(lumbar_angle, xy(b["torso"].com) - xy(back.child.translation))
     m, izz, com = lump([(b["pelvis"].mass, b["pelvis"].izz, xy(b["pelvis"].com)), (b["torso"].mass, b["torso"].izz, torso_com)])
     hip = j[f"hip_{side}"]
-    hat = Segment(m, izz, tuple(com), tuple(xy(hip.location_in_parent)))
+    hat = Segment(m, izz, tuple(com), tuple(xy(hip.parent.translation)))
     femur, tibia = b[f"femur_{side}"], b[f"tibia_{side}"]
     knee = j[f"knee_{side}"]
-    knee_point = xy(knee.location_in_parent) + xy(knee.translation(knee_angle))
-    thigh = Segment(femur.mass, femur.izz, tuple(xy(femur.com) - xy(hip.location)), tuple(knee_point - xy(hip.location)))
+    knee_point = xy(knee.parent.translation) + xy(knee.translation(knee_angle))
+    thigh = Segment(femur.mass, femur.izz, tuple(xy(femur.com) - xy(hip.child.translation)), tuple(knee_point - xy(hip.child.translation)))
     ankle = j[f"ankle_{side}"]
-    shank = Segment(tibia.mass, tibia.izz, tuple(xy(tibia.com) - xy(knee.location)), tuple(xy(ankle.location_in_parent) - xy(knee.location)))
+    shank = Segment(tibia.mass, tibia.izz, tuple(xy(tibia.com) - xy(knee.child.translation)), tuple(xy(ankle.parent.translation) - xy(knee.child.translation)))
     sub, mtp = j[f"subtalar_{side}"], j[f"mtp_{side}"]
     talus, calcn, toes = b[f"talus_{side}"], b[f"calcn_{side}"], b[f"toes_{side}"]
-    o_talus = -xy(ankle.location)
-    o_calcn = o_talus + xy(sub.location_in_parent) - xy(sub.location)
-    o_toes = o_calcn + xy(mtp.location_in_parent) - xy(mtp.location)
+    o_talus = -xy(ankle.child.translation)
+    o_calcn = o_talus + xy(sub.parent.translation) - xy(sub.child.translation)
+    o_toes = o_calcn + xy(mtp.parent.translation) - xy(mtp.child.translation)
     fm, fizz, fcom = lump(
         [(talus.mass, talus.izz, o_talus + xy(talus.com)), (calcn.mass, calcn.izz, o_calcn + xy(calcn.com)), (toes.mass, toes.izz, o_toes + xy(toes.com))]
     )
