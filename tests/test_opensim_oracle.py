@@ -18,6 +18,8 @@ from jaxmbd.biomech import opensim_inverse_dynamics
 from jaxmbd.datasets import read_storage
 
 osim = pytest.importorskip("opensim", reason="OpenSim 4.6 is the oracle here: pip install 'jaxmbd[opensim]'")
+osim.Logger.removeFileSink()  # no opensim.log in the working directory
+osim.Logger.setLevelString("error")
 
 CASES = [
     "gait10dof18musc.osim", "gait10dof18musc_subject01_v30000.osim", "leg6dof9musc.osim", "leg6dof9musc_v20303.osim",
@@ -38,7 +40,6 @@ pytestmark = pytest.mark.skipif(not os.path.isdir(MODELS), reason="the shared Op
 
 def _opensim_id(setup):
     folder = os.path.dirname(setup)
-    osim.Logger.setLevelString("error")
     assert osim.InverseDynamicsTool(setup).run()
     return os.path.join(folder, "opensim_id.sto")
 
