@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 
+from jaxmbd.biomech.cli import yes_no
+
 DEFAULT_OUT = "fit-output"
 CONFIG = "fit_config.json"
 REPORT = "fit_report.json"
@@ -32,8 +34,14 @@ def add_parser(commands):
                      help="csu (embedded Cleveland State trial, default), a CSU-format file, or opensim-subject01 "
                      "(registry name; set JAXMBD_DATA_MIRROR for an offline copy)")
     fit.add_argument("--ik", metavar="FILE.mot", help="OpenSim IK coordinates (instead of --trial)")
-    fit.add_argument("--grf", metavar="FILE.mot", help="OpenSim ground reactions (residual problem)")
-    fit.add_argument("--model", metavar="FILE.osim", help="OpenSim model with the segment parameters")
+    fit.add_argument("--grf", metavar="FILE.mot", help="OpenSim ground reactions (residual problem; swing problem: where the "
+                     "swings are, else they are found from the foot kinematics)")  # fmt: skip
+    fit.add_argument("--model", metavar="FILE.osim", help="OpenSim model with the segment parameters (any XML generation)")
+    fit.add_argument("--setup", metavar="SETUP.xml", help="an OpenSim InverseDynamicsTool setup naming the model, coordinates and "
+                     "loads (paths relative to its folder)")  # fmt: skip
+    fit.add_argument("--in-degrees", type=yes_no, metavar="yes|no", help="the coordinates' angle unit, when the file does not say")
+    fit.add_argument("--mass", type=float, metavar="KG", help="body mass: CSU trials (default 67.2 kg); OpenSim trials scale the "
+                     "model's segments to it")  # fmt: skip
     fit.add_argument("--side", choices=("l", "r"), help="leg of an OpenSim trial (swing problem; default l)")
     fit.add_argument("--train", nargs=2, type=float, metavar=("T0", "T1"),
                      help="training swing: toe-off, heel strike (s); residual problem: the stride analysed")
@@ -50,7 +58,9 @@ def add_parser(commands):
     return fit
 
 
-OPTIONS = ("problem", "trial", "ik", "grf", "model", "side", "train", "heldout", "free", "offset_torque", "optimizer", "max_iter")
+OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mass", "side", "train", "heldout", "free", "offset_torque",
+           "optimizer", "max_iter")  # fmt: skip
+
 
 
 def run(args):
@@ -82,7 +92,15 @@ def _json_default(value):
 
 
 def _opensim_files(args):
+    if args.setup:
+        from jaxmbd.datasets import read_external_loads_file, read_inverse_dynamics_setup
+
+        spec = read_inverse_dynamics_setup(args.setup)
+        grf = args.grf or (read_external_loads_file(spec.external_loads_file).datafile if spec.external_loads_file else None)
+        return args.ik or spec.coordinates_file, grf, args.model or spec.model_file
     if args.ik:
+        if args.model is None:
+            raise ValueError(f"--ik {args.ik}: the {args.problem} problem needs the OpenSim model too (--model)")
         return args.ik, args.grf, args.model
     if args.trial != "opensim-subject01":
         raise ValueError(f"--trial {args.trial}: the {args.problem} problem needs OpenSim files (--ik/--model) or --trial opensim-subject01")
@@ -93,18 +111,33 @@ def _opensim_files(args):
 
 
 def _swing(args, out):
+    from jaxmbd import gait_csu
+
     from .problems import swing, swing_data
 
-    if args.ik or args.trial == "opensim-subject01":
-        ik, _, osim = _opensim_files(args)
-        side = args.side or "l"
-        windows = swing_data.SUBJECT01_SWINGS[side] if not (args.train or args.heldout) else None
-        train_w, held_w = (windows if windows else (args.train, args.heldout))
-        train, heldout = swing_data.opensim_swings(ik, osim, side, (tuple(train_w), tuple(held_w)))
+    if bool(args.train) != bool(args.heldout):
+        raise ValueError("give both --train and --heldout, or neither (the swings are then found in the trial)")
+    given = [tuple(args.train), tuple(args.heldout)] if args.train else None
+    if args.ik or args.setup or args.trial == "opensim-subject01":
+        ik, grf, osim = _opensim_files(args)
+        trial = swing_data.opensim_trial(ik, osim, args.side or "l", in_degrees=args.in_degrees, mass=args.mass)
+        found, how = (given, "--train and --heldout") if given else swing_data.opensim_swing_windows(trial, grf)
+        if len(found) < 2:
+            raise ValueError(f"{ik}: {len(found)} complete {trial.leg.side} swing(s) found from the {how}; the fit needs two "
+                             "(give --train and --heldout, or another --side)")  # fmt: skip
+        train, heldout = swing_data.opensim_swings(trial, found[:2])
+        notes = list(trial.warnings)
     else:
-        trial = None if args.trial == "csu" else args.trial
-        windows = (tuple(args.train or swing_data.CSU_SWINGS[0]), tuple(args.heldout or swing_data.CSU_SWINGS[1]))
-        train, heldout = swing_data.csu_swings(trial, windows)
+        data = None if args.trial == "csu" else args.trial
+        mass = 67.2 if args.mass is None else args.mass
+        if args.mass is not None and not args.mass > 0:
+            raise ValueError(f"--mass must be positive, got {args.mass}")
+        csu = gait_csu.load_trial(data)
+        found, how = (given, "--train and --heldout") if given else (swing_data.csu_swing_windows(csu), "force plate above 20 N")
+        if len(found) < 2:
+            raise ValueError(f"{csu.source}: {len(found)} complete swing(s) found from the {how}; the fit needs two")
+        train, heldout = swing_data.csu_swings(csu, found[:2], mass=mass)
+        notes = []
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
     fit = swing.fit_swing(train, heldout, free=free, offset_torque=args.offset_torque, optimizer=args.optimizer,
                           max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress)
@@ -120,8 +153,13 @@ def _swing(args, out):
           f"replay of the training swing {r['replay_heldout_rmse_deg']:.2f} deg")
     return {
         "problem": "swing",
+        "model_class": "thigh motion and ankle angle prescribed; shank and foot swing about the knee under gravity and a "
+        "linear rotational spring-damper",
+        "signals": "knee flexion angle (rad) of one swing",
         "train": {"source": train.label, "t0_s": float(train.time[0]), "t1_s": float(train.time[-1])},
         "heldout": {"source": heldout.label, "t0_s": float(heldout.time[0]), "t1_s": float(heldout.time[-1])},
+        "swings": {"found_by": how, "found_s": [list(w) for w in found], "used_s": [list(w) for w in found[:2]]},
+        "warnings": notes + swing_data.plausibility((train, heldout), r["pendulum_heldout_rmse_deg"]),
         **r,
         "fit": result.to_dict(),
     }

@@ -4,8 +4,10 @@ trial (marker lines) or an OpenSim inverse-kinematics file and its model.
 
 Frames: each segment's frame has its origin at the proximal joint (hip, knee, ankle); for the CSU
 trial its x axis is the marker line (RGTRO-RLEK, RLEK-RLM, RHEE-RMT5), for OpenSim it is the
-model's segment frame. In both, knee flexion = phi_thigh - phi_shank and the ankle angle is
-phi_foot - phi_shank (rad), so the engine sees one convention.
+model's planar body frame (`jaxmbd.biomech.legs`: any OpenSim gait model, legs found by topology).
+In both, knee flexion = phi_thigh - phi_shank and the ankle angle is phi_foot - phi_shank (rad), so
+the engine sees one convention. Swings are found from the ground reaction where there is one,
+else from the foot kinematics.
 """
 
 import dataclasses
@@ -14,17 +16,15 @@ import math
 import numpy as np
 
 from jaxmbd import gait_csu
-from jaxmbd.datasets import lowpass, opensim_coordinates_to_engine, read_storage
-from jaxmbd.datasets import read_osim
-from jaxmbd.models.gait7 import Segment, segments_from_osim
+from jaxmbd.datasets import gait_events, lowpass, read_coordinates, read_osim
+from jaxmbd.datasets.opensim import parse_storage
+from jaxmbd.models.gait7 import Segment
 
 # Spline knots reach this far beyond the swing (s), so that the drivers are smooth at its ends.
 MARGIN = 0.05
 
 #: The embedded CSU trial's right swings (toe-off, heel strike) s, from the 20 N force threshold.
 CSU_SWINGS = ((7.986, 8.404), (9.173, 9.592))
-#: subject01_walk swings (toe-off, heel strike) s, per side.
-SUBJECT01_SWINGS = {"l": ((0.788, 1.245), (2.017, 2.459)), "r": ((0.165, 0.618), (1.409, 1.852))}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,10 +75,16 @@ def _window(time, start, stop, label):
 
 
 def csu_swings(trial=None, windows=CSU_SWINGS, *, mass=67.2, cutoff=6.0):
-    """`Swing`s of a CSU trial (default the embedded one) between (toe-off, heel strike) times,
-    markers filtered as `gait_csu.leg_kinematics` at `cutoff` Hz, Winter's segment fractions of
-    `mass` kg (gait_csu.WINTER) on the mean marker distances."""
+    """`Swing`s of a CSU trial (default the embedded one) between (toe-off, heel strike) times
+    (None: the first two of `csu_swing_windows`), markers filtered as `gait_csu.leg_kinematics`
+    at `cutoff` Hz, Winter's segment fractions of `mass` kg (gait_csu.WINTER) on the mean marker
+    distances."""
     trial = gait_csu.load_trial(trial) if trial is None or isinstance(trial, str) else trial
+    if windows is None:
+        found = csu_swing_windows(trial)
+        if len(found) < 2:
+            raise ValueError(f"{trial.source}: {len(found)} complete swing(s) found from the force plate; a fit needs two")
+        windows = found[:2]
     kin = gait_csu.leg_kinematics(trial, cutoff)
     time = kin.time
     seg = {}
@@ -104,35 +110,134 @@ def csu_swings(trial=None, windows=CSU_SWINGS, *, mass=67.2, cutoff=6.0):
     return out
 
 
-def opensim_swings(ik_path, osim_path, side="l", windows=None, *, cutoff=6.0, model="gait10dof18musc"):
-    """`Swing`s of an OpenSim walk: coordinates from the IK file (`ik_path`, degrees, converted
-    to the engine's convention for `model`) low-pass filtered at `cutoff` Hz (OpenSim's
-    coordinate filter), segments from the .osim bodies (`segments_from_osim`, knee centre at
-    full extension); hip centre = pelvis origin + R(pelvis_tilt) hip location in the pelvis."""
-    windows = SUBJECT01_SWINGS[side] if windows is None else windows
-    st = opensim_coordinates_to_engine(read_storage(ik_path), model)
-    time = np.asarray(st.time, float)
-    rate = 1.0 / float(np.mean(np.diff(time)))
-    col = lambda name: lowpass(np.asarray(st.column(name), float), rate, cutoff)
-    tilt, tx, ty = col("pelvis_tilt"), col("pelvis_tx"), col("pelvis_ty")
-    hip_flexion, knee, ankle = col(f"hip_flexion_{side}"), col(f"knee_angle_{side}"), col(f"ankle_angle_{side}")
-    osim = read_osim(osim_path)
-    segments = segments_from_osim(osim, side)
-    hip_in_pelvis = np.asarray(osim.joints[f"hip_{side}"].parent.translation, float)[:2]
-    c, s = np.cos(tilt), np.sin(tilt)
-    hip = np.column_stack([tx + c * hip_in_pelvis[0] - s * hip_in_pelvis[1], ty + s * hip_in_pelvis[0] + c * hip_in_pelvis[1]])
-    thigh_angle = tilt + hip_flexion
-    knee_rate = np.gradient(knee, time)
-    # engine convention: knee flexion positive = phi_thigh - phi_shank; ankle = phi_foot - phi_shank
+def swings_from_force(time, vertical_force, threshold: float = 20.0) -> list[tuple[float, float]]:
+    """(toe-off, heel strike) s of every swing in a vertical ground reaction of one foot (N):
+    contact where it exceeds `threshold` N (`jaxmbd.datasets.gait_events`)."""
+    events = gait_events(np.asarray(time, float), np.asarray(vertical_force, float), threshold)
+    out = []
+    for toe_off in events.toe_offs:
+        later = events.heel_strikes[events.heel_strikes > toe_off]
+        if later.size:
+            out.append((float(toe_off), float(later[0])))
+    return out
+
+
+def swings_from_kinematics(time, heel_x, toe_x, pelvis_x) -> list[tuple[float, float]]:
+    """(toe-off, heel strike) s from foot kinematics alone (Zeni et al. 2008): heel strike where
+    the heel is farthest ahead of the pelvis, toe-off where the toe is farthest behind it, along
+    the direction the pelvis travels (+x on a treadmill)."""
+    from scipy.signal import find_peaks
+
+    t = np.asarray(time, float)
+    travel = float(pelvis_x[-1] - pelvis_x[0])
+    forward = -1.0 if travel < -0.5 else 1.0
+    rate = (t.size - 1) / (t[-1] - t[0])
+    spacing = max(1, int(0.35 * rate))
+    strikes, _ = find_peaks(forward * (np.asarray(heel_x) - pelvis_x), distance=spacing, prominence=0.05)
+    offs, _ = find_peaks(-forward * (np.asarray(toe_x) - pelvis_x), distance=spacing, prominence=0.05)
+    out = []
+    for i in offs:
+        later = strikes[strikes > i]
+        if later.size:
+            out.append((float(t[i]), float(t[later[0]])))
+    return out
+
+
+def usable(windows, time) -> list[tuple[float, float]]:
+    """The swings that `_window` accepts: enough samples, `MARGIN` to spare at both ends."""
     out = []
     for start, stop in windows:
-        label = f"{ik_path} {side} swing {start:.3f}-{stop:.3f} s"
+        try:
+            _window(time, start, stop, "")
+        except ValueError:
+            continue
+        out.append((start, stop))
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class OpenSimTrial:
+    """An OpenSim trial prepared for swing fits: its `SagittalModel`, the side's `Leg`, the
+    coordinate samples (`time` (n,) s, `values` (n, ncoord) filtered, SI) and the leg's motion."""
+
+    sagittal: object
+    leg: object
+    time: np.ndarray
+    motion: dict
+    source: str
+    mass_scale: float
+    warnings: tuple[str, ...] = ()
+
+
+def opensim_trial(ik_path, osim_path, side="l", *, cutoff=6.0, in_degrees=None, mass=None) -> OpenSimTrial:
+    """Read an OpenSim IK (or states) file for any OpenSim gait model (2.x, 3.x, 4.x XML): the
+    model's coordinates with the one angle-unit rule (`jaxmbd.datasets.read_coordinates`),
+    low-pass filtered at `cutoff` Hz, and the side's leg (`jaxmbd.biomech.legs`). `mass` kg
+    scales the model's segment masses and inertias to that body mass."""
+    from jaxmbd.biomech.checks import check_segments
+    from jaxmbd.biomech.legs import leg_motion, legs
+    from jaxmbd.biomech.sagittal import SagittalModel
+
+    osim = read_osim(osim_path)
+    sag = SagittalModel(osim)
+    notes = tuple(check_segments(sag))
+    found = legs(sag)
+    if side not in found:
+        raise ValueError(f"{osim_path}: the model has no {'right' if side == 'r' else 'left'} leg (it has {sorted(found)})")
+    parsed = parse_storage(ik_path)
+    coords = read_coordinates(parsed.storage, osim, in_degrees=in_degrees, row_lines=parsed.row_lines)
+    time = coords.time
+    rate = 1.0 / float(np.mean(np.diff(time)))
+    values = lowpass(coords.values, rate, cutoff) if cutoff and cutoff > 0 else coords.values
+    scale = 1.0 if mass is None or osim.total_mass <= 0 else float(mass) / osim.total_mass
+    return OpenSimTrial(sag, found[side], time, leg_motion(sag, found[side], values), ik_path, scale, notes)
+
+
+def opensim_swing_windows(trial: OpenSimTrial, grf_path=None) -> tuple[list[tuple[float, float]], str]:
+    """The usable swings of a trial and how they were found: from the vertical ground reaction
+    of the force group nearest the leg's foot (`grf_path`), else from the foot kinematics."""
+    if grf_path is not None:
+        from jaxmbd.datasets import read_grf
+
+        grf = read_grf(grf_path)
+        t = np.asarray(grf.time)
+        heel = np.column_stack([np.interp(t, trial.time, trial.motion["heel"][:, k]) for k in range(2)])
+        best, force = np.inf, None
+        for g in grf.groups.values():
+            stance = np.asarray(g.force)[:, 1] > 20.0
+            if stance.any():
+                distance = float(np.mean(np.abs(np.asarray(g.point)[stance, 0] - heel[stance, 0])))
+                if distance < best:
+                    best, force = distance, np.asarray(g.force)[:, 1]
+        if force is not None:
+            return usable(swings_from_force(t, force), trial.time), f"vertical ground reaction above 20 N ({grf_path})"
+    m = trial.motion
+    found = swings_from_kinematics(trial.time, m["heel"][:, 0], m["toe"][:, 0], m["pelvis"][:, 0])
+    return usable(found, trial.time), "foot kinematics (heel and toe farthest ahead of and behind the pelvis)"
+
+
+def opensim_swings(trial: OpenSimTrial, windows) -> list[Swing]:
+    """`Swing`s of an `OpenSimTrial` between (toe-off, heel strike) times; segments from the
+    model's leg (`Leg`), knee flexion = phi_thigh - phi_shank whatever the model's sign."""
+    m, leg, scale = trial.motion, trial.leg, trial.mass_scale
+    time = trial.time
+    seg = {name: dataclasses.replace(getattr(leg, name), mass=getattr(leg, name).mass * scale, izz=getattr(leg, name).izz * scale)
+           for name in ("thigh", "shank", "foot")}  # fmt: skip
+    knee_rate = np.gradient(m["knee"], time)
+    out = []
+    for start, stop in windows:
+        label = f"{trial.source} {leg.side} swing {start:.3f}-{stop:.3f} s"
         inside, around = _window(time, start, stop, label)
         out.append(
-            Swing(time[inside], knee[inside], float(knee_rate[inside[0]]), time[around] - time[inside[0]], hip[around], thigh_angle[around],
-                  ankle[around], segments.thigh, segments.shank, segments.foot, label)
+            Swing(time[inside], m["knee"][inside], float(knee_rate[inside[0]]), time[around] - time[inside[0]], m["hip"][around],
+                  m["thigh_angle"][around], m["ankle"][around], seg["thigh"], seg["shank"], seg["foot"], label)
         )  # fmt: skip
     return out
+
+
+def csu_swing_windows(trial) -> list[tuple[float, float]]:
+    """The usable swings of a CSU trial from its force plate (vertical force above 20 N)."""
+    return usable(swings_from_force(trial.time, trial.force[:, 1]), trial.time)
 
 
 def replay(source: Swing, target: Swing) -> np.ndarray:
@@ -141,6 +246,26 @@ def replay(source: Swing, target: Swing) -> np.ndarray:
     u_source = (source.time - source.time[0]) / source.duration
     u_target = (target.time - target.time[0]) / target.duration
     return np.interp(u_target, u_source, source.knee)
+
+
+#: An unfitted pendulum that misses the measured swing by more than this (deg RMS), or a swing
+#: whose knee flexion spans less or more than `KNEE_SPAN_DEG`, says the data or the model is off.
+IMPLAUSIBLE_PENDULUM_DEG = 30.0
+KNEE_SPAN_DEG = (15.0, 150.0)
+
+
+def plausibility(swings, pendulum_rmse_deg: float) -> list[str]:
+    """Warnings for swings no human knee makes, or an unfitted baseline far off the data."""
+    notes = []
+    for s in swings:
+        span = float(np.rad2deg(np.ptp(s.knee)))
+        if not KNEE_SPAN_DEG[0] <= span <= KNEE_SPAN_DEG[1]:
+            notes.append(f"{s.label}: the knee flexes through {span:.1f} deg, outside {KNEE_SPAN_DEG[0]:g}-{KNEE_SPAN_DEG[1]:g} deg of "
+                         "a swing: check the angle unit, the side and the swing times")  # fmt: skip
+    if pendulum_rmse_deg > IMPLAUSIBLE_PENDULUM_DEG:
+        notes.append(f"the unfitted pendulum misses the held-out swing by {pendulum_rmse_deg:.1f} deg RMS (more than "
+                     f"{IMPLAUSIBLE_PENDULUM_DEG:g}): the segments or the measured angles are likely wrong")  # fmt: skip
+    return notes
 
 
 def rms_deg(error_rad) -> float:

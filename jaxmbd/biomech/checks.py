@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .legs import joint_centre, leg_chains
 from .sagittal import SagittalModel
 
 #: Human segment lengths (m, joint centre to joint centre) outside which a warning is given.
@@ -26,43 +27,15 @@ class PlausibilityError(ValueError):
     the likely cause."""
 
 
-def leg_chains(sag: SagittalModel, feet=()) -> list[list[str]]:
-    """Chains of planar bodies from the root's children down to each body in `feet` (OpenSim
-    body names), or, with no feet, the two longest chains below the root."""
-    parent = {b.name: b.parent for b in sag.bodies}
-    root = sag.bodies[0].name
-
-    def chain(body):
-        out = []
-        while body not in ("ground", root):
-            out.append(body)
-            body = parent[body]
-        return out[::-1]
-
-    if feet:
-        chains = [chain(sag.planar_body_of(f)) for f in feet]
-    else:
-        leaves = [b.name for b in sag.bodies if b.name not in parent.values()]
-        chains = sorted((chain(b) for b in leaves), key=len, reverse=True)[:2]
-    unique = []
-    for c in chains:
-        if len(c) >= 2 and c not in unique:
-            unique.append(c)
-    return unique
-
-
-def joint_centre(sag: SagittalModel, body: str) -> np.ndarray:
-    """Default-pose position (3,) in ground of the joint that carries planar body `body`."""
-    joint = sag.osim.joints[sag.bodies[sag.names.index(body)].joint]
-    r, p = sag.default_pose[joint.child.body]
-    return p + r @ joint.child.translation
-
-
-def check_segments(sag: SagittalModel, feet=()) -> list[str]:
-    """Thigh and shank lengths of each leg chain: a warning outside `SEGMENT_RANGE`; a
-    `PlausibilityError` below `BROKEN_SEGMENT` (joint locations lost)."""
+def check_segments(sag: SagittalModel) -> list[str]:
+    """Thigh and shank lengths of each leg (`legs.leg_chains`): a warning outside
+    `SEGMENT_RANGE`; a `PlausibilityError` below `BROKEN_SEGMENT` (joint locations lost)."""
     notes = []
-    for chain in leg_chains(sag, feet):
+    try:
+        chains = leg_chains(sag)
+    except ValueError:  # not a gait model: nothing to check
+        return []
+    for chain in chains:
         for name, proximal, distal in zip(("thigh", "shank"), chain, chain[1:]):
             length = float(np.linalg.norm(joint_centre(sag, distal) - joint_centre(sag, proximal)))
             low, high = SEGMENT_RANGE[name]

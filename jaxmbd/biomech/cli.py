@@ -21,7 +21,8 @@ embedded trial (or --data FILE, with its --mass); writes DIR/inverse_dynamics_cs
 DIR/report.json and, with a reference table, r, RMS and a PNG plot."""
 
 
-def _yes_no(text: str) -> bool:
+def yes_no(text: str) -> bool:
+    """yes/true/1 or no/false/0 of a command-line option."""
     value = text.strip().lower()
     if value in ("yes", "true", "1"):
         return True
@@ -43,7 +44,7 @@ def add_parser(commands):
     ids.add_argument("--model", metavar="FILE.osim", help="the OpenSim model (.osim, any XML generation)")
     ids.add_argument("--t0", type=float, metavar="T0", help="start time (s); default the first coordinate sample (or the setup's)")
     ids.add_argument("--t1", type=float, metavar="T1", help="end time (s); default the last coordinate sample (or the setup's)")
-    ids.add_argument("--in-degrees", type=_yes_no, metavar="yes|no",
+    ids.add_argument("--in-degrees", type=yes_no, metavar="yes|no",
                      help="the coordinates' angle unit, when the file does not say or says it wrongly")  # fmt: skip
     ids.add_argument("--trial", choices=("csu",), help="a Cleveland State planar trial instead of OpenSim files")
     ids.add_argument("--data", metavar="FILE", help="with --trial csu: a rawdata.txt-format file (default: the embedded trial)")

@@ -215,7 +215,7 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
     body_mass = osim.total_mass if mass is None else float(mass)
     gravity = float(np.linalg.norm(osim.gravity))
     checks.check_moments(ts, columns, values, body_mass)
-    notes += checks.check_segments(sag, [load.body for load in loads])
+    notes += checks.check_segments(sag)
     root = sag.bodies[0].joint
     residual = [k for k, name in enumerate(sag.in_plane) if osim.coordinates[name].joint == root and osim.coordinates[name].motion_type != ROTATIONAL]
     notes += checks.check_residuals([columns[k] for k in residual], values[:, residual], body_mass, gravity)
