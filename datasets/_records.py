@@ -56,12 +56,13 @@ class Storage(_Table):
 
     ``time`` (n,) s; ``data`` (n, ncol) in the file's units (angles in degrees when
     ``in_degrees`` is True); ``units`` inferred from column names and ``inDegrees``;
-    ``in_degrees`` is None when the header does not say.
+    ``in_degrees`` is None when the header does not say; ``row_lines`` the file line of each row.
     """
 
     title: str = ""
     in_degrees: bool | None = None
     comments: tuple[str, ...] = ()
+    row_lines: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)

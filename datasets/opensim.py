@@ -29,7 +29,6 @@ class _Parsed:
     storage: Storage
     label_line: int
     key_lines: dict[str, int]
-    row_lines: list[int]
 
 
 def column_units(columns, in_degrees: bool | None) -> tuple[str, ...]:
@@ -187,8 +186,9 @@ def parse_storage(path) -> _Parsed:
         title=title,
         in_degrees=in_degrees,
         comments=tuple(comments),
+        row_lines=tuple(row_lines),
     )
-    return _Parsed(storage, label_line, key_lines, row_lines)
+    return _Parsed(storage, label_line, key_lines)
 
 
 def read_storage(path) -> Storage:

@@ -87,8 +87,8 @@ def angle_unit(storage: Storage, rotational: list[int], *, option: bool | None =
     )  # fmt: skip
 
 
-def read_coordinates(storage: Storage, osim: OsimModel, *, in_degrees: bool | None = None, setup_in_degrees: bool | None = None,
-                     row_lines=None) -> TrialCoordinates:  # fmt: skip
+def read_coordinates(storage: Storage, osim: OsimModel, *, in_degrees: bool | None = None,
+                     setup_in_degrees: bool | None = None) -> TrialCoordinates:  # fmt: skip
     """The model's coordinates from a storage (IK ``.mot`` or states ``.sto``), SI units.
 
     **Raises:** `DataFormatError` naming file, line and column for a column given twice (name
@@ -124,7 +124,7 @@ def read_coordinates(storage: Storage, osim: OsimModel, *, in_degrees: bool | No
         column = storage.data[:, found[name]]
         bad = np.flatnonzero(~np.isfinite(column))
         if bad.size:
-            line = None if row_lines is None else row_lines[bad[0]]
+            line = storage.row_lines[bad[0]] if storage.row_lines else None
             raise DataFormatError(storage.source, line, storage.columns[found[name]], f"NaN at t = {storage.time[bad[0]]:.6g} s: coordinates must be complete")
         if coordinate.motion_type == ROTATIONAL:
             _check_angles(storage, found[name], coordinate, deg, source)

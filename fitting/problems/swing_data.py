@@ -16,8 +16,7 @@ import math
 import numpy as np
 
 from jaxmbd import gait_csu
-from jaxmbd.datasets import gait_events, lowpass, read_coordinates, read_osim
-from jaxmbd.datasets.opensim import parse_storage
+from jaxmbd.datasets import gait_events, lowpass, read_coordinates, read_osim, read_storage
 from jaxmbd.models.gait7 import Segment
 
 # Spline knots reach this far beyond the swing (s), so that the drivers are smooth at its ends.
@@ -184,8 +183,7 @@ def opensim_trial(ik_path, osim_path, side="l", *, cutoff=6.0, in_degrees=None, 
     found = legs(sag)
     if side not in found:
         raise ValueError(f"{osim_path}: the model has no {'right' if side == 'r' else 'left'} leg (it has {sorted(found)})")
-    parsed = parse_storage(ik_path)
-    coords = read_coordinates(parsed.storage, osim, in_degrees=in_degrees, row_lines=parsed.row_lines)
+    coords = read_coordinates(read_storage(ik_path), osim, in_degrees=in_degrees)
     time = coords.time
     rate = 1.0 / float(np.mean(np.diff(time)))
     values = lowpass(coords.values, rate, cutoff) if cutoff and cutoff > 0 else coords.values

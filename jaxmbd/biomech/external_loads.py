@@ -89,7 +89,7 @@ def applied_loads(sag: SagittalModel, data_path, forces: list[ExternalLoad], tim
         bad = np.argwhere(~np.isfinite(values))
         if bad.size:
             i, k = bad[0]
-            raise DataFormatError(st.source, parsed.row_lines[i], st.columns[cols[k]], f"NaN at t = {time[i]:.6g} s in a load column")
+            raise DataFormatError(st.source, st.row_lines[i], st.columns[cols[k]], f"NaN at t = {time[i]:.6g} s in a load column")
         return _interpolate(time, values, times)
 
     def in_ground(vectors, body, point=False):

@@ -40,7 +40,6 @@ from jaxmbd.datasets import (
     write_storage,
 )
 from jaxmbd.datasets.errors import DataWarning
-from jaxmbd.datasets.opensim import parse_storage
 from jaxmbd.datasets.osim import ROTATIONAL
 
 from . import checks
@@ -158,9 +157,7 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
         cutoff = DEFAULT_CUTOFF if cutoff is None else float(cutoff)
         osim = read_osim(model)
         sag = SagittalModel(osim)
-        parsed = parse_storage(coordinates)
-        coords = read_coordinates(parsed.storage, osim, in_degrees=in_degrees, setup_in_degrees=spec.coordinates_in_degrees if spec else None,
-                                  row_lines=parsed.row_lines)  # fmt: skip
+        coords = read_coordinates(read_storage(coordinates), osim, in_degrees=in_degrees, setup_in_degrees=spec.coordinates_in_degrees if spec else None)
     notes += [str(w.message) for w in caught]
     time = coords.time
     if time.size < 6:
