@@ -53,6 +53,7 @@ nav:
   - API reference:
       - Models and analyses: api/engine.md
       - Constraints and forces: api/elements.md
+      - Biomechanics: api/biomech.md
       - Plotting: api/plotting.md
       - Fitting: api/fitting.md
       - Sweeps: api/sweep.md

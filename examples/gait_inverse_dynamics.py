@@ -1,10 +1,12 @@
-"""Inverse dynamics of OpenSim's subject01 walk with the 7-body sagittal model, against OpenSim.
+"""Inverse dynamics of OpenSim's subject01 walk on the sagittal model of its .osim, against OpenSim.
 
     python examples/gait_inverse_dynamics.py [--data ../shared/datasets/opensim-subject01] [--out out/gait_id]
 
-Writes gait7_ID.sto / .csv and PNG plots of the hip, knee and ankle moments (ours against
-OpenSim's subject01_walk_ID.sto) over the right stride 0.618-1.853 s, and prints the Pearson r
-and RMS difference per joint as JSON.
+Runs `jaxmbd.biomech.opensim_inverse_dynamics` on the IK, the ground reactions with their
+ExternalLoads file and the model, as OpenSim's InverseDynamicsTool does (6 Hz coordinate
+filter), over the right stride 0.618-1.853 s; writes inverse_dynamics.sto / .csv and PNG plots
+of the hip, knee and ankle moments and the pelvis residuals (ours against OpenSim's
+subject01_walk_ID.sto), and prints the Pearson r and RMS difference per column as JSON.
 """
 
 import argparse
@@ -20,10 +22,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from jaxmbd import gait  # noqa: E402
+from jaxmbd.biomech import opensim_inverse_dynamics  # noqa: E402
+from jaxmbd.datasets import read_storage  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-JOINTS = ("hip_flexion", "knee_angle", "ankle_angle")
+PANELS = {
+    "moments_r": ("hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_r_moment"),
+    "moments_l": ("hip_flexion_l_moment", "knee_angle_l_moment", "ankle_angle_l_moment"),
+    "pelvis_residuals": ("pelvis_tx_force", "pelvis_ty_force", "pelvis_tilt_moment"),
+}
 
 
 def main(argv=None):
@@ -33,45 +40,27 @@ def main(argv=None):
     parser.add_argument("--t0", type=float, default=0.618)
     parser.add_argument("--t1", type=float, default=1.853)
     parser.add_argument("--cutoff", type=float, default=6.0)
-    parser.add_argument("--order", type=int, default=4, help="Butterworth order (3 reproduces OpenSim's ID closest)")
-    parser.add_argument("--fixed-knee", action="store_true", help="revolute knee instead of OpenSim's moving knee centre")
     args = parser.parse_args(argv)
-    d = args.data
-    result = gait.inverse_dynamics_trial(
-        os.path.join(d, "subject01_walk_IK.mot"), os.path.join(d, "subject01_walk_grf.mot"), os.path.join(d, "subject01.osim"),
-        args.t0, args.t1, cutoff=args.cutoff, order=args.order, moving_knee=not args.fixed_knee,
-    )  # fmt: skip
-    ref_path = os.path.join(d, "subject01_walk_ID.sto")
-    stats = gait.compare(result, ref_path)
+    d = lambda name: os.path.join(args.data, name)
+    result = opensim_inverse_dynamics(d("subject01.osim"), d("subject01_walk_IK.mot"), external_loads=d("subject01_walk_grf.xml"),
+                                      t0=args.t0, t1=args.t1, cutoff=args.cutoff)  # fmt: skip
+    stats = result.compare(d("subject01_walk_ID.sto"))
     result.write(args.out)
-    cols, data, _ = gait.read_table(ref_path)
-    mask = (data[:, 0] >= args.t0 - 0.02) & (data[:, 0] <= args.t1 + 0.02)
-    for side in ("r", "l"):
+    ref = read_storage(d("subject01_walk_ID.sto"))
+    mask = (ref.time >= result.time[0]) & (ref.time <= result.time[-1])
+    for name, columns in PANELS.items():
         fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
-        for ax, joint in zip(axes, JOINTS):
-            col = f"{joint}_{side}_moment"
-            ax.plot(data[mask, 0], data[mask, cols.index(col)], "k-", label="OpenSim ID")
-            ax.plot(result.time, result.moments[col], "r--", label="jaxmbd gait7")
+        for ax, col in zip(axes, columns):
+            ax.plot(ref.time[mask], ref.column(col)[mask], "k-", label="OpenSim ID")
+            ax.plot(result.time, result.column(col), "r--", label="jaxmbd")
             s = stats[col]
-            ax.set_title(f"{col}: r = {s['r']:.4f}, RMS = {s['rms']:.2f} N m ({100 * s['rms_rel']:.1f} % of peak)", fontsize=9)
-            ax.set_ylabel("N m")
+            ax.set_title(f"{col}: r = {s['r']:.5f}, RMS = {s['rms']:.3g} ({100 * s['rms_rel']:.3f} % of peak)", fontsize=9)
+            ax.set_ylabel("N m" if col.endswith("moment") else "N")
         axes[0].legend()
         axes[-1].set_xlabel("time (s)")
         fig.tight_layout()
-        fig.savefig(os.path.join(args.out, f"moments_{side}.png"), dpi=120)
+        fig.savefig(os.path.join(args.out, f"{name}.png"), dpi=120)
         plt.close(fig)
-    fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
-    for ax, col in zip(axes, ("pelvis_tx_force", "pelvis_ty_force", "pelvis_tilt_moment")):
-        ax.plot(data[mask, 0], data[mask, cols.index(col)], "k-", label="OpenSim ID")
-        ax.plot(result.time, result.moments[col], "r--", label="jaxmbd gait7")
-        s = stats[col]
-        ax.set_title(f"{col}: r = {s['r']:.4f}, RMS = {s['rms']:.2f} ({100 * s['rms_rel']:.1f} % of peak)", fontsize=9)
-        ax.set_ylabel("N m" if col.endswith("moment") else "N")
-    axes[0].legend()
-    axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(os.path.join(args.out, "pelvis_residuals.png"), dpi=120)
-    plt.close(fig)
     print(json.dumps(stats, indent=2))
     return stats
 

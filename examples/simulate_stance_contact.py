@@ -5,7 +5,7 @@
 The contact spheres are first fitted to the right stance's GRF on the prescribed foot motion
 (jaxmbd.fitting.problems.grf), or read from a model file written by examples/fit_grf_contact.py
 (--contacts out/fit_grf_contact/contact-fit.toml). Then the 7-body sagittal model
-(jaxmbd.models.gait7 geometry, knee centres fixed at their 0-flexion place, torso welded at the
+(jaxmbd.biomech.gait7 geometry, knee centres fixed at their 0-flexion place, torso welded at the
 mean lumbar angle) has its six joint angles prescribed by relative-angle drivers through the
 IK (filtered at the fit's cutoff, `grf.CUTOFF`), the pelvis x and y free, the fitted spheres on both feet and gravity. The pelvis tilt is prescribed too by default (its
 driver's torque is the residual moment that balances the body, reported); with --free-tilt it
@@ -32,10 +32,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxmbd  # noqa: E402
-from jaxmbd import Spline, gait  # noqa: E402
+from jaxmbd import Spline  # noqa: E402
+from jaxmbd.biomech import gait7_trial  # noqa: E402
 from jaxmbd._contact import ground_reaction  # noqa: E402
 from jaxmbd.fitting.problems import grf  # noqa: E402
-from jaxmbd.models.gait7 import COORDINATES, SIDES, gait7, pose  # noqa: E402
+from jaxmbd.biomech.gait7 import COORDINATES, SIDES, gait7, pose  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 # RK4 step (s; the fitted contacts are soft, about 1e4 N/m) and steps per saved sample.
@@ -81,7 +82,7 @@ def simulate_stance(data, stance, contacts, *, duration=None, free_tilt=False, m
     files = [os.path.join(data, f) for f in ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")]
     t0 = round(stance.heel_strike, 3)
     t1 = t0 + round((stance.toe_off - stance.heel_strike if duration is None else duration) / (DT * SAVE_EVERY)) * DT * SAVE_EVERY
-    _, knots, coords, segments, _ = gait.trial_model(*files, cutoff=grf.CUTOFF, window=(t0, t1), moving_knee=False)
+    _, knots, coords, segments, _ = gait7_trial.trial_model(*files, cutoff=grf.CUTOFF, window=(t0, t1), moving_knee=False)
     model = stance_model(segments, knots, coords, contacts, free_tilt=free_tilt, mu=mu, smoothing=smoothing)
     q0, qd0 = initial_state(segments, knots, coords, t0, stance.belt_velocity)
     sol = jaxmbd.simulate(model, t1, DT, t0=t0, q0=q0, qd0=qd0, save_every=SAVE_EVERY, throw=False)

@@ -111,7 +111,7 @@ def _opensim_files(args):
 
 
 def _swing(args, out):
-    from jaxmbd import gait_csu
+    from jaxmbd.biomech import csu_leg
 
     from .problems import swing, swing_data
 
@@ -132,7 +132,7 @@ def _swing(args, out):
         mass = 67.2 if args.mass is None else args.mass
         if args.mass is not None and not args.mass > 0:
             raise ValueError(f"--mass must be positive, got {args.mass}")
-        csu = gait_csu.load_trial(data)
+        csu = csu_leg.load_trial(data)
         found, how = (given, "--train and --heldout") if given else (swing_data.csu_swing_windows(csu), "force plate above 20 N")
         if len(found) < 2:
             raise ValueError(f"{csu.source}: {len(found)} complete swing(s) found from the {how}; the fit needs two")

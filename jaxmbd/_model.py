@@ -51,6 +51,11 @@ class Model(eqx.Module):
         return len(self.body_names)
 
     @property
+    def driver_names(self) -> tuple[str, ...]:
+        """Names of the drivers in row order (the columns of `Solution.driver_reactions`)."""
+        return tuple(name for g in self.drivers for name in g.names)
+
+    @property
     def constraint_families(self) -> tuple[AbstractConstraint, ...]:
         """Joints then drivers: the order of the rows of Phi and of lambda."""
         return tuple(self.joints) + tuple(self.drivers)

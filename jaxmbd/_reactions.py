@@ -17,7 +17,7 @@ def reaction_names(model: Model) -> tuple[str, ...]:
 
 def driver_names(model: Model) -> tuple[str, ...]:
     """Names of the drivers in row order."""
-    return tuple(name for g in model.drivers for name in g.names)
+    return model.driver_names
 
 
 def _aggregation(model: Model):

@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from jaxmbd import gait_csu
+from jaxmbd.biomech import csu_leg
 from jaxmbd.cli import main
 from jaxmbd.datasets import read_storage
 
@@ -32,12 +32,12 @@ def test_csu_end_to_end(tmp_path, monkeypatch):
     assert main(["inverse-dynamics", "--trial", "csu", "--refresults-settings", "--out", str(out)]) == 0
     with open(out / "inverse_dynamics_csu.csv") as f:
         header = f.readline().strip().split(",")
-    assert header == ["time_s", *gait_csu.COLUMNS]
+    assert header == ["time_s", *csu_leg.COLUMNS]
     data = np.loadtxt(out / "inverse_dynamics_csu.csv", delimiter=",", skiprows=1)
     assert data.shape == (301, 16) and np.all(np.isfinite(data))
     np.testing.assert_allclose(data[[0, -1], 0], [7.0, 10.0])
     report = json.loads((out / "report.json").read_text())
-    assert report["form"] == "csu" and report["mass_kg"] == 67.2 and report["cutoff_hz"] == gait_csu.REFERENCE_CUTOFF
+    assert report["form"] == "csu" and report["mass_kg"] == 67.2 and report["cutoff_hz"] == csu_leg.REFERENCE_CUTOFF
     if os.path.isfile(CSU_REFERENCE):  # the shared reference is found by default
         assert (out / "inverse_dynamics_csu.png").stat().st_size > 1000
         for joint in ("hip", "knee", "ankle"):

@@ -128,13 +128,14 @@ def test_heldout_stance_fit(fit):
 @pytest.mark.slow
 def test_prescribed_foot_matches_engine_kinematics():
     """The closed-form chain (with the moving knee) against jaxmbd.kinematics of the driven
-    7-body model of `jaxmbd.gait` (constraint solve), foot_r pose and velocity."""
-    from jaxmbd import gait, kinematics
+    7-body model of `jaxmbd.biomech.gait7_trial` (constraint solve), foot_r pose and velocity."""
+    from jaxmbd import kinematics
+    from jaxmbd.biomech import gait7_trial
     from jaxmbd.datasets import read_osim
-    from jaxmbd.models.gait7 import COORDINATES, pose
+    from jaxmbd.biomech.gait7 import COORDINATES, pose
 
     paths = [os.path.join(DATA, f) for f in ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")]
-    model, knots, coords, segments, _ = gait.trial_model(*paths, window=(0.9, 1.0), moving_knee=True)
+    model, knots, coords, segments, _ = gait7_trial.trial_model(*paths, window=(0.9, 1.0), moving_knee=True)
     k0 = int(np.argmin(np.abs(knots - 0.9)))
     sol = kinematics(model, knots[k0] + 0.05, 1 / 60, t0=knots[k0], q_guess=pose(segments, dict(zip(COORDINATES, coords[k0]))))
     q, qd = grf.foot_state(read_osim(paths[2]), grf.coordinate_splines(paths[0]), "r", np.asarray(sol.t), segments.foot.com)

@@ -17,8 +17,8 @@ from jaxmbd.fitting import ParameterSet
 from jaxmbd.fitting.problems import residual as R
 
 import jaxmbd
-from jaxmbd import gait
-from jaxmbd.models.gait7 import BODIES, gait7, pose, segments_winter
+from jaxmbd.biomech import gait7_trial
+from jaxmbd.biomech.gait7 import BODIES, gait7, pose, segments_winter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(ROOT, "..", "shared", "datasets", "opensim-subject01")
@@ -163,12 +163,12 @@ def test_synthetic_recovery_and_identifiability(synthetic):
 @pytest.mark.skipif(not os.path.isdir(DATA), reason="OpenSim subject01 data not found at ../shared/datasets/opensim-subject01")
 def test_real_stride_fit(tmp_path):
     """Subject01's right stride: at the priors the residuals are those of
-    `gait.inverse_dynamics_trial` (checked against OpenSim in test_gait7); the fit holds the
+    `gait7_trial.inverse_dynamics_trial` (checked against OpenSim in test_gait7); the fit holds the
     weighed 72.6 kg, lowers the pelvis_tilt RMS by 25 % or more (reached: 31 %) without raising
     the force residuals, and moves no segment mass or inertia by more than 10 %."""
     files = [os.path.join(DATA, f) for f in ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")]
     _, report = R.fit_residuals(*files, out=str(tmp_path), progress=False)
-    trial = gait.inverse_dynamics_trial(*files)
+    trial = gait7_trial.inverse_dynamics_trial(*files)
     before = report["residuals"]
     for col in R.COLUMNS:
         rms = float(np.sqrt(np.mean(np.asarray(trial.moments[col]) ** 2)))

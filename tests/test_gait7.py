@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import jaxmbd
-from jaxmbd import gait
+from jaxmbd.biomech import gait7_trial
 from jaxmbd.datasets import read_osim
-from jaxmbd.models.gait7 import BODIES, COORDINATES, gait7, pose, segments_from_osim, segments_winter
+from jaxmbd.biomech.gait7 import BODIES, COORDINATES, gait7, pose, segments_from_osim, segments_winter
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(ROOT, "..", "shared", "datasets", "opensim-subject01")
@@ -124,10 +124,10 @@ def test_static_single_support_matches_closed_form():
 def trial():
     if not os.path.isdir(DATA):
         pytest.skip("OpenSim subject01 data not found at ../shared/datasets/opensim-subject01")
-    result = gait.inverse_dynamics_trial(
+    result = gait7_trial.inverse_dynamics_trial(
         os.path.join(DATA, "subject01_walk_IK.mot"), os.path.join(DATA, "subject01_walk_grf.mot"), OSIM, *STRIDE
     )
-    return result, gait.compare(result, os.path.join(DATA, "subject01_walk_ID.sto"))
+    return result, gait7_trial.compare(result, os.path.join(DATA, "subject01_walk_ID.sto"))
 
 
 @needs_data
@@ -157,10 +157,10 @@ def test_pelvis_residuals_match_opensim(trial, residual):
 def test_third_order_filter_reproduces_opensim_closer():
     """A 3rd-order zero-lag Butterworth at 6 Hz matches OpenSim's ID closer than the 4th-order
     default (reached: hip / knee / ankle RMS 0.21 / 0.08 / 0.006 N m, pelvis residuals r > 0.998)."""
-    result = gait.inverse_dynamics_trial(
+    result = gait7_trial.inverse_dynamics_trial(
         os.path.join(DATA, "subject01_walk_IK.mot"), os.path.join(DATA, "subject01_walk_grf.mot"), OSIM, *STRIDE, order=3
     )
-    stats = gait.compare(result, os.path.join(DATA, "subject01_walk_ID.sto"))
+    stats = gait7_trial.compare(result, os.path.join(DATA, "subject01_walk_ID.sto"))
     for col in ("hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_r_moment"):
         assert stats[col]["r"] >= 0.9999 and stats[col]["rms_rel"] <= 0.005, (col, stats[col])
     for col in ("pelvis_tx_force", "pelvis_ty_force", "pelvis_tilt_moment"):
@@ -171,11 +171,11 @@ def test_third_order_filter_reproduces_opensim_closer():
 @pytest.mark.slow
 def test_fixed_knee_costs_a_few_percent():
     """A revolute knee fixed at its extended-knee centre: r >= 0.996, RMS 1-4 % of the peak."""
-    result = gait.inverse_dynamics_trial(
+    result = gait7_trial.inverse_dynamics_trial(
         os.path.join(DATA, "subject01_walk_IK.mot"), os.path.join(DATA, "subject01_walk_grf.mot"), OSIM, *STRIDE,
         moving_knee=False,
     )  # fmt: skip
-    stats = gait.compare(result, os.path.join(DATA, "subject01_walk_ID.sto"))
+    stats = gait7_trial.compare(result, os.path.join(DATA, "subject01_walk_ID.sto"))
     for joint in ("hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_r_moment"):
         assert stats[joint]["r"] >= 0.99 and stats[joint]["rms_rel"] <= 0.05, (joint, stats[joint])
 
@@ -184,8 +184,8 @@ def test_fixed_knee_costs_a_few_percent():
 def test_trial_writes_opensim_storage(trial, tmp_path):
     result, _ = trial
     sto = result.write(str(tmp_path))
-    cols, data, _ = gait.read_table(sto)
-    assert cols == ("time",) + gait.OUTPUT_COLUMNS
+    cols, data, _ = gait7_trial.read_table(sto)
+    assert cols == ("time",) + gait7_trial.OUTPUT_COLUMNS
     assert "knee_angle_r_moment" in cols and "pelvis_tx_force" in cols
     np.testing.assert_allclose(data[:, 0], result.time, atol=1e-8)
     np.testing.assert_allclose(data[:, cols.index("ankle_angle_r_moment")], result.moments["ankle_angle_r_moment"], atol=1e-6)

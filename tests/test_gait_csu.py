@@ -1,4 +1,4 @@
-"""Planar leg inverse dynamics of the Cleveland State trial (jaxmbd.gait_csu) against the lab's
+"""Planar leg inverse dynamics of the Cleveland State trial (jaxmbd.biomech.csu_leg) against the lab's
 own Winter-style 2-D inverse dynamics (leg2d.m's regression output refresults_leg2d.tsv)."""
 
 import os
@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from jaxmbd import gait_csu
+from jaxmbd.biomech import csu_leg
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 REFERENCE = os.path.join(ROOT, "..", "shared", "datasets", "csu-gait2d-subject7", "refresults_leg2d.tsv")
@@ -18,25 +18,25 @@ needs_reference = pytest.mark.skipif(
 @pytest.fixture(scope="module")
 def reference_run():
     """One kinematics run with the settings the reference was made with."""
-    return gait_csu.inverse_dynamics_csu(cutoff=gait_csu.REFERENCE_CUTOFF, fractions=gait_csu.REFERENCE_FRACTIONS)
+    return csu_leg.inverse_dynamics_csu(cutoff=csu_leg.REFERENCE_CUTOFF, fractions=csu_leg.REFERENCE_FRACTIONS)
 
 
 @pytest.fixture(scope="module")
 def winter_run():
     """One run with Winter's fractions at 6 Hz (same shapes as `reference_run`: no recompile)."""
-    return gait_csu.inverse_dynamics_csu()
+    return csu_leg.inverse_dynamics_csu()
 
 
 def test_filter_is_zero_lag_with_derivatives():
     t = 7.0 + np.arange(301) / 100.0
     x = np.sin(2 * np.pi * 1.0 * t)
-    y, yd, ydd = gait_csu.winter_filtfilt(t, x, 6.0)
+    y, yd, ydd = csu_leg.winter_filtfilt(t, x, 6.0)
     mid = slice(50, -50)
     np.testing.assert_allclose(y[mid], x[mid], atol=2e-3)  # 1 Hz passes with no lag
     np.testing.assert_allclose(yd[mid], 2 * np.pi * np.cos(2 * np.pi * t[mid]), atol=0.05 * 2 * np.pi)
     np.testing.assert_allclose(ydd[mid], -((2 * np.pi) ** 2) * x[mid], atol=0.1 * (2 * np.pi) ** 2)
     noise = np.sin(2 * np.pi * 30.0 * t)
-    assert np.max(np.abs(gait_csu.winter_filtfilt(t, noise, 6.0)[0][mid])) < 0.05
+    assert np.max(np.abs(csu_leg.winter_filtfilt(t, noise, 6.0)[0][mid])) < 0.05
 
 
 def test_model_structure_and_solution(winter_run):
@@ -63,17 +63,17 @@ def test_model_structure_and_solution(winter_run):
 def test_mass_validation(winter_run):
     assert winter_run.mass == 67.2
     with pytest.raises(ValueError, match="mass"):
-        gait_csu.leg_model(winter_run.kinematics, mass=-1.0)
+        csu_leg.leg_model(winter_run.kinematics, mass=-1.0)
 
 
 def _stats(result):
-    return gait_csu.compare_reference(result, REFERENCE)
+    return csu_leg.compare_reference(result, REFERENCE)
 
 
 @needs_reference
 def test_kinematics_match_reference_exactly(reference_run):
     stats = _stats(reference_run)
-    for c in gait_csu.COLUMNS[:6]:  # angles and angular velocities come straight from the filter
+    for c in csu_leg.COLUMNS[:6]:  # angles and angular velocities come straight from the filter
         assert stats[c]["rms"] < 1e-6, (c, stats[c])
 
 
@@ -99,10 +99,10 @@ def test_moments_and_forces_match_reference(reference_run):
 def test_rigid_segments_match_reference():
     """segments="rigid" (revolute knee and ankle at the mean marker distances): hip r 0.9917 RMS
     0.023 N m/kg, knee r 0.9994 RMS 0.008, ankle r 0.99998 RMS 0.010; forces r >= 0.9986."""
-    result = gait_csu.inverse_dynamics_csu(cutoff=gait_csu.REFERENCE_CUTOFF, fractions=gait_csu.REFERENCE_FRACTIONS, segments="rigid")
+    result = csu_leg.inverse_dynamics_csu(cutoff=csu_leg.REFERENCE_CUTOFF, fractions=csu_leg.REFERENCE_FRACTIONS, segments="rigid")
     assert result.solution.reaction_names[:2] == ("knee", "ankle")
     stats = _stats(result)
-    for joint in gait_csu.JOINTS:
+    for joint in csu_leg.JOINTS:
         assert stats[f"{joint}_moment_Nm_per_kg"]["r"] >= 0.99
         assert stats[f"{joint}_moment_Nm_per_kg"]["rms"] < 0.03
         for axis in ("Fx", "Fy"):
@@ -124,7 +124,7 @@ def test_write_csv(tmp_path, winter_run):
     path = winter_run.write_csv(tmp_path / "csu.csv")
     with open(path) as f:
         header = f.readline().strip().split(",")
-    assert header == ["time_s", *gait_csu.COLUMNS]
+    assert header == ["time_s", *csu_leg.COLUMNS]
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     np.testing.assert_allclose(data[:, 0], winter_run.time)
     np.testing.assert_allclose(data[:, 1:], winter_run.table(), rtol=1e-8, atol=1e-12)
@@ -138,4 +138,4 @@ def test_missing_marker_is_an_error():
     trial = load_default()
     bad = dataclasses.replace(trial, marker_names=("RSHO", "RGTRO", "RLEK", "RLM", "RHEE", "TOE"))
     with pytest.raises(ValueError, match="RMT5"):
-        gait_csu.leg_kinematics(bad)
+        csu_leg.leg_kinematics(bad)

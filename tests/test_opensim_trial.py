@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 import pytest
-from opensim_cases import MODELS, SHARED
+from opensim_cases import SHARED
 
 from jaxmbd.biomech import opensim_inverse_dynamics
 from jaxmbd.cli import main
@@ -228,10 +228,10 @@ def _headerless(tmp_path):
 
 
 def test_swings_of_a_csu_file_without_header_scale_with_mass(tmp_path):
-    from jaxmbd import gait_csu
+    from jaxmbd.biomech import csu_leg
     from jaxmbd.fitting.problems import swing_data
 
-    trial = gait_csu.load_trial(str(_headerless(tmp_path)))
+    trial = csu_leg.load_trial(str(_headerless(tmp_path)))
     windows = swing_data.csu_swing_windows(trial)
     np.testing.assert_allclose(np.asarray(windows), np.asarray(swing_data.CSU_SWINGS), atol=2e-3)
     light, heavy = (swing_data.csu_swings(trial, windows, mass=m)[0] for m in (67.2, 77.0))

@@ -1,7 +1,7 @@
 """Ground reactions from foot contact spheres on prescribed real foot motion, fitted.
 
 The foot's motion is prescribed: the IK coordinates of a trial (low-pass filtered as in
-`jaxmbd.gait`) run through the sagittal chain of the .osim model (pelvis, hip, the moving knee
+`jaxmbd.biomech.gait7_trial`) run through the sagittal chain of the .osim model (pelvis, hip, the moving knee
 centre of the knee CustomJoint, ankle) to give each foot's pose and velocity. The trial is on a
 treadmill, so the foot's state is taken in the frame of the belt (an inertial frame moving at
 the belt velocity, measured as the median ankle velocity in stance), where the ground is still.
@@ -34,7 +34,7 @@ from jaxmbd import ModelBuilder
 from jaxmbd._contact import GroundContact
 from jaxmbd.datasets import gait_events, lowpass, read_storage
 from jaxmbd.datasets import read_osim
-from jaxmbd.models.gait7 import COORDINATES, Segment, segments_from_osim
+from jaxmbd.biomech.gait7 import COORDINATES, Segment, segments_from_osim
 
 from ..optimize import least_squares
 from ..params import Parameter, ParameterSet

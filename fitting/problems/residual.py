@@ -1,8 +1,8 @@
 """Problem A, equation error: fit segment masses, centres of mass and inertias of the 7-body
-gait model (`jaxmbd.models.gait7`) so that the pelvis residual forces and moment of a trial's
+gait model (`jaxmbd.biomech.gait7`) so that the pelvis residual forces and moment of a trial's
 inverse dynamics fall, as OpenSim's RRA and AddBiomechanics adjust a scaled model.
 
-The measured motion drives the model (`jaxmbd.gait.trial_model`: IK coordinates filtered at
+The measured motion drives the model (`jaxmbd.biomech.gait7_trial.trial_model`: IK coordinates filtered at
 6 Hz, the moving knee centre, the measured ground reactions on the feet); the reactions of the
 pelvis drivers `pelvis_tx`, `pelvis_ty`, `pelvis_tilt` are the residuals (N, N, N m about the
 pelvis origin, OpenSim's signs). They are a differentiable function of the free parameters:
@@ -26,7 +26,7 @@ parent's mass, centre of mass and inertia (the child's mass acts at the joint li
 on the parent), so when those are all free the data alone cannot separate them: the priors do,
 and the fit's identifiability report (from the data rows alone) names those combinations.
 
-Two simplifications, both from `jaxmbd.gait`: the torso is welded to the pelvis at the mean
+Two simplifications, both from `jaxmbd.biomech.gait7_trial`: the torso is welded to the pelvis at the mean
 lumbar angle and its measured lumbar motion enters as a fixed correction of the residuals
 computed with the prior torso; the ground reactions are fixed data.
 """
@@ -40,8 +40,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxmbd.fitting import Parameter, ParameterSet, least_squares
 
-from jaxmbd import gait, inverse_dynamics, kinematics
-from jaxmbd.models.gait7 import BODIES, COORDINATES, pose
+from jaxmbd import inverse_dynamics, kinematics
+from jaxmbd.biomech import gait7_trial
+from jaxmbd.biomech.gait7 import BODIES, COORDINATES, pose
 
 PELVIS = ("pelvis_tx", "pelvis_ty", "pelvis_tilt")
 COLUMNS = ("pelvis_tx_force", "pelvis_ty_force", "pelvis_tilt_moment")
@@ -99,9 +100,9 @@ def segment_arms(segments):
 
 def residual_problem(ik, grf, osim, t0=0.618, t1=1.853, *, cutoff=6.0, order=4, moving_knee=True, moving_torso=True):
     """The `ResidualProblem` of a trial over [t0, t1] s at the IK sample times inside it: IK
-    .mot, GRF .mot and .osim paths as `jaxmbd.gait.inverse_dynamics_trial`, whose residuals at
+    .mot, GRF .mot and .osim paths as `jaxmbd.biomech.gait7_trial.inverse_dynamics_trial`, whose residuals at
     the prior parameters it reproduces."""
-    model, knots, coords, segments, extra = gait.trial_model(
+    model, knots, coords, segments, extra = gait7_trial.trial_model(
         ik, grf, osim, cutoff=cutoff, order=order, window=(t0, t1), moving_knee=moving_knee
     )
     dt = float(np.mean(np.diff(knots)))
@@ -110,7 +111,7 @@ def residual_problem(ik, grf, osim, t0=0.618, t1=1.853, *, cutoff=6.0, order=4, 
     start = float(knots[0] + k0 * dt)
     times = start + dt * np.arange(k1 - k0 + 1)
     o = extra["osim"]
-    offset = gait._torso_correction(o, extra["knots"], extra["filt"], extra["lumbar"], times, o.gravity) if moving_torso else None
+    offset = gait7_trial._torso_correction(o, extra["knots"], extra["filt"], extra["lumbar"], times, o.gravity) if moving_torso else None
     q_guess = pose(segments, dict(zip(COORDINATES, coords[k0])))
     return make_problem(model, start, dt, k1 - k0, q_guess, offset=offset, total_mass=o.total_mass, arms=segment_arms(segments))
 

@@ -15,9 +15,9 @@ import math
 
 import numpy as np
 
-from jaxmbd import gait_csu
+from jaxmbd.biomech import csu_leg
 from jaxmbd.datasets import gait_events, lowpass, read_coordinates, read_osim, read_storage
-from jaxmbd.models.gait7 import Segment
+from jaxmbd.biomech.gait7 import Segment
 
 # Spline knots reach this far beyond the swing (s), so that the drivers are smooth at its ends.
 MARGIN = 0.05
@@ -75,23 +75,23 @@ def _window(time, start, stop, label):
 
 def csu_swings(trial=None, windows=CSU_SWINGS, *, mass=67.2, cutoff=6.0):
     """`Swing`s of a CSU trial (default the embedded one) between (toe-off, heel strike) times
-    (None: the first two of `csu_swing_windows`), markers filtered as `gait_csu.leg_kinematics`
-    at `cutoff` Hz, Winter's segment fractions of `mass` kg (gait_csu.WINTER) on the mean marker
+    (None: the first two of `csu_swing_windows`), markers filtered as `csu_leg.leg_kinematics`
+    at `cutoff` Hz, Winter's segment fractions of `mass` kg (csu_leg.WINTER) on the mean marker
     distances."""
-    trial = gait_csu.load_trial(trial) if trial is None or isinstance(trial, str) else trial
+    trial = csu_leg.load_trial(trial) if trial is None or isinstance(trial, str) else trial
     if windows is None:
         found = csu_swing_windows(trial)
         if len(found) < 2:
             raise ValueError(f"{trial.source}: {len(found)} complete swing(s) found from the force plate; a fit needs two")
         windows = found[:2]
-    kin = gait_csu.leg_kinematics(trial, cutoff)
+    kin = csu_leg.leg_kinematics(trial, cutoff)
     time = kin.time
     seg = {}
     for name in ("thigh", "shank"):
-        fm, fc, fr = gait_csu.WINTER[name]
+        fm, fc, fr = csu_leg.WINTER[name]
         length = kin.length[name]
         seg[name] = Segment(fm * mass, fm * mass * (fr * length) ** 2, (fc * length, 0.0), (length, 0.0))
-    fm, fc, fr = gait_csu.WINTER["foot"]
+    fm, fc, fr = csu_leg.WINTER["foot"]
     lf = kin.length["foot"]
     ankle_in_foot = kin.ankle_in_foot  # malleolus from the heel marker, foot frame
     seg["foot"] = Segment(fm * mass, fm * mass * (fr * lf) ** 2, tuple(np.array([fc * lf, 0.0]) - ankle_in_foot), tuple(np.array([lf, 0.0]) - ankle_in_foot))

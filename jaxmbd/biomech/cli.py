@@ -162,7 +162,7 @@ def _default_csu_reference():
 
 
 def _csu(args, out):
-    from jaxmbd import gait_csu
+    from jaxmbd.biomech import csu_leg
 
     mass = 67.2 if args.mass is None else args.mass
     cutoff = 6.0 if args.cutoff is None else args.cutoff
@@ -170,24 +170,24 @@ def _csu(args, out):
         raise OSError(f"--data {args.data}: no such file")
     settings = dict(cutoff=cutoff)
     if args.refresults_settings:
-        settings = dict(cutoff=gait_csu.REFERENCE_CUTOFF, fractions=gait_csu.REFERENCE_FRACTIONS)
+        settings = dict(cutoff=csu_leg.REFERENCE_CUTOFF, fractions=csu_leg.REFERENCE_FRACTIONS)
     start = time.perf_counter()
-    result = gait_csu.inverse_dynamics_csu(args.data, mass, **settings)
+    result = csu_leg.inverse_dynamics_csu(args.data, mass, **settings)
     run_s = time.perf_counter() - start
     csv_path = out / "inverse_dynamics_csu.csv"
     result.write_csv(csv_path)
     report = dict(analysis="inverse-dynamics", form="csu", data=args.data or "embedded csu-gait2d-subject7", mass_kg=mass,
-                  cutoff_hz=settings["cutoff"], segment_fractions=settings.get("fractions", gait_csu.WINTER), samples=len(result.time),
-                  t0=float(result.time[0]), t1=float(result.time[-1]), run_s=run_s, columns=["time_s", *gait_csu.COLUMNS],
+                  cutoff_hz=settings["cutoff"], segment_fractions=settings.get("fractions", csu_leg.WINTER), samples=len(result.time),
+                  t0=float(result.time[0]), t1=float(result.time[-1]), run_s=run_s, columns=["time_s", *csu_leg.COLUMNS],
                   outputs=[csv_path.name])  # fmt: skip
     reference = args.reference or (_default_csu_reference() if args.data is None else None)
     if reference:
         report["reference"] = reference
-        report["comparison"] = gait_csu.compare_reference(result, reference)
-        t_ref, ref = gait_csu.read_reference(reference)
+        report["comparison"] = csu_leg.compare_reference(result, reference)
+        t_ref, ref = csu_leg.read_reference(reference)
         rows = np.asarray([int(np.argmin(np.abs(t_ref - t))) for t in result.time])
         ours = result.columns()
-        names = [c for c in gait_csu.COLUMNS if "moment" in c or "_F" in c]
+        names = [c for c in csu_leg.COLUMNS if "moment" in c or "_F" in c]
         plot_panels(out / "inverse_dynamics_csu.png", result.time, [(c, ours[c], ref[c][rows]) for c in names], "CSU leg inverse dynamics vs reference")
         report["outputs"].append("inverse_dynamics_csu.png")
     report.update(_environment())

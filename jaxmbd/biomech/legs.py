@@ -4,7 +4,7 @@ body of its chain, the shank the second, the foot everything below; its side is 
 lies (OpenSim's z points right), else what the body names say.
 
 `leg_segments` gives each segment's mass properties and joint points in the frame of its planar
-body, with the origin moved to its proximal joint centre (`jaxmbd.models.gait7.Segment`);
+body, with the origin moved to its proximal joint centre (`jaxmbd.biomech.gait7.Segment`);
 `leg_motion` the hip centre, segment angles, knee flexion and ankle angle of a motion, in the
 engine's convention (knee flexion = phi_thigh - phi_shank, positive in flexion whatever sign the
 model's knee coordinate has).
@@ -17,8 +17,7 @@ import re
 
 import numpy as np
 
-from jaxmbd.models.gait7 import Segment
-
+from .gait7 import Segment
 from .sagittal import SagittalModel
 
 

@@ -25,9 +25,7 @@ import warnings
 
 import numpy as np
 
-from .._functions import PiecewiseLinear, Spline
-from .._inverse import inverse_dynamics
-from .._reactions import driver_names
+from jaxmbd import PiecewiseLinear, Spline, inverse_dynamics
 from jaxmbd.datasets import (
     gait_events,
     natural_spline,
@@ -204,7 +202,7 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
     massless = [b.name for b in sag.bodies if b.mass <= 0 or b.izz <= 0]
     engine_model = sag.build(functions, states.q[0], planar, massless_floor=MASSLESS)
     out = inverse_dynamics(engine_model, ts, states.q, states.qd, states.qdd)
-    forces = sag.generalized_forces(out["driver_reactions"], driver_names(engine_model), jacobian)
+    forces = sag.generalized_forces(out["driver_reactions"], engine_model.driver_names, jacobian)
     index = [sag.coordinates.index(name) for name in sag.in_plane]
     columns = tuple(name + ("_moment" if osim.coordinates[name].motion_type == ROTATIONAL else "_force") for name in sag.in_plane)
     values = forces[:, index]

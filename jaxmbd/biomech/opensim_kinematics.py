@@ -18,7 +18,6 @@ import numpy as np
 
 from jaxmbd.datasets.errors import DataFormatError
 from jaxmbd.datasets.osim import OsimJoint, OsimModel
-
 from jaxmbd.datasets.osim_functions import evaluate
 
 

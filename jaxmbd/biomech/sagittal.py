@@ -27,8 +27,7 @@ import math
 
 import numpy as np
 
-from .._builder import ModelBuilder
-from .._model import Model
+from jaxmbd import Model, ModelBuilder
 from jaxmbd.datasets.osim import ROTATIONAL, OsimModel
 
 from .opensim_kinematics import ModelKinematics

@@ -14,7 +14,6 @@ from .zoo import pendulum as pendulum
 from .zoo import slider_crank as slider_crank
 from .zoo import spring_pendulum as spring_pendulum
 from .zoo import STANDARD
-from .gait7 import gait7 as gait7
 
 ZOO = {
     **STANDARD,

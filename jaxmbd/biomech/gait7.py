@@ -24,8 +24,7 @@ import math
 
 import numpy as np
 
-from .._builder import ModelBuilder
-from .._functions import Constant
+from jaxmbd import Constant, ModelBuilder
 
 SIDES = ("r", "l")
 COORDINATES = (

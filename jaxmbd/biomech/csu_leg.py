@@ -57,10 +57,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _functions
-from ._builder import ModelBuilder
-from ._kinematics import kinematics
-from .datasets import load_default, read_csu
+from jaxmbd import AbstractFunction, ModelBuilder, PiecewiseLinear, Spline, kinematics
+from jaxmbd.datasets import load_default, read_csu
 
 MARKERS = ("RSHO", "RGTRO", "RLEK", "RLM", "RHEE", "RMT5")
 # name: (proximal marker, distal marker, joint marker, mass fraction, com fraction, gyration fraction)
@@ -218,7 +216,7 @@ def leg_kinematics(trial, cutoff=6.0, carry_state=True):
 # the driven multibody leg
 
 
-class SampledMotion(_functions.AbstractFunction):
+class SampledMotion(AbstractFunction):
     """A driver function from samples of a motion and of its first and second derivatives
     (t, f, fd, fdd), each linearly interpolated: exact at the samples (where the analysis runs)."""
 
@@ -267,7 +265,7 @@ def leg_model(kin, mass=67.2, motion="filter", cop_threshold=20.0, fractions=Non
     a_f = kin.ankle_in_foot - np.array([fr_["foot"][1] * kin.length["foot"], 0.0])  # from the foot's centre of mass
 
     def fn(f, fd, fdd):
-        return SampledMotion(t, f, fd, fdd) if motion == "filter" else _functions.Spline(t, f)
+        return SampledMotion(t, f, fd, fdd) if motion == "filter" else Spline(t, f)
 
     hip = kin.marker("RGTRO"), kin.marker("RGTRO", 1), kin.marker("RGTRO", 2)
     ang = {s: (kin.angle[s], kin.rate[s], kin.accel[s]) for s in ("thigh", "shank", "foot")}
@@ -303,7 +301,7 @@ def leg_model(kin, mass=67.2, motion="filter", cop_threshold=20.0, fractions=Non
     stance = np.abs(fy) > cop_threshold
     px = np.where(stance, mz / np.where(stance, fy, 1.0), 0.0)
     load = dict(fx=fx, fy=fy, px=px, py=np.zeros_like(px), tz=mz - px * fy)
-    mb.applied_load("foot", point_frame="global", name="grf", **{k: _functions.PiecewiseLinear(t, v) for k, v in load.items()})
+    mb.applied_load("foot", point_frame="global", name="grf", **{k: PiecewiseLinear(t, v) for k, v in load.items()})
     return mb.build()
 
 

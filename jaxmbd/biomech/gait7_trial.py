@@ -2,7 +2,7 @@
 
 `inverse_dynamics_trial` reads OpenSim inverse-kinematics coordinates (.mot, degrees) and ground
 reactions (.mot), low-pass filters the coordinates (zero-lag Butterworth, 6 Hz, as OpenSim's ID
-tool), builds `jaxmbd.models.gait7` with cubic-spline drivers through the filtered coordinates
+tool), builds `jaxmbd.biomech.gait7` with cubic-spline drivers through the filtered coordinates
 and the measured ground reactions applied to each foot at the centre of pressure, runs
 `jaxmbd.kinematics` over a time window and returns the net joint moments (the relative-angle
 driver torques) and the pelvis residuals in OpenSim's names and signs. The knee centre moves with
@@ -17,11 +17,10 @@ import os
 
 import numpy as np
 
-from . import _functions
-from .datasets import lowpass, read_storage
-from ._kinematics import kinematics
-from .datasets import read_osim
-from .models.gait7 import COORDINATES, gait7, pose, segments_from_osim
+from jaxmbd import PiecewiseLinear, Spline, kinematics
+from jaxmbd.datasets import lowpass, read_osim, read_storage
+
+from .gait7 import COORDINATES, gait7, pose, segments_from_osim
 
 OUTPUT_COLUMNS = tuple(
     f"{c}_force" if c in ("pelvis_tx", "pelvis_ty") else f"{c}_moment" for c in COORDINATES
@@ -81,10 +80,10 @@ def _grf_loads(grf_path, knots):
     loads = {}
     for side, prefix in (("r", ""), ("l", "1_")):
         get = lambda name: data[:, idx[prefix + name]]
-        load = {k: _functions.PiecewiseLinear(t, get(f"ground_force_{c}")) for k, c in (("fx", "vx"), ("fy", "vy"), ("px", "px"), ("py", "py"))}
+        load = {k: PiecewiseLinear(t, get(f"ground_force_{c}")) for k, c in (("fx", "vx"), ("fy", "vy"), ("px", "px"), ("py", "py"))}
         tz = get("ground_torque_z")
         if np.any(tz != 0):
-            load["tz"] = _functions.PiecewiseLinear(t, tz)
+            load["tz"] = PiecewiseLinear(t, tz)
         loads[side] = load
     return loads
 
@@ -160,7 +159,7 @@ def trial_model(ik_path, grf_path, osim_path, *, cutoff=6.0, order=4, lumbar_ang
         keep = (t >= window[0] - margin) & (t <= window[1] + margin)
         t = t[keep]
         filt = {c: v[keep] for c, v in filt.items()}
-    motion = {c: _functions.Spline(t, filt[c]) for c in COORDINATES}
+    motion = {c: Spline(t, filt[c]) for c in COORDINATES}
     loads = _grf_loads(grf_path, t)
     q0 = pose(segments, {c: filt[c][0] for c in COORDINATES})
     knee, coupling = None, {}
@@ -174,7 +173,7 @@ def trial_model(ik_path, grf_path, osim_path, *, cutoff=6.0, order=4, lumbar_ang
             for tag, a in zip("ab", KNEE_ANCHORS):
                 d = path - np.asarray(a)
                 length = np.linalg.norm(d, axis=1)
-                pairs.append((a, _functions.Spline(t, length)))
+                pairs.append((a, Spline(t, length)))
                 # d length / d knee angle, for the knee's generalized force (virtual work)
                 coupling[f"knee_{side}_{tag}"] = (t, np.sum(d * dpath, axis=1) / length)
             knee[side] = tuple(pairs)
