@@ -38,6 +38,10 @@ JOINT_TYPES = (
     "CustomJoint", "PinJoint", "SliderJoint", "WeldJoint", "PlanarJoint", "UniversalJoint", "GimbalJoint",
     "BallJoint", "FreeJoint",
 )  # fmt: skip
+#: Largest mass (kg) and moment of inertia (kg m^2) of one body that the reader accepts: a value
+#: beyond these is a typing or unit error (1e308), not a segment.
+MAX_BODY_MASS = 1.0e4
+MAX_BODY_INERTIA = 1.0e4
 _FORCE_TAG = re.compile(r"(Force|Muscle|Actuator|Ligament|Spring|Damper|Bushing)$")
 _UNSUPPORTED_JOINTS = ("EllipsoidJoint", "ScapulothoracicJoint", "ConstantCurvatureJoint", "ZeroJoint")
 
@@ -419,15 +423,15 @@ def _joint_v3(doc: _Document, el, child: str) -> tuple[OsimJoint, list[OsimCoord
 def _body(doc: _Document, b) -> OsimBody:
     name = b.get("name")
     mass = doc.number(b, "mass", 0.0)
-    if mass < 0:
-        raise doc.error(b, f"body {name!r}: mass {mass} kg is negative")
+    if not 0 <= mass <= MAX_BODY_MASS:
+        raise doc.error(b, f"body {name!r}: mass {mass:g} kg is {'negative' if mass < 0 else 'beyond any body segment'}")
     com = doc.numbers(b, "mass_center", 3, [0, 0, 0])
     if b.find("inertia") is not None:
         inertia = doc.numbers(b, "inertia", 6)
     else:  # 2.x/3.x
         inertia = np.asarray([doc.number(b, f"inertia_{k}", 0.0) for k in ("xx", "yy", "zz", "xy", "xz", "yz")])
-    if np.any(inertia[:3] < 0):
-        raise doc.error(b, f"body {name!r}: a principal moment of inertia is negative ({inertia[:3].tolist()})")
+    if np.any(inertia[:3] < 0) or np.any(np.abs(inertia) > MAX_BODY_INERTIA):
+        raise doc.error(b, f"body {name!r}: moments of inertia {inertia.tolist()} kg m^2 are negative or beyond any body segment")
     return OsimBody(name, mass, com, inertia, doc.path(b), doc.line(b))
 
 

@@ -179,6 +179,7 @@ def _clean_or_format_error(reader, path):
 _SETTINGS = settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
+@pytest.mark.filterwarnings("ignore::jaxmbd.datasets.DataWarning")  # mutated header counts read with a warning
 @pytest.mark.parametrize("kind", sorted(SAMPLES))
 @_SETTINGS
 @given(data=st.data())
