@@ -74,11 +74,17 @@ def lump(parts):
 
 
 def segments_from_osim(osim, side="r", lumbar_angle=0.0, knee_angle=0.0):
-    """Segments of an OpenSim gait model (`jaxmbd.io.read_osim` result) with bodies pelvis,
-    torso, femur_*, tibia_*, talus_*, calcn_*, toes_* and joints back, knee_*, ankle_*,
-    subtalar_*, mtp_*. The torso is welded to the pelvis at `lumbar_angle` rad; the knee centre
-    is fixed at its CustomJoint translation at `knee_angle` rad (OpenSim's moves with flexion)."""
+    """Segments of a gait10dof18musc-type OpenSim model (`jaxmbd.datasets.read_osim` result) with
+    bodies pelvis, torso, femur_*, tibia_*, talus_*, calcn_*, toes_* and joints back, hip_*,
+    knee_*, ankle_*, subtalar_*, mtp_*, the 7-body model's layout. The torso is welded to the
+    pelvis at `lumbar_angle` rad; the knee centre is fixed at its CustomJoint translation at
+    `knee_angle` rad (OpenSim's moves with flexion). **Raises:** ValueError naming what the model
+    lacks (other models: `jaxmbd.biomech.SagittalModel` and `jaxmbd.biomech.legs`)."""
     b, j = osim.bodies, osim.joints
+    missing = [n for n in ("pelvis", "torso", *(f"{x}_{side}" for x in ("femur", "tibia", "talus", "calcn", "toes"))) if n not in b]
+    missing += [n for n in ("back", *(f"{x}_{side}" for x in ("hip", "knee", "ankle", "subtalar", "mtp"))) if n not in j]
+    if missing:
+        raise ValueError(f"{osim.source}: the 7-body gait model needs a gait10dof18musc-type model; this one lacks {', '.join(missing)}")
     xy = lambda v: np.asarray(v, float)[:2]
     back = j["back"]
     torso_com = xy(back.parent.translation) + _rot(lumbar_angle, xy(b["torso"].com) - xy(back.child.translation))
