@@ -170,27 +170,10 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
     ts = time[start : stop + 1]
     if ts.size < 2:
         raise ValueError(f"{coordinates}: the time range {t0}-{t1} s holds {ts.size} sample(s) of {time[0]:.4g}-{time[-1]:.4g} s")
-    c = spline(ts)
     states, jacobian = sag.states(spline, ts)
 
-    loads, load_source = [], None
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", DataWarning)
-        if external_loads is not None:
-            xml = read_external_loads_file(_existing(external_loads, "external loads file"))
-            data = grf or xml.datafile
-            if data is None:
-                raise ValueError(f"{xml.source}: the ExternalLoads file names no <datafile>; give the ground reaction file")
-            load_source = _existing(data, f"ground reaction file (<datafile> of {xml.source})" if grf is None else "ground reaction file")
-            loads = applied_loads(sag, load_source, list(xml.forces), ts, c, xml.source)
-        elif grf is not None:
-            load_source = _existing(grf, "ground reaction file")
-            entries, assigned = loads_by_nearest_body(sag, load_source, ts, c)
-            notes += assigned
-            loads = applied_loads(sag, load_source, entries, ts, c, load_source)
-        else:
-            notes.append("no external loads given: the moments are those of the motion alone")
-    notes += [str(w.message) for w in caught]
+    loads, load_source, assigned = _loads(sag, external_loads, grf, ts, spline(ts))
+    notes += assigned
 
     functions = [[Spline(ts, states.g[:, j, a]) for a in range(3)] for j in range(len(sag.bodies))]
     planar = [
@@ -208,16 +191,7 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
     values = forces[:, index]
 
     body_mass = osim.total_mass if mass is None else float(mass)
-    gravity = float(np.linalg.norm(osim.gravity))
-    checks.check_moments(ts, columns, values, body_mass)
-    notes += checks.check_segments(sag)
-    root = sag.bodies[0].joint
-    residual = [k for k, name in enumerate(sag.in_plane) if osim.coordinates[name].joint == root and osim.coordinates[name].motion_type != ROTATIONAL]
-    notes += checks.check_residuals([columns[k] for k in residual], values[:, residual], body_mass, gravity)
-    if loads:
-        vertical = sum(load.force[:, 1] for load in loads)
-        strikes = gait_events(ts, loads[0].force[:, 1], STANCE_FORCE).heel_strikes if len(ts) > 10 else []
-        notes += checks.check_mass(body_mass, ts, vertical, list(strikes), gravity)
+    notes += _guards(sag, ts, columns, values, loads, body_mass)
     if massless:
         notes.append(f"{osim.source}: {len(massless)} bod(ies) without mass or inertia ({', '.join(massless[:6])}); "
                      "their inertial loads are zero, as in OpenSim")  # fmt: skip
@@ -243,6 +217,45 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
         **deviation, "warnings": notes, "run_s": _time.perf_counter() - started,
     }  # fmt: skip
     return InverseDynamicsResult(ts, columns, values, notes, report, sag, engine_model, states, loads)
+
+
+def _loads(sag: SagittalModel, external_loads, grf, ts, c):
+    """(PlanarLoads, the load data file, notes) from an ExternalLoads xml (its datafile unless
+    `grf` is given), or a GRF file alone (groups to the nearest bodies), or nothing."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DataWarning)
+        notes = []
+        if external_loads is not None:
+            xml = read_external_loads_file(_existing(external_loads, "external loads file"))
+            data = grf or xml.datafile
+            if data is None:
+                raise ValueError(f"{xml.source}: the ExternalLoads file names no <datafile>; give the ground reaction file")
+            source = _existing(data, f"ground reaction file (<datafile> of {xml.source})" if grf is None else "ground reaction file")
+            loads = applied_loads(sag, source, list(xml.forces), ts, c, xml.source)
+        elif grf is not None:
+            source = _existing(grf, "ground reaction file")
+            entries, notes = loads_by_nearest_body(sag, source, ts, c)
+            loads = applied_loads(sag, source, entries, ts, c, source)
+        else:
+            source, loads = None, []
+            notes.append("no external loads given: the moments are those of the motion alone")
+    return loads, source, notes + [str(w.message) for w in caught]
+
+
+def _guards(sag: SagittalModel, ts, columns, values, loads, body_mass: float) -> list[str]:
+    """The plausibility checks of `checks` on a result: errors raise, warnings are returned."""
+    osim = sag.osim
+    gravity = float(np.linalg.norm(osim.gravity))
+    checks.check_moments(ts, columns, values, body_mass)
+    notes = checks.check_segments(sag)
+    root = sag.bodies[0].joint
+    residual = [k for k, name in enumerate(sag.in_plane) if osim.coordinates[name].joint == root and osim.coordinates[name].motion_type != ROTATIONAL]
+    notes += checks.check_residuals([columns[k] for k in residual], values[:, residual], body_mass, gravity)
+    if loads:
+        vertical = sum(load.force[:, 1] for load in loads)
+        strikes = gait_events(ts, loads[0].force[:, 1], STANCE_FORCE).heel_strikes if len(ts) > 10 else []
+        notes += checks.check_mass(body_mass, ts, vertical, list(strikes), gravity)
+    return notes
 
 
 #: Force elements that apply nothing without a control signal (inverse dynamics has none).
