@@ -46,6 +46,8 @@ def add_parser(commands):
     fit.add_argument("--train", nargs=2, type=float, metavar=("T0", "T1"),
                      help="training swing: toe-off, heel strike (s); residual problem: the stride analysed")
     fit.add_argument("--heldout", nargs=2, type=float, metavar=("T0", "T1"), help="held-out swing (s)")
+    fit.add_argument("--t0", type=float, metavar="T0", help="swings are looked for from this time (s) on")
+    fit.add_argument("--t1", type=float, metavar="T1", help="swings are looked for up to this time (s)")
     fit.add_argument("--free", metavar="NAMES", help="comma-separated free parameters (default: all of the problem's)")
     fit.add_argument("--offset-torque", action="store_true", help="swing: fit a constant knee torque instead of the rest angle")
     fit.add_argument("--optimizer", choices=("lm", "adam", "lbfgs"), default="lm",
@@ -58,8 +60,8 @@ def add_parser(commands):
     return fit
 
 
-OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mass", "side", "train", "heldout", "free", "offset_torque",
-           "optimizer", "max_iter")  # fmt: skip
+OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mass", "side", "train", "heldout", "t0", "t1", "free",
+           "offset_torque", "optimizer", "max_iter")  # fmt: skip
 
 
 
@@ -122,6 +124,7 @@ def _swing(args, out):
         ik, grf, osim = _opensim_files(args)
         trial = swing_data.opensim_trial(ik, osim, args.side or "l", in_degrees=args.in_degrees, mass=args.mass)
         found, how = (given, "--train and --heldout") if given else swing_data.opensim_swing_windows(trial, grf)
+        found = _within(found, args)
         if len(found) < 2:
             raise ValueError(f"{ik}: {len(found)} complete {trial.leg.side} swing(s) found from the {how}; the fit needs two "
                              "(give --train and --heldout, or another --side)")  # fmt: skip
@@ -134,6 +137,7 @@ def _swing(args, out):
             raise ValueError(f"--mass must be positive, got {args.mass}")
         csu = csu_leg.load_trial(data)
         found, how = (given, "--train and --heldout") if given else (swing_data.csu_swing_windows(csu), "force plate above 20 N")
+        found = _within(found, args)
         if len(found) < 2:
             raise ValueError(f"{csu.source}: {len(found)} complete swing(s) found from the {how}; the fit needs two")
         train, heldout = swing_data.csu_swings(csu, found[:2], mass=mass)
@@ -165,6 +169,13 @@ def _swing(args, out):
     }
 
 
+def _within(windows, args):
+    """The swings inside --t0/--t1 (all of them without those options)."""
+    t0 = -np.inf if args.t0 is None else args.t0
+    t1 = np.inf if args.t1 is None else args.t1
+    return [w for w in windows if w[0] >= t0 and w[1] <= t1]
+
+
 def _residual(args, out):
     from .problems import residual
 
@@ -173,8 +184,11 @@ def _residual(args, out):
         raise ValueError("the residual problem needs --ik, --grf and --model (or --trial opensim-subject01)")
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
     kwargs = {} if free is None else {"free": free}
-    if args.train:
-        kwargs.update(t0=args.train[0], t1=args.train[1])
+    if args.train or args.t0 is not None or args.t1 is not None:
+        window = args.train or (args.t0, args.t1)
+        if None in window:
+            raise ValueError("the residual problem's stride needs both ends: --train T0 T1, or --t0 and --t1")
+        kwargs.update(t0=window[0], t1=window[1])
     result, report = residual.fit_residuals(ik, grf, osim, out=out, progress=not args.no_progress, max_iter=args.max_iter, **kwargs)
     result.write(out)
     _print_table(result)
