@@ -5,12 +5,9 @@ from __future__ import annotations
 import os
 
 
-class DataFormatError(ValueError):
-    """A data file that does not parse: the message names the file, the line and the field.
-
-    Attributes: ``path`` (str), ``line`` (1-based int, or None where no line applies),
-    ``field`` (column or header key, or None) and ``reason`` (str).
-    """
+class _Located:
+    """A message about a place in a data file: ``path`` (str), ``line`` (1-based int, or None
+    where no line applies), ``field`` (column, header key or element, or None), ``reason``."""
 
     def __init__(self, path, line: int | None, field: str | None, reason: str):
         self.path = os.fspath(path) if path is not None else "<unknown>"
@@ -26,6 +23,14 @@ class DataFormatError(ValueError):
 
     def __reduce__(self):
         return (type(self), (self.path, self.line, self.field, self.reason))
+
+
+class DataFormatError(_Located, ValueError):
+    """A data file that does not parse: the message names the file, the line and the field.
+
+    Attributes: ``path`` (str), ``line`` (1-based int, or None where no line applies),
+    ``field`` (column, header key or XML element path, or None) and ``reason`` (str).
+    """
 
 
 class ChecksumError(ValueError):
@@ -43,21 +48,6 @@ class ChecksumError(ValueError):
         return (type(self), (self.path, self.expected, self.actual, self.url))
 
 
-class DataWarning(UserWarning):
+class DataWarning(_Located, UserWarning):
     """A file that reads, but not as its header says (counts, ranges, units): names the file,
     the line and the key. Issued with `warnings.warn`; the command line lists them in its report."""
-
-    def __init__(self, path, line: int | None, field: str | None, reason: str):
-        self.path = os.fspath(path) if path is not None else "<unknown>"
-        self.line = line
-        self.field = field
-        self.reason = reason
-        where = self.path
-        if line is not None:
-            where += f", line {line}"
-        if field is not None:
-            where += f", field {field!r}"
-        super().__init__(f"{where}: {reason}")
-
-    def __reduce__(self):
-        return (type(self), (self.path, self.line, self.field, self.reason))
