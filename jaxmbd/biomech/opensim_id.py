@@ -16,7 +16,6 @@ equals OpenSim's with all of them excluded, and the report says which the model 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import pathlib
@@ -299,8 +298,3 @@ def _deviation(sag: SagittalModel, coords, start: int, stop: int) -> dict:
         notes.append("joint axes tilted from the sagittal normal in the default pose (deg: "
                      + ", ".join(f"{n} {v:.1f}" for n, v in tilted.items()) + "); their moments are planar projections")
     return {"out_of_plane_ranges": moving, "in_plane_axis_tilt_deg": tilted, "notes": notes}
-
-
-def write_report(path, report: dict) -> None:
-    """`report` as JSON (numbers as plain floats)."""
-    pathlib.Path(path).write_text(json.dumps(report, indent=2, default=float) + "\n")

@@ -236,10 +236,6 @@ class SagittalModel:
             mb.applied_load(self.root_of[osim_body], point_frame="global", name=f"load{k + 1}_{osim_body}", **load)
         return mb.build()
 
-    def planar_body_of(self, osim_body: str) -> str:
-        """The planar body that holds OpenSim body `osim_body` ("ground" if welded to it)."""
-        return self.root_of[osim_body]
-
     def generalized_forces(self, driver_reactions, driver_names, jacobian) -> np.ndarray:
         """Q (n, ncoord): the generalized force of every OpenSim coordinate, N m or N, from the
         engine's driver reactions (n, ndriver) named `driver_names` and the Jacobian d g / d c
