@@ -76,19 +76,10 @@ def _side_by_name(names) -> str | None:
 def _segment(sag: SagittalModel, owner: str, members, proximal: np.ndarray, distal: np.ndarray) -> Segment:
     """Lumped mass properties of OpenSim bodies `members` in the planar frame of `owner`, with
     the origin at `proximal` (ground, default pose) and the `distal` joint point."""
+    mass, izz, com = sag.lumped(members, owner)
     origin = sag.default_pose[owner][1]
-    mass, first, parts = 0.0, np.zeros(2), []
-    for name in members:
-        body = sag.osim.bodies[name]
-        r, p = sag.default_pose[name]
-        centre = (p + r @ body.com - origin)[:2]
-        parts.append((body.mass, centre, float((r @ body.inertia_matrix @ r.T)[2, 2])))
-        mass += body.mass
-        first += body.mass * centre
-    com = first / mass if mass > 0 else np.zeros(2)
-    izz = sum(i + m * float(np.sum((c - com) ** 2)) for m, c, i in parts)
     base = (proximal - origin)[:2]
-    return Segment(float(mass), float(izz), tuple(com - base), tuple((distal - origin)[:2] - base))
+    return Segment(mass, izz, tuple(com - base), tuple((distal - origin)[:2] - base))
 
 
 def joint_centre(sag: SagittalModel, body: str) -> np.ndarray:

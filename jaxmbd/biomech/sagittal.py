@@ -118,21 +118,22 @@ class SagittalModel:
         self.in_plane = tuple(c for c in self.coordinates if self.axis_tilt_deg[c] <= IN_PLANE_TOLERANCE_DEG)
 
     def _lump(self, root, parent, joint, members) -> PlanarBody:
-        p0 = self.default_pose[root][1]
-        mass, first, izz = 0.0, np.zeros(2), 0.0
+        return PlanarBody(root, members, parent, joint, *self.lumped(members, root))
+
+    def lumped(self, members, owner: str) -> tuple[float, float, np.ndarray]:
+        """(mass kg, izz kg m^2 about the common centre of mass, com (2,) m from `owner`'s origin)
+        of OpenSim bodies `members` held rigidly in the default pose, in `owner`'s planar frame
+        (ground axes at the default pose; inertias rotated into it, parallel-axis theorem)."""
+        origin = self.default_pose[owner][1]
         parts = []
         for name in members:
             body = self.osim.bodies[name]
             r, p = self.default_pose[name]
-            centre = (p + r @ body.com - p0)[:2]  # ground axes at the default pose = the planar frame
-            inertia_zz = float((r @ body.inertia_matrix @ r.T)[2, 2])
-            parts.append((body.mass, centre, inertia_zz))
-            mass += body.mass
-            first += body.mass * centre
-        com = first / mass if mass > 0 else np.zeros(2)
-        for m, centre, inertia_zz in parts:
-            izz += inertia_zz + m * float(np.sum((centre - com) ** 2))
-        return PlanarBody(root, members, parent, joint, float(mass), float(izz), com)
+            parts.append((body.mass, (p + r @ body.com - origin)[:2], float((r @ body.inertia_matrix @ r.T)[2, 2])))
+        mass = sum(m for m, _, _ in parts)
+        com = sum(m * c for m, c, _ in parts) / mass if mass > 0 else np.zeros(2)
+        izz = sum(i + m * float(np.sum((c - com) ** 2)) for m, c, i in parts)
+        return float(mass), float(izz), np.asarray(com, float)
 
     def _axis_tilts(self) -> dict[str, float]:
         """Tilt of each coordinate's motion from the plane: the child body's angular velocity
