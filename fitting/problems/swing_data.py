@@ -195,6 +195,7 @@ def opensim_swing_windows(trial: OpenSimTrial, grf_path=None) -> tuple[list[tupl
     """The usable swings of a trial and how they were found: from the vertical ground reaction
     of the force group nearest the leg's foot (`grf_path`), else from the foot kinematics."""
     if grf_path is not None:
+        from jaxmbd.biomech.external_loads import STANCE_FORCE
         from jaxmbd.datasets import read_grf
 
         grf = read_grf(grf_path)
@@ -202,13 +203,13 @@ def opensim_swing_windows(trial: OpenSimTrial, grf_path=None) -> tuple[list[tupl
         heel = np.column_stack([np.interp(t, trial.time, trial.motion["heel"][:, k]) for k in range(2)])
         best, force = np.inf, None
         for g in grf.groups.values():
-            stance = np.asarray(g.force)[:, 1] > 20.0
+            stance = np.asarray(g.force)[:, 1] > STANCE_FORCE
             if stance.any():
                 distance = float(np.mean(np.abs(np.asarray(g.point)[stance, 0] - heel[stance, 0])))
                 if distance < best:
                     best, force = distance, np.asarray(g.force)[:, 1]
         if force is not None:
-            return usable(swings_from_force(t, force), trial.time), f"vertical ground reaction above 20 N ({grf_path})"
+            return usable(swings_from_force(t, force), trial.time), f"vertical ground reaction above {STANCE_FORCE:g} N ({grf_path})"
     m = trial.motion
     found = swings_from_kinematics(trial.time, m["heel"][:, 0], m["toe"][:, 0], m["pelvis"][:, 0])
     return usable(found, trial.time), "foot kinematics (heel and toe farthest ahead of and behind the pelvis)"

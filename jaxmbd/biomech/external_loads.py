@@ -15,8 +15,7 @@ import dataclasses
 
 import numpy as np
 
-from jaxmbd.datasets import natural_spline, read_grf
-from jaxmbd.datasets._records import ExternalLoad
+from jaxmbd.datasets import ExternalLoad, natural_spline, read_grf
 from jaxmbd.datasets.errors import DataFormatError
 from jaxmbd.datasets.grf import identifier_columns
 from jaxmbd.datasets.opensim import parse_storage
