@@ -33,6 +33,9 @@ def read_lines(path) -> tuple[str, list[str]]:
 
 
 _NAN = {"nan", "+nan", "-nan", "-nan(ind)", "1.#qnan", "-1.#ind"}
+#: Largest magnitude of a cell (angles in deg or rad, forces N, positions m or mm, times s):
+#: beyond it a value is an overflow or a corrupted cell, never a measurement.
+MAX_MAGNITUDE = 1e6
 
 
 def number(cell: str, source: str, line: int, field: str, *, allow_nan: bool = True) -> float:
@@ -54,6 +57,8 @@ def number(cell: str, source: str, line: int, field: str, *, allow_nan: bool = T
         return v
     if math.isinf(v):
         raise DataFormatError(source, line, field, f"{c[:40]!r} is not finite")
+    if abs(v) > MAX_MAGNITUDE:
+        raise DataFormatError(source, line, field, f"{c[:40]!r} is beyond +-{MAX_MAGNITUDE:g}: no angle, force or position is that large")
     return v
 
 
@@ -75,6 +80,18 @@ def check_rows(source: str, time: np.ndarray, data: np.ndarray, lines: list[int]
         empty = np.flatnonzero(np.all(np.isnan(data), axis=1))
         if empty.size:
             raise DataFormatError(source, lines[empty[0]], "(all columns)", "every value of this row is NaN")
+
+
+def refuse_nan(source: str, table: np.ndarray, lines, labels, allowed=None) -> None:
+    """Refuse a NaN cell (the first names its line and column); `allowed` (ncol,) bool marks
+    the columns where NaN means a missing value (markers)."""
+    bad = np.isnan(table)
+    if allowed is not None:
+        bad &= ~np.asarray(allowed)[None, :]
+    hits = np.argwhere(bad)
+    if hits.size:
+        i, k = hits[0]
+        raise DataFormatError(source, lines[i], labels[k], f"NaN ({int(bad.sum())} cell(s) in all): values must be complete")
 
 
 def readonly(a) -> np.ndarray:

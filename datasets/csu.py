@@ -12,8 +12,9 @@ from types import MappingProxyType
 
 import numpy as np
 
+from ._plausible import check_marker_scale
 from ._records import PlanarGaitTrial
-from ._text import check_rows, number, read_lines, readonly, unique_names
+from ._text import check_rows, number, read_lines, readonly, refuse_nan, unique_names
 from .errors import DataFormatError
 from .processing import mask_cop
 
@@ -44,6 +45,8 @@ def read_csu(path, *, plate: str | None = None, cop_threshold: float = 20.0) -> 
     ``cop_threshold`` N). ``plate`` picks the force plate prefix when several exist. A file
     without its ``%`` header line is read in the lab's column order (`STANDARD_COLUMNS`), as the
     lab's own code reads it, when it has exactly that many columns.
+    **Raises:** `DataFormatError` (file, line, column) for malformed content, NaN outside the
+    marker columns, a value beyond +-1e6, or markers whose scale is not metres.
     """
     source, lines = read_lines(path)
     head = next((i for i, ln in enumerate(lines) if ln.strip()), None)
@@ -69,6 +72,9 @@ def read_csu(path, *, plate: str | None = None, cop_threshold: float = 20.0) -> 
     for m in markers:
         if f"{m}.PosY" not in columns:
             raise DataFormatError(source, head + 1, f"{m}.PosY", "missing column")
+    for c in columns:
+        if c.endswith(".PosY") and c[: -len(".PosY")] not in markers:
+            raise DataFormatError(source, head + 1, c[: -len(".PosY")] + ".PosX", f"missing column (the file has {c})")
     plates = sorted({c.rsplit(".", 1)[0] for c in columns if re.search(r"\.(For[XY]|MomZ)$", c)})
     if plate is None:
         if len(plates) > 1:
@@ -93,10 +99,12 @@ def read_csu(path, *, plate: str | None = None, cop_threshold: float = 20.0) -> 
         row_lines.append(j + 1)
     table = np.array(rows, dtype=np.float64).reshape(len(rows), width)
     check_rows(source, table[:, 0], table[:, 1:], row_lines or [head + 1], "TimeStamp")
+    refuse_nan(source, table, row_lines, labels, [_unit(c) == "m" for c in labels])
     data = table[:, 1:]
     col = {c: k for k, c in enumerate(columns)}
     xy = np.stack([np.stack([data[:, col[f"{m}.PosX"]], data[:, col[f"{m}.PosY"]]], axis=-1) for m in markers], axis=1) if markers else np.zeros((len(rows), 0, 2))
     xy = np.where((xy == 0.0).all(axis=-1, keepdims=True), np.nan, xy)  # (0, 0): the lab's missing marker
+    check_marker_scale(source, xy, "m", head + 1, f"{markers[0]}.PosX" if markers else None)
     fx, fy, mz = (data[:, col[f"{plate}.{k}"]] for k in ("ForX", "ForY", "MomZ"))
     with np.errstate(divide="ignore", invalid="ignore"):
         cop = mask_cop(mz / fy, fy, cop_threshold)

@@ -15,7 +15,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ._records import Storage
-from ._text import check_rows, number, read_lines, readonly, unique_names
+from ._text import check_rows, number, read_lines, readonly, refuse_nan, unique_names
 from .errors import DataFormatError, DataWarning
 
 _KNOWN_KEYS = {"version", "nrows", "ncolumns", "indegrees", "datarows", "datacolumns", "range", "name", "datatype"}
@@ -175,6 +175,7 @@ def parse_storage(path) -> _Parsed:
     table = np.array(rows, dtype=np.float64).reshape(len(rows), width)
     table, row_lines = _drop_repeated_times(source, table, row_lines, labels[0])
     check_rows(source, table[:, 0], table[:, 1:], row_lines or [label_line], labels[0])
+    refuse_nan(source, table, row_lines, labels)
     columns = tuple(labels[1:])
     storage = Storage(
         time=readonly(table[:, 0]),
@@ -197,7 +198,8 @@ def read_storage(path) -> Storage:
     Returns a :class:`Storage` with ``time`` (n,) s, ``data`` (n, ncol) in the file's units
     (degrees when ``in_degrees``), ``columns`` (time excluded), inferred ``units``, ``header``
     (``version``, ``nRows``, ``nColumns``, ``inDegrees``, ...), ``title`` and ``comments``.
-    Raises :class:`DataFormatError` naming file, line and field for any malformed content.
+    Raises :class:`DataFormatError` naming file, line and field for any malformed content,
+    a NaN or infinite cell, or a value beyond +-1e6 (docs/datasets.md, "NaN policy").
     """
     return parse_storage(path).storage
 

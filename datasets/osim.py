@@ -42,6 +42,8 @@ JOINT_TYPES = (
 #: beyond these is a typing or unit error (1e308), not a segment.
 MAX_BODY_MASS = 1.0e4
 MAX_BODY_INERTIA = 1.0e4
+#: Largest magnitude of any number the reader takes from the file (an overflow beyond it).
+MAX_MAGNITUDE = 1.0e6
 _FORCE_TAG = re.compile(r"(Force|Muscle|Actuator|Ligament|Spring|Damper|Bushing)$")
 _UNSUPPORTED_JOINTS = ("EllipsoidJoint", "ScapulothoracicJoint", "ConstantCurvatureJoint", "ZeroJoint")
 
@@ -237,6 +239,8 @@ class _Document:
             raise self.error(child, f"<{tag}> needs {n} numbers, got {values.size}")
         if not np.all(np.isfinite(values)):
             raise self.error(child, f"<{tag}> has a value that is not finite: {text.strip()[:60]!r}")
+        if np.any(np.abs(values) > MAX_MAGNITUDE):
+            raise self.error(child, f"<{tag}> has a value beyond +-{MAX_MAGNITUDE:g}, no length, angle or mass of a model: {text.strip()[:60]!r}")
         return values
 
     def number(self, el, tag: str, default: float | None = None) -> float:

@@ -164,8 +164,10 @@ def fetch(name: str | DataSet, cache_dir: str | os.PathLike | None = None, *, fi
     With ``$JAXMBD_DATA_MIRROR`` set, the files are read from ``<mirror>/<name>/`` (nothing is
     downloaded; a missing file is FileNotFoundError). Otherwise they are downloaded once into
     ``cache_dir`` (default :func:`default_cache_dir`) ``/<name>/``. ``files`` limits the fetch to some
-    file names. A checksum mismatch raises :class:`ChecksumError` naming the file (a bad
-    download is deleted, never kept).
+    file names; the data set's other files already in the folder are verified too (a bad
+    one in the cache is deleted), so every registry file the folder holds is verified. A
+    checksum mismatch raises :class:`ChecksumError` naming the file (a bad download is
+    deleted, never kept).
     """
     ds = name if isinstance(name, DataSet) else get(name)
     wanted = ds.files if files is None else tuple(ds.file(f) for f in ([files] if isinstance(files, str) else files))
@@ -177,6 +179,7 @@ def fetch(name: str | DataSet, cache_dir: str | os.PathLike | None = None, *, fi
             if not p.is_file():
                 raise FileNotFoundError(f"{p}: not in the mirror $JAXMBD_DATA_MIRROR={mirror}")
             verify(p, f.sha256)
+        _verify_others(folder, ds, wanted, delete=False)
         return folder
     folder = pathlib.Path(cache_dir).expanduser() / ds.name if cache_dir is not None else default_cache_dir() / ds.name
     for f in wanted:
@@ -191,7 +194,20 @@ def fetch(name: str | DataSet, cache_dir: str | os.PathLike | None = None, *, fi
         except ChecksumError:
             p.unlink()
             raise
+    _verify_others(folder, ds, wanted, delete=True)
     return folder
+
+
+def _verify_others(folder: pathlib.Path, ds: DataSet, wanted, delete: bool) -> None:
+    """Verify the data set's files in `folder` outside `wanted`: a mismatch is a ChecksumError
+    (mirror), or the file is deleted (cache: it is downloaded again when asked for)."""
+    for f in ds.files:
+        p = folder / f.name
+        if f in wanted or not p.is_file() or sha256(p) == f.sha256:
+            continue
+        if not delete:
+            raise ChecksumError(p, f.sha256, sha256(p))
+        p.unlink()
 
 
 def embedded_path(name: str = DEFAULT_EMBEDDED):
@@ -204,8 +220,10 @@ def embedded_path(name: str = DEFAULT_EMBEDDED):
 
 
 def load_default() -> PlanarGaitTrial:
-    """The embedded Cleveland State trial (csu-gait2d-subject7) read with :func:`read_csu`."""
+    """The embedded Cleveland State trial (csu-gait2d-subject7) read with :func:`read_csu`,
+    after checking its sha256 against the registry (:class:`ChecksumError` if it differs)."""
     from .csu import read_csu
 
     with importlib.resources.as_file(embedded_path(DEFAULT_EMBEDDED).joinpath("rawdata.txt")) as p:
+        verify(p, get(DEFAULT_EMBEDDED).file("rawdata.txt").sha256)
         return read_csu(p)

@@ -6,6 +6,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from ._plausible import check_marker_scale
 from ._records import MarkerTrajectory
 from ._text import check_rows, number, read_lines, readonly, unique_names
 from .errors import DataFormatError
@@ -35,6 +36,8 @@ def read_trc(path) -> MarkerTrajectory:
     Returns a :class:`MarkerTrajectory`: ``time`` (n,) s from the Time column, ``positions``
     (n, m, 3) in metres (scaled from ``Units``: mm, cm or m; other units are an error), empty
     cells as NaN, ``rate`` = DataRate Hz, axes as in the file (OpenSim: X forward, Y up, Z right).
+    **Raises:** `DataFormatError` (file, line, field) for malformed content, a value beyond
+    +-1e6, or markers whose scale does not fit ``Units`` (`_plausible.check_marker_scale`).
     """
     source, lines = read_lines(path)
     if len(lines) < 5:
@@ -88,10 +91,12 @@ def read_trc(path) -> MarkerTrajectory:
     table = np.array(rows, dtype=np.float64).reshape(len(rows), width - 1)
     check_rows(source, table[:, 0], table[:, 1:], row_lines or [5], "Time")
     header["PathFileType"] = lines[0].split("\t")[1].strip() if "\t" in lines[0] else ""
+    positions = table[:, 1:].reshape(len(rows), nmarkers, 3) * scale
+    check_marker_scale(source, positions, header["Units"].strip(), 3, "Units")
     return MarkerTrajectory(
         time=readonly(table[:, 0]),
         names=tuple(names),
-        positions=readonly(table[:, 1:].reshape(len(rows), nmarkers, 3) * scale),
+        positions=readonly(positions),
         rate=float(rate),
         source=source,
         header=MappingProxyType(header),
