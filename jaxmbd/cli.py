@@ -12,6 +12,7 @@ import json
 import pathlib
 import sys
 import time
+import traceback
 import warnings
 
 import jax
@@ -58,20 +59,39 @@ def _parser():
     return parser
 
 
+#: Errors of the input or the analysis: one line on stderr and exit 2 (anything else is a bug).
+EXPECTED_ERRORS = (ModelError, SimulationError, ValueError, OSError)
+REPORT_TO = "the jaxmbd developers"
+
+
 def main(argv=None) -> int:
-    """Run the command line on `argv` (default `sys.argv[1:]`); returns the exit code
-    (0, or 2 after printing `jaxmbd: error: ...` to stderr)."""
+    """Run the command line on `argv` (default `sys.argv[1:]`); returns the exit code: 0; 2
+    after one line `jaxmbd: error: ...` on stderr for an expected error (`EXPECTED_ERRORS`:
+    bad input or a failed analysis); 130 on Ctrl-C; 1 with a traceback for a bug."""
     args = _parser().parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
             args.run(args)
-        except (ModelError, SimulationError, ValueError, OSError) as e:
-            text = f"{e.filename}: {e.strerror.lower()}" if isinstance(e, OSError) and e.filename and e.strerror else str(e)
-            print(f"jaxmbd: error: {' '.join(text.split())}", file=sys.stderr)
+        except EXPECTED_ERRORS as e:
+            print(f"jaxmbd: error: {_one_line(e)}", file=sys.stderr)
             return 2
+        except KeyboardInterrupt:
+            print("jaxmbd: interrupted", file=sys.stderr)
+            return 130
+        except Exception:  # a bug: show where, and ask for a report
+            traceback.print_exc()
+            command = " ".join(["jaxmbd", *(sys.argv[1:] if argv is None else argv)])
+            print(f"jaxmbd: internal error, please report it to {REPORT_TO} with the command line: {command}", file=sys.stderr)
+            return 1
     return 0
+
+
+def _one_line(e: BaseException) -> str:
+    """The message of an expected error on one line (an OSError as `file: reason`)."""
+    text = f"{e.filename}: {e.strerror.lower()}" if isinstance(e, OSError) and e.filename and e.strerror else str(e)
+    return " ".join(text.split()) or type(e).__name__
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):

@@ -20,6 +20,8 @@ MAX_MOMENT_PER_KG = 20.0
 MAX_RESIDUAL_BW = 1.0
 #: Model mass / mean vertical GRF over whole strides outside this range gives a warning.
 MASS_RATIO_RANGE = (0.8, 1.25)
+#: A ground reaction beyond this many body weights is refused (landing from a jump: about 8).
+MAX_GRF_BW = 15.0
 
 
 class PlausibilityError(ValueError):
@@ -102,3 +104,27 @@ def check_mass(model_mass: float, time, vertical_force, heel_strikes, gravity: f
                 f"{len(heel_strikes) - 1} whole stride(s) {t0:.3f}-{t1:.3f} s ({measured:.4g} kg): wrong model, wrong subject, "
                 "or forces in other units"]  # fmt: skip
     return []
+
+
+def check_ground_reactions(source: str, time, force, mass: float, gravity: float) -> None:
+    """Refuse a ground reaction (`force` (n, d) N at `time` (n,) s, from file `source`) whose
+    magnitude exceeds `MAX_GRF_BW` body weights of `mass` kg: forces in other units or not
+    ground reactions."""
+    if mass <= 0 or len(time) == 0:
+        return
+    magnitude = np.linalg.norm(np.asarray(force, dtype=float), axis=-1)
+    i = int(np.argmax(magnitude))
+    weights = magnitude[i] / (mass * gravity)
+    if weights > MAX_GRF_BW:
+        raise PlausibilityError(f"{source}: the ground reaction reaches {magnitude[i]:.4g} N ({weights:.3g} body weights of "
+                                f"{mass:.4g} kg) at t = {time[i]:.4g} s, beyond {MAX_GRF_BW:g}: forces in other units "
+                                "(kN, or N per kg), the wrong columns, or the wrong body mass")  # fmt: skip
+
+
+def check_finite_output(path, columns, values) -> None:
+    """Refuse to write a result (values (n, ncol)) with a NaN or inf, naming the file and column."""
+    bad = np.argwhere(~np.isfinite(np.asarray(values, dtype=float)))
+    if bad.size:
+        i, k = bad[0]
+        raise PlausibilityError(f"{path}: not written: column {columns[k]!r} is not finite in row {i + 1} "
+                                f"({len(bad)} value(s) in all); please report it with the input files")  # fmt: skip

@@ -161,6 +161,21 @@ def _default_csu_reference():
     return str(path) if path is not None and path.is_file() else None
 
 
+def _csu_checks(trial, mass: float) -> None:
+    """Refuse ground reactions beyond body weight limits; warn about missing marker values."""
+    import warnings
+
+    from jaxmbd.datasets import DataWarning
+
+    from .checks import check_ground_reactions
+
+    check_ground_reactions(f"{trial.source}: {trial.plate}", trial.time, trial.force, mass, 9.81)
+    missing = int(trial.header.get("missing_values", "0"))
+    if missing:
+        warnings.warn(DataWarning(trial.source, None, None, f"{missing} marker value(s) missing (NaN or the lab's (0, 0)) "
+                                  f"in {trial.header.get('missing_span', '')}; the marker filter interpolates across them"), stacklevel=2)  # fmt: skip
+
+
 def _csu(args, out):
     from jaxmbd.biomech import csu_leg
 
@@ -171,8 +186,10 @@ def _csu(args, out):
     settings = dict(cutoff=cutoff)
     if args.refresults_settings:
         settings = dict(cutoff=csu_leg.REFERENCE_CUTOFF, fractions=csu_leg.REFERENCE_FRACTIONS)
+    trial = csu_leg.load_trial(args.data)
+    _csu_checks(trial, mass)
     start = time.perf_counter()
-    result = csu_leg.inverse_dynamics_csu(args.data, mass, **settings)
+    result = csu_leg.inverse_dynamics_csu(trial, mass, **settings)
     run_s = time.perf_counter() - start
     csv_path = out / "inverse_dynamics_csu.csv"
     result.write_csv(csv_path)

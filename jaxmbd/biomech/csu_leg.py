@@ -58,7 +58,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmbd import AbstractFunction, ModelBuilder, PiecewiseLinear, Spline, kinematics
-from jaxmbd.datasets import load_default, read_csu
+from jaxmbd.datasets import DataFormatError, load_default, read_csu
+
+from .checks import check_finite_output
 
 MARKERS = ("RSHO", "RGTRO", "RLEK", "RLM", "RHEE", "RMT5")
 # name: (proximal marker, distal marker, joint marker, mass fraction, com fraction, gyration fraction)
@@ -130,15 +132,17 @@ def winter_filtfilt(t, x, cutoff=6.0, correction=WINTER_CORRECTION, carry_state=
     return y.reshape(x.shape), yd.reshape(x.shape), ydd.reshape(x.shape)
 
 
-def filter_markers(time, markers, cutoff=6.0, carry_state=True):
+def filter_markers(time, markers, cutoff=6.0, carry_state=True, names=None, source=None):
     """Filtered markers and derivatives, each (n, m, 2): every marker's valid (non-NaN) samples
-    are filtered (`winter_filtfilt`, uneven steps across gaps), then resampled to `time` linearly."""
+    are filtered (`winter_filtfilt`, uneven steps across gaps), then resampled to `time` linearly.
+    `names` and `source` name a marker with fewer than two valid samples in the error."""
     n, m, _ = markers.shape
     out = np.zeros((3, n, m, 2))
     for j in range(m):
         ok = ~np.isnan(markers[:, j]).any(axis=1)
         if ok.sum() < 2:
-            raise ValueError(f"marker {j}: fewer than two valid samples")
+            name = names[j] if names else f"marker {j}"
+            raise DataFormatError(source, None, f"{name}.PosX", f"{int(ok.sum())} valid sample(s) of {name}; the filter needs two or more")
         for k, v in enumerate(winter_filtfilt(time[ok], markers[ok, j], cutoff, carry_state=carry_state)):
             out[k, :, j] = np.column_stack([np.interp(time, time[ok], v[:, c]) for c in range(2)])
     return out
@@ -193,10 +197,11 @@ def leg_kinematics(trial, cutoff=6.0, carry_state=True):
     """`LegKinematics` of a `jaxmbd.datasets.PlanarGaitTrial` (markers `MARKERS` needed)."""
     missing = [m for m in MARKERS if m not in trial.marker_names]
     if missing:
-        raise ValueError(f"{trial.source}: markers {missing} missing; the CSU leg model needs {list(MARKERS)}")
+        raise DataFormatError(trial.source, None, f"{missing[0]}.PosX", f"markers {missing} missing; the CSU leg model "
+                              f"needs {list(MARKERS)} and the file has {list(trial.marker_names)}")  # fmt: skip
     time = np.asarray(trial.time, float)
     raw = np.stack([trial.marker(m) for m in MARKERS], axis=1)
-    f, fd, fdd = filter_markers(time, raw, cutoff, carry_state)
+    f, fd, fdd = filter_markers(time, raw, cutoff, carry_state, MARKERS, trial.source)
     kin = LegKinematics(time, f, fd, fdd, {}, {}, {}, {}, {}, np.zeros(2), np.zeros((len(time), 3)))
     lines = dict(hat=("RSHO", "RGTRO"), **{k: v[:2] for k, v in SEGMENTS.items()})
     for seg, (p, d) in lines.items():
@@ -333,6 +338,7 @@ class CSUResult:
     def write_csv(self, path):
         """CSV with header `time_s` and `COLUMNS` (units in the names)."""
         header = ",".join(("time_s",) + COLUMNS)
+        check_finite_output(path, COLUMNS, self.table())
         np.savetxt(path, np.column_stack([self.time, self.table()]), delimiter=",", header=header, comments="", fmt="%.10g")
         return path
 

@@ -85,6 +85,7 @@ class InverseDynamicsResult:
     def write(self, folder, stem: str = "inverse_dynamics") -> list[str]:
         """`stem`.sto (OpenSim storage) and `stem`.csv (units in the column names) in `folder`."""
         folder = pathlib.Path(folder)
+        checks.check_finite_output(folder / f"{stem}.sto", self.columns, np.column_stack([self.time, self.values])[:, 1:])
         folder.mkdir(parents=True, exist_ok=True)
         write_storage(folder / f"{stem}.sto", self.time, self.columns, self.values, title="Inverse Dynamics Generalized Forces")
         units = [f"{c}_N" if c.endswith("_force") else f"{c}_Nm" for c in self.columns]
@@ -96,6 +97,10 @@ class InverseDynamicsResult:
         """Pearson r, RMS difference (N m or N) and RMS as a fraction of the reference's peak per
         column shared with a reference storage (OpenSim's ID result), at its nearest times."""
         ref = read_storage(reference)
+        lacking = [c for c in self.columns if c not in ref.columns]
+        if lacking:
+            warnings.warn(DataWarning(ref.source, None, lacking[0], f"the reference lacks {len(lacking)} result column(s) "
+                                      f"({', '.join(lacking[:4])}); they are not compared"), stacklevel=2)  # fmt: skip
         rows = np.asarray([int(np.argmin(np.abs(np.asarray(ref.time) - t))) for t in self.time])
         out = {}
         for k, col in enumerate(self.columns):
@@ -246,6 +251,8 @@ def _guards(sag: SagittalModel, ts, columns, values, loads, body_mass: float) ->
     osim = sag.osim
     gravity = float(np.linalg.norm(osim.gravity))
     checks.check_moments(ts, columns, values, body_mass)
+    for load in loads:
+        checks.check_ground_reactions(f"load {load.name!r} on {load.body}", ts, load.force, body_mass, gravity)
     notes = checks.check_segments(sag)
     root = sag.bodies[0].joint
     residual = [k for k, name in enumerate(sag.in_plane) if osim.coordinates[name].joint == root and osim.coordinates[name].motion_type != ROTATIONAL]

@@ -85,6 +85,9 @@ FUNCTIONS = {
 }
 TOP_KEYS = ("name", "gravity", "alpha", "beta", "bodies", "joints", "drivers", "forces", "contact")
 BODY_KEYS = {"name": None, "mass": POSITIVE, "inertia": POSITIVE, "q": (3,), "qd": (3,)}
+#: Largest magnitude of any number in a model file: beyond it a value is an overflow or a typing
+#: error (stiffnesses of 1e8 N/m are common; 1e308 squared is inf).
+MAX_MAGNITUDE = 1e12
 
 
 # reading ---------------------------------------------------------------------------------------
@@ -92,18 +95,26 @@ def load_model(path) -> Model:
     """Read a model file (TOML, SI units, radians). **Raises:** `ModelError` naming file, table, key."""
     path = os.fspath(path)
     try:
-        text = pathlib.Path(path).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise ModelError(f"{path}: cannot read model file: {getattr(e, 'strerror', None) or e}") from None
+        raw = pathlib.Path(path).read_bytes()
+    except OSError as e:
+        raise ModelError(f"{path}: cannot read model file: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = raw[: e.start].count(b"\n") + 1
+        raise ModelError(f"{path}: line {line}: binary content, not UTF-8 text (byte {raw[e.start]:#04x}); a model file is TOML") from None
     return loads_model(text, source=path)
 
 
 def loads_model(text: str, source: str = "<string>") -> Model:
     """Parse model-file text; `source` names it in error messages."""
+    if not text.strip():
+        raise ModelError(f"{source}: line 1: empty file; a model file needs at least one [[bodies]] table")
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as e:
-        raise ModelError(f"{source}: TOML syntax error: {e}") from None
+        where = "" if "line" in str(e) else f" (line {text.rstrip().count(chr(10)) + 1}, the last: the file may be truncated)"
+        raise ModelError(f"{source}: TOML syntax error: {e}{where}") from None
     return _Reader(source).model(data)
 
 
@@ -238,6 +249,8 @@ class _Reader:
             x = math.inf
         if not math.isfinite(x):
             self.fail(where, f"expected a finite number, got {_show(value)}")
+        if abs(x) > MAX_MAGNITUDE:
+            self.fail(where, f"{x!r} is beyond +-{MAX_MAGNITUDE:g}: an overflow or a typing error")
         if positive and not x > 0:
             self.fail(where, f"must be positive, got {x!r}")
         if minimum is not None and x < minimum:
