@@ -19,7 +19,6 @@ Results are checked with the exact (hard) metrics of the sweep's evaluator and w
 per start, to DIR/optimized.csv.
 """
 
-import csv
 import dataclasses
 import pathlib
 
@@ -31,11 +30,13 @@ import optax
 from jaxmbd import ModelError
 from jaxmbd._system import constraint_system, prepare
 
+from . import sweep_store as store
 from .sweep import (
     STATUS,
     _coordinate,
     _trapezoid,
     analysis_model,
+    check_physical,
     evaluator,
     metric_units,
     read_table,
@@ -124,7 +125,10 @@ def optimize_designs(model, design, analysis, objective, starts, constraints=(),
                      steps=60, outer=8, tol=1e-4, progress=False):
     """Optimise `objective` (a metric name, `sense` "min" | "max") from each row of `starts`
     (k, nvar). **Returns** a list of dicts: start, z (nvar,), objective (smooth) at start and
-    end, g (scaled constraint values, <= 0 met), iterations."""
+    end, g (scaled constraint values, <= 0 met), iterations. **Raises** `ModelError` where a
+    start, or a design just inside a range's min (iterates stay in (min, max)), is outside the
+    physical range of the leaf it sets (`check_physical`)."""
+    _check_designs(model, design, analysis, starts)
     f, to_z, to_u = _problem(model, design, analysis, objective, tuple(constraints), p)
     sign = 1.0 if sense == "min" else -1.0
     opt = optax.lbfgs()
@@ -174,6 +178,13 @@ def optimize_designs(model, design, analysis, objective, starts, constraints=(),
     return results
 
 
+def _check_designs(model, design, analysis, starts):
+    """Starts and the lower ends of the open design ranges inside the physical ranges."""
+    model = analysis_model(model, analysis)
+    check_physical(model, design, starts, "start")
+    check_physical(model, design, [[np.nextafter(v.min, v.max) for v in design.variables]], "range min")
+
+
 def _meets(values, c, rtol=0.0):
     """Mask of the values that satisfy constraint c (within rtol of its bounds)."""
     values = np.asarray(values, float)
@@ -193,8 +204,11 @@ def _complementary(g, lam, tol):
 def optimize_from_config(loaded, table, out, progress=False):
     """`[optimize]` of a sweep config: `objective` (metric), `sense`, `starts` (k best successful
     designs of DIR/sweep.csv by the objective, default 3), `p`, `steps`, `outer` and
-    `[[optimize.constraint]]` (metric, min, max). Writes DIR/optimized.csv; returns its rows."""
-    model, design, _, analysis, metrics, _ = loaded
+    `[[optimize.constraint]]` (metric, min, max). Writes DIR/optimized.csv; returns its rows.
+    Refused (`ModelError`) unless DIR/sweep.csv was written by this configuration."""
+    model, design, values, analysis, metrics, _ = loaded
+    config = store.sweep_config(analysis_model(model, analysis), design, values, analysis, metrics)
+    store.check_recorded(out, config, "[optimize]")
     table = dict(table)
     objective, sense = table["objective"], table.get("sense", "min")
     constraints = [Constraint(**c) for c in table.get("constraint", ())]
@@ -230,6 +244,5 @@ def write_optimized(out, model, design, analysis, metrics, rows, results, constr
         lines.append([int(rows[k]), *map(repr, r["start"].tolist()), *map(repr, r["z"].tolist()), repr(r["objective_start"]),
                       repr(r["objective"]), *map(repr, np.asarray(hard[k], float).tolist()), int(status[k]),
                       STATUS.get(int(status[k]), "unknown status"), met, r["iterations"]])
-    with open(pathlib.Path(out) / OPTIMIZED_NAME, "w", newline="") as handle:
-        csv.writer(handle).writerows([header, *lines])
+    store.atomic_write(pathlib.Path(out) / OPTIMIZED_NAME, "".join(map(store.csv_line, [header, *lines])))
     return lines

@@ -5,8 +5,11 @@ design points from a sampler (grid, random, Latin hypercube, or an explicit tabl
 one analysis ("kinematics" for driven models, "simulate" for forward dynamics, "inverse_dynamics"
 along a measured motion: the model's drivers replaced by an angle driver through data) on every design:
 jit once, `vmap` over chunks of designs, each chunk sharded over all local devices along a 1-D
-mesh, and appends each chunk's rows to a CSV at once (flushed), so an interrupted sweep loses
-only the chunk in flight and `resume=True` continues after the rows already written. Each design
+mesh, and appends each chunk's rows to a CSV at once (flushed and fsynced), so an interrupted
+sweep loses only the chunk in flight and `resume=True` continues after the rows already written.
+The output folder holds one sweep only (`sweep_store`: configuration fingerprint in
+sweep_meta.json, atomic rewrites, a writer lock). Design values outside the physical range of
+the leaf they set (`check_physical`) are refused before anything runs. Each design
 carries its own status (`STATUS`: the `jaxmbd.RESULTS` codes 0-5, plus the sweep's own checks
 10 "near-singular posture" (singularity margin below `Analysis.min_margin`) and 11 "branch jump"
 (a body coordinate moving more than `Analysis.max_jump` between two samples)) and failure time;
@@ -41,13 +44,17 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxmbd import RESULTS, ModelBuilder, ModelError, Spline
 from jaxmbd._checks import check_constraint_rank
+from jaxmbd._constraints.distance import Distance
 from jaxmbd._constraints.drivers import AngleDriver, RelativeAngleDriver
+from jaxmbd._contact import AbstractContact
+from jaxmbd._forces import RotationalSpringDamper, SpringDamper
 from jaxmbd._integrate import _simulate, _steps
 from jaxmbd._kinematics import _assemble, _check_square, _kinematics
 from jaxmbd._svd import svd_jacobi
 from jaxmbd._system import constraint_system, prepare
 
-from .params import Parameter, ParameterSet
+from . import sweep_store as store
+from .params import _PATH, Parameter, ParameterSet
 
 SAMPLERS = ("grid", "random", "lhs", "table")
 ANALYSES = ("kinematics", "simulate", "inverse_dynamics")
@@ -153,6 +160,62 @@ class Design:
     def parameter_set(self, model):
         """`ParameterSet` with identity transforms: z = physical values in variable order."""
         return ParameterSet(model, [Parameter(v.path, unit=v.unit, name=v.label) for v in self.variables])
+
+
+# physical ranges ----------------------------------------------------------------------------------
+# The lower bound (value, strict) of each leaf a design may set: the rules `ModelBuilder` applies
+# when it builds (masses, inertias, distance lengths, contact parameters; it has no public
+# validator to call on a built model) and, for springs and dampers, which it does not check,
+# the physical ones: stiffness, damping and free length >= 0. Other leaves (points, angles,
+# driver functions, preloads) are unbounded.
+_POSITIVE, _NONNEGATIVE = (0.0, True), (0.0, False)
+_BODY_BOUNDS = {"mass": _POSITIVE, "inertia": _POSITIVE}
+_LEAF_BOUNDS = (
+    (Distance, {"length": _POSITIVE}),
+    (SpringDamper, {"k": _NONNEGATIVE, "c": _NONNEGATIVE, "l0": _NONNEGATIVE}),
+    (RotationalSpringDamper, {"k": _NONNEGATIVE, "c": _NONNEGATIVE}),
+    (AbstractContact, {"stiffness": _POSITIVE, "exponent": _POSITIVE, "smoothing": _POSITIVE,
+                       "approach_velocity": _POSITIVE, "damping": _NONNEGATIVE, "mu": _NONNEGATIVE,
+                       "radius": _NONNEGATIVE, "radius_i": _NONNEGATIVE, "radius_j": _NONNEGATIVE}),
+)
+
+
+def lower_bound(model, path):
+    """(bound, strict) that the leaf at parameter path `path` must exceed (strict) or reach, or
+    None where it is unbounded (or the path is not understood: `ParameterSet` says why)."""
+    match = _PATH.match(path)
+    if match is None:
+        return None
+    section, name, field, _ = match.groups()
+    if section == "bodies":
+        return _BODY_BOUNDS.get(field)
+    if section == "forces":
+        owners = [f for f in model.forces if f.name == name]
+    else:
+        owners = [g for g in (model.joints if section == "joints" else model.drivers) if name in g.names]
+    for cls, bounds in _LEAF_BOUNDS:
+        if owners and isinstance(owners[0], cls):
+            return bounds.get(field)
+    return None
+
+
+def check_physical(model, design: Design, values, what="design"):
+    """Refuse design values (ndesign, nvar) that are not finite or lie outside the physical
+    range of the leaf they set (`lower_bound`). **Raises** `ModelError` naming the variable,
+    the first offending value and its index (row of `values`)."""
+    values = np.asarray(values, float).reshape(-1, len(design.variables))
+    for k, v in enumerate(design.variables):
+        x = values[:, k]
+        bad = ~np.isfinite(x)
+        bound = lower_bound(model, v.path)
+        if bound is not None:
+            bad |= (x <= bound[0]) if bound[1] else (x < bound[0])
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            rule = "finite" if bound is None else f"{'>' if bound[1] else '>='} {bound[0]:g}"
+            raise ModelError(f"design variable {v.label!r} ({v.path}): {what} index {i} has the value "
+                             f"{float(x[i])!r}, outside its physical range (must be {rule}; {int(bad.sum())} of "
+                             f"{len(x)} {what}s are); narrow its min/max")
 
 
 # analysis and metrics -------------------------------------------------------------------------------
@@ -419,24 +482,14 @@ def _cached_evaluator(model, design, analysis, metrics):
 
 
 # running ----------------------------------------------------------------------------------------------
-def _read_rows(path, columns):
-    """Complete rows of an existing sweep CSV; a last line without its newline (cut by an
-    interruption) is dropped, so that design is run again."""
-    lines = pathlib.Path(path).read_text().splitlines(keepends=True)
+def read_table(path) -> dict:
+    """A sweep CSV as {column: array} (numbers as float, status as int, messages as str), by index;
+    a last line cut by an interruption (no newline) is left out."""
+    with open(path, newline="") as f:
+        lines = f.read().splitlines(keepends=True)
     if lines and not lines[-1].endswith("\n"):
         lines = lines[:-1]
-    rows = list(csv.reader(lines))
-    if not rows:
-        return []
-    if rows[0] != columns:
-        raise ModelError(f"{path}: cannot resume, its columns differ from this sweep's ({rows[0][:4]}...)")
-    return [row for row in rows[1:] if len(row) == len(columns)]
-
-
-def read_table(path) -> dict:
-    """A sweep CSV as {column: array} (numbers as float, status as int, messages as str), by index."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = list(csv.DictReader(lines))
     rows.sort(key=lambda r: int(r["index"]))
     table = {}
     for key in (rows[0].keys() if rows else ()):
@@ -456,66 +509,84 @@ def sweep(model, design: Design, values, analysis: Analysis, metrics: Metrics = 
 
     **Arguments:** `values` (ndesign, nvar) from a `Design` sampler; `chunk` designs per vmapped
     call (rounded up to a multiple of the device count); `devices` default `jax.local_devices()`,
-    a chunk is split over them along a 1-D mesh; `resume` keeps the rows already in the CSV and
-    runs only the missing designs. Under `jax.distributed` with P > 1 processes, process p takes
-    the designs with index % P == p and writes `out`/sweep-<p>.csv. Also writes sweep.parquet
-    when pyarrow is importable. **Returns** `read_table` of this process's finished CSV.
+    a chunk is split over them along a 1-D mesh; `resume` keeps the complete rows already in the
+    CSV (appending after them; a cut last line is dropped) and runs only the missing designs.
+    Without `resume` a table already in `out` from the same configuration is replaced by a fresh
+    run. The configuration is recorded in `out`/sweep_meta.json (see `sweep_store`). Under
+    `jax.distributed` with P > 1 processes, process p takes the designs with index % P == p and
+    writes `out`/sweep-<p>.csv. Also writes sweep.parquet when pyarrow is importable.
+
+    **Returns** `read_table` of this process's finished CSV.
+
+    **Raises** `ModelError` before anything runs when a design value is outside its physical
+    range (`check_physical`), when `out` holds a sweep of another configuration (with or without
+    `resume`; the message names the keys that changed) or a table of unknown origin, or when
+    another live process is writing `out`; `OSError` from the disk, leaving the rows already
+    written intact.
     """
     values = np.asarray(values, float).reshape(-1, len(design.variables))
     out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     model = analysis_model(model, analysis)
+    check_physical(model, design, values)
     if analysis.type != "simulate":
         _check_square(model, "a kinematics sweep")
     check_constraint_rank(model, model.q0, analysis.t0, "sweep")
     units = metric_units(model, metrics)
     columns = ["index", *design.names, *units, "status", "status_message", "t_fail_s"]
-    (out / UNITS_NAME).write_text(json.dumps(
-        {**{v.label: v.unit for v in design.variables}, **units, "t_fail_s": "s"}, indent=2) + "\n")
+    config = store.sweep_config(model, design, values, analysis, metrics)
     nproc, proc = jax.process_count(), jax.process_index()
     path = out / (CSV_NAME if nproc == 1 else f"sweep-{proc}.csv")
-    kept = _read_rows(path, columns) if resume and path.is_file() else []
-    done = {int(r[0]) for r in kept}
     mine = range(proc, len(values), nproc)
-    todo = np.array([i for i in mine if i not in done], int)
+    out.mkdir(parents=True, exist_ok=True)
+    with store.locked(out, ".lock" if nproc == 1 else f".lock-{proc}"):
+        store.check_folder(out, config, columns, resume)
+        store.atomic_write(out / UNITS_NAME, json.dumps(
+            {**{v.label: v.unit for v in design.variables}, **units, "t_fail_s": "s"}, indent=2) + "\n")
+        done = store.start_table(path, columns, resume, mine)
+        todo = np.array([i for i in mine if i not in done], int)
+        bar = _progress(len(mine), len(mine) - len(todo), progress)
+        _run(path, _cached_evaluator(model, design, analysis, metrics), values, todo, chunk, devices, bar)
+        bar.close()
+        table = read_table(path)
+        _write_parquet(table, path.with_suffix(".parquet"))
+    return table
 
+
+def _run(path, evaluate, values, todo, chunk, devices, bar):
+    """Evaluate the designs `todo` chunk by chunk, appending each chunk's rows to the table at `path`."""
     devices = list(jax.local_devices() if devices is None else devices)
     sharding = NamedSharding(Mesh(np.array(devices), ("designs",)), PartitionSpec("designs"))
     size = max(1, math.ceil(int(chunk) / len(devices))) * len(devices)
-    evaluate = _cached_evaluator(model, design, analysis, metrics)
-    bar = _progress(len(mine), len(mine) - len(todo), progress)
-    with open(path, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerows([columns, *kept])  # resume: the complete rows again, a cut one dropped
-        handle.flush()
+    with open(path, "a", newline="") as handle:
         for start in range(0, len(todo), size):
             idx = todo[start : start + size]
             batch = values[np.concatenate([idx, np.full(size - len(idx), idx[-1])])]  # pad: repeat the last
             m, status, t_fail = jax.device_get(evaluate(jax.device_put(jnp.asarray(batch), sharding)))
-            for r, i in enumerate(idx):
-                code = int(status[r])
-                writer.writerow([int(i), *map(repr, values[i].tolist()), *map(repr, np.asarray(m[r], float).tolist()),
-                                 code, STATUS.get(code, "unknown status"), repr(float(t_fail[r]))])
-            handle.flush()
+            store.append_rows(handle, [
+                [int(i), *map(repr, values[i].tolist()), *map(repr, np.asarray(m[r], float).tolist()),
+                 int(status[r]), STATUS.get(int(status[r]), "unknown status"), repr(float(t_fail[r]))]
+                for r, i in enumerate(idx)
+            ])
             bar.update(len(idx))
-    bar.close()
-    table = read_table(path)
-    _write_parquet(table, path.with_suffix(".parquet"))
-    return table
 
 
 def merge_tables(out) -> dict:
-    """Join the per-process sweep-<p>.csv of a multi-process sweep into `out`/sweep.csv (by index);
-    returns its `read_table`."""
+    """Join the per-process sweep-<p>.csv of a multi-process sweep into `out`/sweep.csv (by index,
+    the complete rows of each; written through a temporary file); returns its `read_table`.
+    **Raises** `ModelError` without `out`/sweep_meta.json or where a part is not of that sweep."""
     out = pathlib.Path(out)
     parts = sorted(out.glob("sweep-*.csv"))
-    if not parts:
-        raise ModelError(f"{out}: no sweep-<process>.csv to merge")
-    header = parts[0].read_text().splitlines()[0].split(",")
-    rows = sorted((r for p in parts for r in _read_rows(p, header)), key=lambda r: int(r[0]))
-    with open(out / CSV_NAME, "w", newline="") as handle:
-        csv.writer(handle).writerows([header, *rows])
-    return read_table(out / CSV_NAME)
+    meta = store.read_meta(out)
+    if not parts or meta is None:
+        raise ModelError(f"{out}: no sweep-<process>.csv with a {store.META_NAME} to merge")
+    columns, every = meta["columns"], range(int(meta["config"]["values"]["n"]))
+    with store.locked(out):
+        rows = {}
+        for part in parts:
+            for i, line in store.complete_rows(part, columns, every).items():
+                rows.setdefault(i, line)
+        store.atomic_write(out / CSV_NAME, store.csv_line(columns) + "".join(rows[i] for i in sorted(rows)))
+        return read_table(out / CSV_NAME)
 
 
 def _write_parquet(table, path):
@@ -524,7 +595,8 @@ def _write_parquet(table, path):
         import pyarrow.parquet as pq
     except ImportError:
         return
-    pq.write_table(pa.table({k: np.asarray(v) for k, v in table.items()}), path)
+    with store.replacing(path) as tmp:
+        pq.write_table(pa.table({k: np.asarray(v) for k, v in table.items()}), tmp)
 
 
 class _NoBar:

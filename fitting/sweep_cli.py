@@ -9,7 +9,8 @@ t0, integrator, max_violation, min_margin, max_jump; `[analysis.motion]` body, f
 `[sampler]` (kind "grid" | "random" | "lhs" | "table", n, seed, file), `[metrics]` (coordinate,
 drivers, joints, power, singularity; `[[metrics.tracking]]` coordinate, file, name), `[plots]`
 (see `sweep_plots`) and `[optimize]` (see `design_opt`). Writes DIR/sweep.csv, DIR/units.json,
-the plots and DIR/optimized.csv.
+DIR/sweep_meta.json (the configuration's fingerprint), the plots and DIR/optimized.csv. A DIR
+holding a sweep of another configuration is refused, with or without --resume (see `sweep_store`).
 """
 
 import pathlib
@@ -34,7 +35,7 @@ def add_parser(commands):
     )
     parser.add_argument("config", metavar="CONFIG.toml", help="sweep configuration (see docs/sweeps.md)")
     parser.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})")
-    parser.add_argument("--resume", action="store_true", help="keep the rows already in DIR/sweep.csv, run the rest")
+    parser.add_argument("--resume", action="store_true", help="keep the rows already in DIR/sweep.csv, run the rest (refused if the configuration changed)")
     parser.add_argument("--plots-only", action="store_true", help="only redraw the [plots] of an existing DIR/sweep.csv")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)

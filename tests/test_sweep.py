@@ -138,6 +138,7 @@ def test_resume_after_interruption_gives_the_uninterrupted_table(tmp_path):
     first[header.index("motor_reaction_peak")] = "12345.0"  # a kept row must not be recomputed
     kept[1] = ",".join(first) + "\r\n"
     (cut / "sweep.csv").write_text("".join(kept) + lines[5][:10])
+    (cut / "sweep_meta.json").write_text((tmp_path / "full" / "sweep_meta.json").read_text())
     resumed = sweep(model, design, values, KIN, out=cut, chunk=2, resume=True, progress=False)
     assert resumed["motor_reaction_peak"][0] == 12345.0
     resumed["motor_reaction_peak"][0] = full["motor_reaction_peak"][0]
