@@ -4,10 +4,12 @@ With no arguments it fits the swing knee (problem B) on the embedded Cleveland S
 training swing 7.986-8.404 s, held-out swing 9.173-9.592 s of the right leg. Output folder
 (`--out`, default ./fit-output): fit_report.json (error figures with their units, the fitted
 parameters, identifiability warnings, timings), fit_result.json, parameters.csv, history.csv,
-swing_fit.png, loss.png, correlation.png, checkpoint.json and fit_config.json (what `--resume`
-repeats).
+swing_fit.png, loss.png, correlation.png, checkpoint.json (the one-file checkpoint, see
+`jaxmbd.fitting.optimize`) and fit_config.json (what `--resume` repeats), each written atomically.
+`--resume` of a fit killed before its first checkpoint runs it again from the start.
 """
 
+import io
 import json
 import pathlib
 import time
@@ -15,6 +17,8 @@ import time
 import numpy as np
 
 from jaxmbd.biomech.cli import yes_no
+
+from .result import write_atomic
 
 DEFAULT_OUT = "fit-output"
 CONFIG = "fit_config.json"
@@ -66,25 +70,41 @@ OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mas
 
 
 def run(args):
+    from .optimize import CHECKPOINT
+
     if args.resume:
         out = pathlib.Path(args.resume)
-        saved = out / CONFIG
-        if not saved.is_file():
-            raise OSError(f"{saved}: no fit to resume (fit_config.json missing)")
-        for k, v in json.loads(saved.read_text()).items():
+        for k, v in _saved_options(out / CONFIG).items():
             setattr(args, k, v)
+        args.resume = (out / CHECKPOINT).is_file()  # killed before the first checkpoint: start again
     else:
         out = pathlib.Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / CONFIG).write_text(json.dumps({k: getattr(args, k) for k in OPTIONS}, indent=2) + "\n")
+        (out / CHECKPOINT).unlink(missing_ok=True)  # an earlier fit's: gone before its options are replaced
+        write_atomic(out / CONFIG, json.dumps({k: getattr(args, k) for k in OPTIONS}, indent=2) + "\n")
     started = time.perf_counter()
     if args.problem == "swing":
         report = _swing(args, out)
     else:
         report = _residual(args, out)
     report["wall_time_s"] = time.perf_counter() - started
-    (out / REPORT).write_text(json.dumps(report, indent=2, default=_json_default) + "\n")
+    write_atomic(out / REPORT, json.dumps(report, indent=2, default=_json_default) + "\n")
     print(f"wrote {out / REPORT} ({report['wall_time_s']:.1f} s)")
+
+
+def _saved_options(path: pathlib.Path) -> dict:
+    """The options of the fit to resume, from its fit_config.json."""
+    if not path.is_file():
+        raise OSError(f"{path}: no fit to resume (fit_config.json missing)")
+    try:
+        saved = json.loads(path.read_bytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a readable fit configuration ({e}); fit again with --out") from None
+    if not isinstance(saved, dict) or set(saved) != set(OPTIONS):
+        have = set(saved) if isinstance(saved, dict) else set()
+        raise ValueError(f"{path}: not a fit configuration of this jaxmbd (missing {sorted(set(OPTIONS) - have)}, "
+                         f"unknown {sorted(have - set(OPTIONS))}); fit again with --out")  # fmt: skip
+    return saved
 
 
 def _json_default(value):
@@ -147,7 +167,9 @@ def _swing(args, out):
                           max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress)
     result = fit.result
     result.write(out)
-    swing.plot_swings(fit, out / "swing_fit.png")
+    image = io.BytesIO()  # PNG, matplotlib's default format
+    swing.plot_swings(fit, image)
+    write_atomic(out / "swing_fit.png", image.getvalue())
     _print_table(result)
     r = fit.report
     print(f"training swing {train.time[0]:.3f}-{train.time[-1]:.3f} s: knee RMSE {r['train_rmse_deg']:.2f} deg")

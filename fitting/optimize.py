@@ -2,15 +2,23 @@
 loss. Both run their iterations on the host around jitted residual, Jacobian and gradient
 functions, so that every iteration can show progress, write a checkpoint and be resumed.
 
-Checkpoints (`out/checkpoint.json`, plus `out/optimizer_state.npz` for optax) are written after
-every iteration, atomically; `resume=True` continues from them with the same parameter set.
+The checkpoint, `out/checkpoint.json`, is one file written atomically after every iteration:
+parameters, iteration, history, the optimiser's state (Levenberg-Marquardt damping, or the
+optax state leaves) and stop status, under a sha256 checksum, with a fingerprint of the fit
+(method, options, parameters with their transforms and priors, data) and the loss at a point it
+holds. `resume=True` continues from it exactly where an uninterrupted fit would be, and raises
+`CheckpointError` naming the file for a corrupt checkpoint, one of another fit (saying what
+changed) or one whose loss at its point is not the loss now (the data or model changed). The
+two-file checkpoints of earlier versions (checkpoint.json with optimizer_state.npz) are refused.
 A non-finite or exploding loss stops the fit with status "diverged" and keeps the best point.
 """
 
+import base64
+import binascii
 import collections
+import hashlib
 import json
 import math
-import os
 import pathlib
 
 import jax
@@ -20,39 +28,151 @@ import optax
 from tqdm.auto import tqdm
 
 from .params import ParameterSet
-from .result import FitResult
+from .result import FitResult, write_atomic
 from .uncertainty import uncertainty
 
 CHECKPOINT = "checkpoint.json"
-OPTIMIZER_STATE = "optimizer_state.npz"
+FORMAT, VERSION = "jaxmbd fit checkpoint", 2
 # a loss this many times the best one counts as divergence
 EXPLODING = 1e6
+# relative difference of the loss at a checkpoint's point, now and when written, that means other data
+LOSS_RTOL = 1e-8
 
 
-def _write_atomic(path: pathlib.Path, text: str):
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+class CheckpointError(ValueError):
+    """A fit checkpoint cannot be resumed: unreadable, corrupt, or of another fit. The message
+    names the file and what is wrong."""
 
 
-def _save(out, state: dict):
+def _fingerprint(params: ParameterSet, method: str, options: dict, data=()) -> dict:
+    """What a checkpoint must match to be resumed: method, options, parameters, data arrays."""
+    digest = hashlib.sha256()
+    for leaf in jax.tree.leaves(data):
+        a = np.ascontiguousarray(leaf)
+        digest.update(f"{a.dtype.str}{a.shape}".encode() + a.tobytes())
+    specs = [[p.label, p.path, p.transform, p.prior] for p in params.parameters]
+    fingerprint = {"method": method, **options, "names": list(params.names), "parameters": specs,
+                   "prior_weight": params.prior_weight, "total_mass": params.total_mass, "data_sha256": digest.hexdigest()}  # fmt: skip
+    return json.loads(json.dumps(fingerprint, default=lambda v: np.asarray(v).tolist()))  # as read back from the file
+
+
+def _sha256(payload: dict) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _save(out, payload: dict):
+    """Write the checkpoint `payload` (fields `_FIELDS`) to folder `out`, atomically, under its checksum."""
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    document = {"format": FORMAT, "version": VERSION, "sha256": _sha256(payload), "payload": payload}
+    write_atomic(out / CHECKPOINT, json.dumps(document))
+
+
+def _clear(out):
+    """Remove the checkpoint of an earlier fit in `out`, so that a resume never finds it."""
     if out is not None:
-        out = pathlib.Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        _write_atomic(out / CHECKPOINT, json.dumps(state))
+        (pathlib.Path(out) / CHECKPOINT).unlink(missing_ok=True)
 
 
-def _load(out, params: ParameterSet, method: str):
+# what a checkpoint's payload holds, with the types that `_read` checks
+_FIELDS = {"fingerprint": dict, "iteration": int, "z": list, "history": list, "status": (str, type(None)),
+          "message": (str, type(None)), "probe": dict, "solver": dict}  # fmt: skip
+
+
+def _read(path: pathlib.Path) -> dict:
+    """The payload of checkpoint `path`, with its format, checksum and fields checked."""
+    try:
+        document = json.loads(path.read_bytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{path}: not a readable fit checkpoint ({e}); delete it or fit again without resuming") from None
+    if isinstance(document, dict) and "format" not in document and "method" in document:
+        raise CheckpointError(f"{path}: a two-file checkpoint of an earlier jaxmbd (no checksum, optimiser state apart in "
+                              "optimizer_state.npz), which cannot be resumed safely; fit again without resuming")  # fmt: skip
+    if not isinstance(document, dict) or document.get("format") != FORMAT or document.get("version") != VERSION:
+        raise CheckpointError(f"{path}: not a {FORMAT} of version {VERSION}")
+    payload = document.get("payload")
+    if not isinstance(payload, dict) or document.get("sha256") != _sha256(payload):
+        raise CheckpointError(f"{path}: checksum mismatch, the checkpoint is corrupt or was edited")
+    for key, kind in _FIELDS.items():
+        if not isinstance(payload.get(key), kind):
+            raise CheckpointError(f"{path}: malformed checkpoint, {key!r} is missing or of the wrong type")
+    if payload["iteration"] != len(payload["history"]) or any(
+        not isinstance(h, dict) or h.get("iteration") != i + 1 for i, h in enumerate(payload["history"])
+    ):
+        raise CheckpointError(f"{path}: malformed checkpoint, its history is not iterations 1 to {payload['iteration']}")
+    return payload
+
+
+def _changes(saved: dict, now: dict) -> list:
+    """'key: checkpoint value, now value' for each fingerprint entry that differs."""
+    def shown(v):
+        text = f"{len(v)} {v}" if isinstance(v, list) else repr(v)
+        return text if len(text) <= 160 else text[:157] + "..."
+
+    return [f"{k}: {shown(saved.get(k))} in the checkpoint, {shown(now.get(k))} now" for k in sorted(set(saved) | set(now)) if saved.get(k) != now.get(k)]
+
+
+def _number(path, table: dict, key: str) -> float:
+    value = table.get(key)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise CheckpointError(f"{path}: {key} is {value!r}, not a finite number")
+    return float(value)
+
+
+def _vector(path, values, p: int, what: str) -> np.ndarray:
+    """`values` as a (p,) finite float vector."""
+    try:
+        a = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise CheckpointError(f"{path}: {what} is not a vector of numbers") from None
+    if a.shape != (p,):
+        raise CheckpointError(f"{path}: {what} holds {a.size} values, this fit has {p} parameters")
+    if not np.all(np.isfinite(a)):
+        raise CheckpointError(f"{path}: {what} has non-finite values {a.tolist()}")
+    return a
+
+
+def _load(out, fingerprint: dict, loss_at) -> tuple[pathlib.Path, dict]:
+    """The checkpoint file in `out` and its payload (`z` as a vector), checked against this fit.
+    `loss_at(z)` gives the loss now, compared with the loss at the checkpoint's probe point."""
     path = pathlib.Path(out) / CHECKPOINT
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no checkpoint to resume from")
-    state = json.loads(path.read_text())
-    if state.get("method") != method or list(state.get("names", [])) != list(params.names):
-        raise ValueError(
-            f"{path}: checkpoint of a {state.get('method')} fit of {state.get('names')}, not of this "
-            f"{method} fit of {list(params.names)}"
-        )
-    return state
+    saved = _read(path)
+    changes = _changes(saved["fingerprint"], fingerprint)
+    if changes:
+        raise CheckpointError(f"{path}: cannot resume, the checkpoint is of another fit ({'; '.join(changes)})")
+    p = len(fingerprint["names"])
+    saved["z"] = _vector(path, saved["z"], p, "z")
+    then = _number(path, saved["probe"], "loss")
+    now = loss_at(_vector(path, saved["probe"].get("z"), p, "the probe point"))
+    if not abs(now - then) <= LOSS_RTOL * max(abs(now), abs(then)):
+        raise CheckpointError(f"{path}: cannot resume, the loss at the checkpoint's point is {now!r} now and was {then!r}: "
+                              "the data or the model changed")  # fmt: skip
+    return path, saved
+
+
+def _encode(leaves) -> list:
+    """Optimiser state leaves as {dtype, shape, base64 bytes} (bit for bit)."""
+    return [{"dtype": a.dtype.str, "shape": list(a.shape), "data": base64.b64encode(a.tobytes()).decode()} for a in map(np.asarray, leaves)]
+
+
+def _decode(path, entries, template):
+    """The optimiser state saved as `entries`, shaped like `template` (the state `init` gives)."""
+    leaves, treedef = jax.tree.flatten(template)
+    if not isinstance(entries, list) or len(entries) != len(leaves):
+        raise CheckpointError(f"{path}: the optimiser state has {len(entries) if isinstance(entries, list) else 'no'} leaves, "
+                              f"this optimiser {len(leaves)}")  # fmt: skip
+    restored = []
+    for i, (entry, like) in enumerate(zip(entries, leaves)):
+        try:
+            a = np.frombuffer(base64.b64decode(entry["data"], validate=True), np.dtype(entry["dtype"])).reshape(entry["shape"])
+        except (KeyError, TypeError, ValueError, binascii.Error) as e:
+            raise CheckpointError(f"{path}: optimiser state leaf {i} is unreadable ({e})") from None
+        if a.dtype != like.dtype or a.shape != like.shape:
+            raise CheckpointError(f"{path}: optimiser state leaf {i} is {a.dtype} {a.shape}, this optimiser needs {like.dtype} {like.shape}")
+        restored.append(jnp.asarray(a))
+    return jax.tree.unflatten(treedef, restored)
 
 
 def _physical_jacobian(params: ParameterSet, z, jac_z):
@@ -111,27 +231,32 @@ def least_squares(residuals, params: ParameterSet, *, args=(), z0=None, max_iter
     - `params`: the `ParameterSet`; `z0` overrides its start vector.
     - `max_iter`; `tol`: stop when the relative decrease of the loss and the step (relative to z)
       both fall below it, or the gradient is below tol * (1 + loss).
-    - `out`: folder for checkpoints; `resume`: continue from `out`'s checkpoint.
+    - `out`: folder for the checkpoint; `resume`: continue from `out`'s checkpoint (a larger
+      `max_iter` continues a fit stopped by `max_iter`; other options must be the same).
     - `jacobian`: "forward" (jacfwd, best for few parameters) or "reverse" (jacrev).
     - `data_rows`: how many leading residuals are data (the rest priors), for the
       identifiability report (see `uncertainty`).
 
     **Returns:** `FitResult` with standard errors and identifiability warnings from the
     Jacobian at the optimum.
+
+    **Raises:** `CheckpointError` (a `ValueError`) for a checkpoint that cannot be resumed,
+    `FileNotFoundError` when `resume` finds none.
     """
     compiled = residuals if hasattr(residuals, "lower") else jax.jit(residuals)
     jacobian_of = _jacobian(residuals, jacobian)
     fn = lambda z: compiled(z, *args)
     jac_fn = lambda z: jacobian_of(z, *args)
+    half_square = lambda z: 0.5 * float(np.sum(np.asarray(fn(jnp.asarray(z))) ** 2))
+    fingerprint = _fingerprint(params, "levenberg-marquardt", {"tol": tol, "jacobian": jacobian}, args)
     if resume:
-        state = _load(out, params, "levenberg-marquardt")
-        z, mu, nu, history = np.asarray(state["z"]), state["mu"], state["nu"], state["history"]
-        if state.get("status") == "converged":
-            r = np.asarray(fn(jnp.asarray(z)))
-            return _result(params, z, history, "converged", state["message"], r, np.asarray(jac_fn(jnp.asarray(z))), data_rows)
+        path, saved = _load(out, fingerprint, half_square)
+        z, history, status, message = saved["z"], saved["history"], saved["status"], saved["message"]
+        mu, nu = _number(path, saved["solver"], "mu"), _number(path, saved["solver"], "nu")
     else:
+        _clear(out)
         z = np.asarray(params.z0 if z0 is None else z0, float)
-        mu, nu, history = None, 2.0, []
+        mu, nu, history, status, message = None, 2.0, [], None, None
     r = np.asarray(fn(jnp.asarray(z)))
     loss = 0.5 * float(r @ r)
     if not math.isfinite(loss):
@@ -139,9 +264,8 @@ def least_squares(residuals, params: ParameterSet, *, args=(), z0=None, max_iter
     J = np.asarray(jac_fn(jnp.asarray(z)))
     if mu is None:
         mu = 1e-3 * float(np.max(np.diag(J.T @ J), initial=1.0))
-    status, message = "max_iter", f"stopped after {max_iter} iterations"
     bar = tqdm(total=max_iter, initial=len(history), desc="least squares", disable=not progress, leave=False)
-    while len(history) < max_iter:
+    while status is None and len(history) < max_iter:
         g = J.T @ r
         if np.max(np.abs(g)) <= tol * (1.0 + loss):
             status, message = "converged", "gradient below tolerance"
@@ -155,8 +279,8 @@ def least_squares(residuals, params: ParameterSet, *, args=(), z0=None, max_iter
         rho = (loss - loss_new) / predicted if predicted > 0 else -1.0
         accepted = math.isfinite(loss_new) and rho > 0
         if accepted:
-            decrease = (loss - loss_new) / max(loss, 1e-300)
-            small_step = np.linalg.norm(step) <= tol * (np.linalg.norm(z) + tol)
+            if (loss - loss_new) / max(loss, 1e-300) < tol and np.linalg.norm(step) <= tol * (np.linalg.norm(z) + tol):
+                status, message = "converged", "relative decrease of the loss and step below tolerance"
             z, r, loss = z_new, r_new, loss_new
             J = np.asarray(jac_fn(jnp.asarray(z)))
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
@@ -164,21 +288,20 @@ def least_squares(residuals, params: ParameterSet, *, args=(), z0=None, max_iter
         else:
             mu *= nu
             nu *= 2.0
+            if mu > 1e16:
+                status = "converged" if math.isfinite(loss_new) else "diverged"
+                message = "no step decreases the loss (damping exhausted)" if status == "converged" else (
+                    f"the loss is not finite near the best point ({loss_new}); kept the best point"
+                )
         history.append({"iteration": len(history) + 1, "loss": loss, "damping": mu, "accepted": bool(accepted)})
-        _save(out, {"method": "levenberg-marquardt", "names": list(params.names), "z": z.tolist(), "mu": mu, "nu": nu, "history": history})
+        if out is not None:  # the stop decision too, so that a resume stops where this fit does
+            _save(out, {"fingerprint": fingerprint, "iteration": len(history), "z": z.tolist(), "history": history, "status": status,
+                        "message": message, "probe": {"z": z.tolist(), "loss": loss}, "solver": {"mu": mu, "nu": nu}})  # fmt: skip
         bar.update(1)
         bar.set_postfix(loss=f"{loss:.4g}")
-        if accepted and decrease < tol and small_step:
-            status, message = "converged", "relative decrease of the loss and step below tolerance"
-            break
-        if not accepted and mu > 1e16:
-            status = "converged" if math.isfinite(loss_new) else "diverged"
-            message = "no step decreases the loss (damping exhausted)" if status == "converged" else (
-                f"the loss is not finite near the best point ({loss_new}); kept the best point"
-            )
-            break
     bar.close()
-    _save(out, {"method": "levenberg-marquardt", "names": list(params.names), "z": z.tolist(), "mu": mu, "nu": nu, "history": history, "status": status, "message": message})
+    if status is None:
+        status, message = "max_iter", f"stopped after {max_iter} iterations"
     return _result(params, z, history, status, message, r, J, data_rows)
 
 
@@ -189,12 +312,15 @@ def minimize(loss, params: ParameterSet, *, optimizer="adam", steps=500, learnin
     Stops after `steps`, when the loss changes by less than `tol` (relative) over 10 iterations,
     or with status "diverged" on a non-finite or exploding loss, keeping the best point.
     `residuals` (optional, z -> (n,)) gives standard errors and identifiability at the end.
-    Checkpoints and `resume` as in `least_squares` (the optimiser state is saved too).
+    Checkpoint and `resume` as in `least_squares`, the optimiser state included; Adam's
+    learning-rate schedule depends on `steps`, so a resumed Adam fit needs the same `steps`.
     """
     if optimizer == "adam":
         opt = optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.01))
+        options = {"optimizer": optimizer, "learning_rate": learning_rate, "steps": steps, "tol": tol}
     elif optimizer == "lbfgs":
         opt = optax.lbfgs()
+        options = {"optimizer": optimizer, "tol": tol}
     else:
         raise ValueError(f"unknown optimizer {optimizer!r}; use 'adam' or 'lbfgs'")
     value_and_grad = optax.value_and_grad_from_state(loss) if optimizer == "lbfgs" else jax.value_and_grad(loss)
@@ -211,16 +337,17 @@ def minimize(loss, params: ParameterSet, *, optimizer="adam", steps=500, learnin
 
     z = jnp.asarray(params.z0 if z0 is None else z0, float)
     state = opt.init(z)
-    history, best_z, best = [], np.asarray(z), math.inf
+    history, best_z, best, status, message = [], np.asarray(z), math.inf, None, None
+    fingerprint = _fingerprint(params, f"optax-{optimizer}", options)
     if resume:
-        saved = _load(out, params, f"optax-{optimizer}")
-        z, history, best_z, best = jnp.asarray(saved["z"]), saved["history"], np.asarray(saved["best_z"]), saved["best"]
-        leaves = np.load(pathlib.Path(out) / OPTIMIZER_STATE)
-        treedef = jax.tree.structure(state)
-        state = jax.tree.unflatten(treedef, [jnp.asarray(leaves[f"leaf{i}"]) for i in range(treedef.num_leaves)])
-    status, message = "max_iter", f"stopped after {steps} iterations"
+        path, saved = _load(out, fingerprint, lambda z: float(loss(jnp.asarray(z))))
+        z, history, status, message = jnp.asarray(saved["z"]), saved["history"], saved["status"], saved["message"]
+        best, best_z = _number(path, saved["solver"], "best"), _vector(path, saved["solver"].get("best_z"), len(params), "best_z")
+        state = _decode(path, saved["solver"].get("state"), state)
+    else:
+        _clear(out)
     bar = tqdm(total=steps, initial=len(history), desc=optimizer, disable=not progress, leave=False)
-    while len(history) < steps:
+    while status is None and len(history) < steps:
         z_new, state_new, value = step(z, state)
         value = float(value)
         if not math.isfinite(value) or (math.isfinite(best) and value > EXPLODING * max(best, 1e-300)):
@@ -229,17 +356,18 @@ def minimize(loss, params: ParameterSet, *, optimizer="adam", steps=500, learnin
         if value < best:
             best, best_z = value, np.asarray(z)
         history.append({"iteration": len(history) + 1, "loss": value})
-        z, state = z_new, state_new
-        if out is not None:
-            _save(out, {"method": f"optax-{optimizer}", "names": list(params.names), "z": np.asarray(z).tolist(), "history": history, "best_z": best_z.tolist(), "best": best})
-            leaves = jax.tree.leaves(state)
-            np.savez(pathlib.Path(out) / OPTIMIZER_STATE, **{f"leaf{i}": np.asarray(v) for i, v in enumerate(leaves)})
-        bar.update(1)
-        bar.set_postfix(loss=f"{value:.4g}")
+        z_value, z, state = z, z_new, state_new  # z_value: where the loss is `value`
         if len(history) > 10 and abs(history[-11]["loss"] - value) <= tol * max(abs(value), 1e-300):
             status, message = "converged", "loss change over 10 iterations below tolerance"
-            break
+        if out is not None:
+            _save(out, {"fingerprint": fingerprint, "iteration": len(history), "z": np.asarray(z).tolist(), "history": history,
+                        "status": status, "message": message, "probe": {"z": np.asarray(z_value).tolist(), "loss": value},
+                        "solver": {"best": best, "best_z": best_z.tolist(), "state": _encode(jax.tree.leaves(state))}})  # fmt: skip
+        bar.update(1)
+        bar.set_postfix(loss=f"{value:.4g}")
     bar.close()
+    if status is None:
+        status, message = "max_iter", f"stopped after {steps} iterations"
     final = float(loss(jnp.asarray(z)))
     if status != "diverged" and math.isfinite(final) and final < best:
         best, best_z = final, np.asarray(z)

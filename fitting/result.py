@@ -2,9 +2,12 @@
 
 import csv
 import dataclasses
+import io
 import json
 import math
+import os
 import pathlib
+import secrets
 
 import numpy as np
 
@@ -67,23 +70,60 @@ class FitResult:
         }
 
     def write(self, folder) -> pathlib.Path:
-        """Write fit_result.json, parameters.csv, history.csv, loss.png and correlation.png."""
+        """Write fit_result.json, parameters.csv, history.csv, loss.png and correlation.png,
+        each atomically (`write_atomic`)."""
         folder = pathlib.Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        (folder / "fit_result.json").write_text(json.dumps(_finite(self.to_dict()), indent=2) + "\n")
-        with open(folder / "parameters.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["parameter", "unit", "initial", "fitted", "stderr"])
-            for n, u in zip(self.names, self.units):
-                w.writerow([n, u, repr(self.initial[n]), repr(self.values[n]), repr(self.stderr[n])])
-        with open(folder / "history.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["iteration", "loss"])
-            for h in self.history:
-                w.writerow([h["iteration"], repr(float(h["loss"]))])
+        write_atomic(folder / "fit_result.json", json.dumps(_finite(self.to_dict()), indent=2) + "\n")
+        parameters = [[n, u, repr(self.initial[n]), repr(self.values[n]), repr(self.stderr[n])] for n, u in zip(self.names, self.units)]
+        write_atomic(folder / "parameters.csv", _csv(["parameter", "unit", "initial", "fitted", "stderr"], parameters))
+        history = [[h["iteration"], repr(float(h["loss"]))] for h in self.history]
+        write_atomic(folder / "history.csv", _csv(["iteration", "loss"], history))
         plot_loss(self, folder / "loss.png")
         plot_correlation(self, folder / "correlation.png")
         return folder
+
+
+def write_atomic(path, data: str | bytes):
+    """Write `path` whole or not at all: a temporary file in the same folder, flushed and
+    fsynced, then renamed over `path`. A crash leaves the old file or the new one, and at worst
+    a stray `.NAME.*.tmp` beside it, which nothing reads."""
+    path = pathlib.Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # mode as open() gives, less the umask
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.encode() if isinstance(data, str) else data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    if hasattr(os, "O_DIRECTORY"):  # POSIX: make the rename itself durable
+        folder = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            os.fsync(folder)
+        finally:
+            os.close(folder)
+
+
+def _csv(header, rows) -> str:
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(header)
+    writer.writerows(rows)
+    return text.getvalue()
+
+
+def _png(fig, path):
+    """Save a figure atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    image = io.BytesIO()
+    fig.savefig(image, format="png", dpi=120)
+    plt.close(fig)
+    write_atomic(path, image.getvalue())
 
 
 def _finite(obj):
@@ -110,8 +150,7 @@ def plot_loss(result: FitResult, path):
     ax.set_ylabel("loss")
     ax.set_title(f"fit: {result.status}")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _png(fig, path)
 
 
 def plot_correlation(result: FitResult, path):
@@ -130,5 +169,4 @@ def plot_correlation(result: FitResult, path):
             ax.text(j, i, f"{result.correlation[i][j]:.2f}", ha="center", va="center", fontsize=6)
     fig.colorbar(image, ax=ax, label="correlation")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _png(fig, path)

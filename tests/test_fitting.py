@@ -166,11 +166,11 @@ def test_checkpoint_and_resume(tmp_path):
     partial = least_squares(residuals, params, max_iter=2, out=tmp_path, progress=False)
     assert partial.status == "max_iter"
     saved = json.loads((tmp_path / "checkpoint.json").read_text())
-    assert len(saved["history"]) == 2
+    assert len(saved["payload"]["history"]) == 2
     resumed = least_squares(residuals, params, out=tmp_path, resume=True, progress=False)
     assert resumed.status == "converged"
     np.testing.assert_allclose(list(resumed.values.values()), list(full.values.values()), rtol=1e-8)
-    with pytest.raises(ValueError, match="checkpoint of a"):
+    with pytest.raises(ValueError, match="checkpoint is of another fit"):
         other = ParameterSet(params.model, [Parameter("forces.spring.k")])
         least_squares(lambda z: z, other, out=tmp_path, resume=True, progress=False)
 
