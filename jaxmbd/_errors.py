@@ -13,3 +13,9 @@ class SimulationError(RuntimeError):
 
     The message gives the time and constraint of the first failure and what to try next; pass
     `throw=False` to get the `Solution` anyway and read its `status`, `t_fail` and `fail_row`."""
+
+
+class SimulationWarning(UserWarning):
+    """A run finished but its result cannot be trusted to the stated tolerance (for example the
+    energy balance drifted: the step is too large for the fastest motion). The `Solution`
+    carries a warning status (`RESULTS.energy_drift`) with the time it was first seen."""

@@ -10,18 +10,20 @@ import dataclasses
 import functools
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._checks import check_constraint_rank
+from ._checks import check_constraint_rank, check_history_size, check_model_values, check_positive, check_time_grid
 from ._contact import (
     ContactSolution, initial_memory, memory_indices, memory_rate, step_memory, with_memory,
 )
+from ._diagnostics import energy
 from ._dynamics import accelerations, mass_terms
 from ._linalg import SINGULAR_PIVOT, min_norm_correction
 from ._model import Model
 from ._reactions import instant_outputs, make_solution
-from ._solution import RESULTS, Solution, finish, first_failure
+from ._solution import RESULTS, Solution, finish, first_failure, is_failure
 from ._system import constraint_system, prepare
 
 FIXED_STEP = ("rk4", "gill")
@@ -33,6 +35,10 @@ _S2 = math.sqrt(0.5)
 # contact is open, and penetration depth (m) over which it is frozen at impact.
 MEMORY_RELAXATION = 0.01
 MEMORY_RAMP = 1e-5
+# Default trust check: largest energy balance error over the run's energy scale (`energy_scale`).
+ENERGY_TOLERANCE = 1e-6
+# Newton tolerance of the implicit (stiff) solvers, relative to the step's rtol and atol.
+ROOT_TOLERANCE = 1e-3
 
 
 def pack(q, qd, work, memory=None):
@@ -102,15 +108,8 @@ def project(model, q, qd, t, iterations=2):
 
 
 def _steps(t0, t1, dt, save_every):
-    nsteps = (t1 - t0) / dt
-    if not (dt > 0 and t1 > t0):
-        raise ValueError(f"need t1 > t0 and dt > 0, got t0={t0}, t1={t1}, dt={dt}")
-    if abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
-        raise ValueError(f"(t1 - t0) / dt must be a whole number of steps, got {nsteps}")
-    nsteps = int(round(nsteps))
-    if save_every < 1 or nsteps % save_every:
-        raise ValueError(f"save_every={save_every} must divide the number of steps {nsteps}")
-    return nsteps
+    """Number of steps of a simulation grid (`check_time_grid`), for the sweep pipeline."""
+    return check_time_grid(t0, t1, dt, "simulate", save_every=save_every)
 
 
 def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll, max_violation, memory_params):
@@ -165,10 +164,20 @@ def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpo
     return jnp.concatenate([y0[None], ys]), status, t_fail, row
 
 
-def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt, memory_params):
+def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt, max_violation, memory_params):
+    """Saved states (ns, ny) and (status, t_fail, fail_row) of a diffrax solve, checked at the
+    saved times for a singular Jacobian and lost constraints, with states held after a failure
+    as on the fixed-step path. A solver failure is dated at the first saved time not reached."""
     import diffrax
+    import optimistix
 
-    solver = getattr(diffrax, DIFFRAX_SOLVERS[solver_name])()
+    solver_class = getattr(diffrax, DIFFRAX_SOLVERS[solver_name])
+    if issubclass(solver_class, diffrax.AbstractImplicitSolver):
+        # Full Newton: the default chord iteration (one Jacobian per step) rejects most steps on
+        # stiff springs, so the step size collapses.
+        solver = solver_class(root_finder=optimistix.Newton(rtol=ROOT_TOLERANCE * rtol, atol=ROOT_TOLERANCE * atol))
+    else:
+        solver = solver_class()
     term = diffrax.ODETerm(lambda t, y, args: _rhs(model, t, y, memory_params=memory_params)[0])
     sol = diffrax.diffeqsolve(
         term,
@@ -183,9 +192,51 @@ def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt, memo
         adjoint=diffrax.RecursiveCheckpointAdjoint(),
         throw=False,
     )
-    failed = sol.result != diffrax.RESULTS.successful
-    status = jnp.where(failed, RESULTS.max_steps_reached, RESULTS.successful)
-    return sol.ys, status, jnp.where(failed, t1, jnp.nan), jnp.asarray(-1)
+    ys = sol.ys
+    reached = jnp.all(jnp.isfinite(ys), axis=1)
+    pivot, pivot_row, violation, worst = jax.vmap(lambda t, y: _rhs(model, t, y, memory_params=memory_params)[1])(ts, ys)
+    solver_code = jnp.where(sol.result == diffrax.RESULTS.max_steps_reached, RESULTS.max_steps_reached, RESULTS.solver_failed)
+    unreached = ~reached | (sol.result != diffrax.RESULTS.successful) & (jnp.arange(ts.shape[0]) == ts.shape[0] - 1)
+    # (code, flag per saved time, constraint row, index of the state to hold from the flagged one)
+    checks = (
+        (solver_code, unreached, jnp.full(ts.shape, -1), -1),
+        (RESULTS.singular_jacobian, reached & (pivot < SINGULAR_PIVOT), pivot_row, 0),
+        (RESULTS.constraint_violation, reached & (violation > max_violation), worst, -1),
+    )
+    ns = ts.shape[0]
+    status, first, row, hold = jnp.asarray(RESULTS.successful), jnp.asarray(ns), jnp.asarray(-1), jnp.asarray(0)
+    for code, flag, rows, back in checks:
+        at = jnp.where(jnp.any(flag), jnp.argmax(flag), ns)
+        earlier = at < first
+        status, first = jnp.where(earlier, code, status), jnp.where(earlier, at, first)
+        row, hold = jnp.where(earlier, rows[jnp.minimum(at, ns - 1)], row), jnp.where(earlier, back, hold)
+    failed = status != RESULTS.successful
+    last = jnp.maximum(first + hold, 0)
+    index = jnp.arange(ns)
+    ys = ys[jnp.where(failed & (index > last), last, index)]
+    return ys, status, jnp.where(failed, ts[jnp.minimum(first, ns - 1)], jnp.nan), row
+
+
+def energy_scale(energies):
+    """Energy scale of a run (J) from `jaxmbd.energy`'s dict: the largest kinetic energy plus the
+    ranges of the gravity and elastic energies."""
+    e = energies
+    return jnp.max(e["kinetic"]) + jnp.ptp(e["gravity"]) + jnp.ptp(e["elastic"])
+
+
+def check_energy(model: Model, solution: Solution, tolerance):
+    """`solution` with the warning status `energy_drift` at the first saved time where the energy
+    balance error |total - total[0] - work| exceeds `tolerance` times `energy_scale` (plus
+    rounding: 64 eps of the largest |total| and |work|). Failed runs are left as they are."""
+    e = energy(model, solution)
+    scale = energy_scale(e)
+    rounding = 64 * jnp.finfo(scale.dtype).eps * (jnp.max(jnp.abs(e["total"])) + jnp.max(jnp.abs(e["work"])))
+    exceeded = jnp.abs(e["balance"]) > tolerance * scale + rounding
+    status, t_fail, row = first_failure(
+        solution.status, solution.t_fail, solution.fail_row, RESULTS.energy_drift, jnp.any(exceeded),
+        solution.t[jnp.argmax(exceeded)],
+    )
+    return eqx.tree_at(lambda s: (s.status, s.t_fail, s.fail_row), solution, (status, t_fail, row))
 
 
 def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row, memory=None) -> Solution:
@@ -223,6 +274,7 @@ def simulate(
     atol: float = 1e-8,
     max_steps: int = 100_000,
     max_violation: float = 1e-3,
+    energy_tolerance: float | None = ENERGY_TOLERANCE,
     throw: bool = True,
     memory_relaxation: float = MEMORY_RELAXATION,
     memory_ramp: float = MEMORY_RAMP,
@@ -244,40 +296,58 @@ def simulate(
     - `unroll`: steps unrolled per loop iteration (speed only).
     - `max_violation`: the run fails (status `constraint_violation`) when max |Phi| (m or rad)
       exceeds this: the stabilisation lost the constraints, typically at a locking posture
-      that a driver forces the mechanism through, or with too large a step (fixed-step only).
-    - `throw`: raise `SimulationError` on failure (time and constraint named); with False, read
-      `Solution.status` (per element under `jax.vmap`).
+      that a driver forces the mechanism through, or with too large a step. Adaptive solvers
+      are checked at the saved times.
+    - `energy_tolerance`: trust check. Where the energy balance error |E - E(t0) - W| exceeds
+      this times the run's energy scale (largest kinetic energy + ranges of the gravity and
+      elastic energies + largest |W|, J), the run gets the warning status `energy_drift` with
+      the first such time: it finished, but its step or tolerances are too coarse for its
+      fastest motion. None switches the check off.
+    - `throw`: raise `SimulationError` on failure (time and constraint named) and warn
+      (`SimulationWarning`) for a warning status; with False, read `Solution.status` (per element
+      under `jax.vmap`).
     - `memory_relaxation`, `memory_ramp`: relaxation time (s) of the approach-velocity memory of
       LN and Flores contacts towards the penetration rate while open, and the depth (m) over which
       it freezes at impact (docs/contact.md).
 
-    **Returns:** a `Solution` at t0, t0 + save_every dt, ..., t1.
+    **Returns:** a `Solution` at t0, t0 + save_every dt, ..., t1. After a failure every later
+    sample holds the last good state; a NaN or inf in any result is a failure (`nonfinite`) at
+    the time of its sample.
 
-    **Raises:** `ValueError` for bad times or options and `ModelError` for redundant constraints,
-    before tracing; `SimulationError` (with `throw`) for a failure during the run.
+    **Raises:** `ValueError` for bad times or options and `ModelError` for non-finite or
+    non-physical model values or redundant constraints, before tracing; `SimulationError` (with
+    `throw`) for a failure during the run.
     """
     if integrator not in INTEGRATORS:
-        raise ValueError(f"unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
+        raise ValueError(f"simulate: unknown integrator {integrator!r}; choose one of {INTEGRATORS}")
     t0, t1, dt = float(t0), float(t1), float(dt)
-    nsteps = _steps(t0, t1, dt, save_every)
+    nsteps = check_time_grid(t0, t1, dt, "simulate", save_every=save_every)
+    check_positive("simulate", rtol=rtol, atol=atol, max_steps=max_steps, unroll=unroll, max_violation=max_violation,
+                   memory_relaxation=memory_relaxation, memory_ramp=memory_ramp)  # fmt: skip
+    if energy_tolerance is not None:
+        check_positive("simulate", energy_tolerance=energy_tolerance)
+    check_history_size(model, nsteps // save_every + 1, "simulate", state_size=6 * model.nbody + 1)
+    check_model_values(model, "simulate")
     q0 = model.q0 if q0 is None else jnp.asarray(q0, dtype=float)
     qd0 = model.qd0 if qd0 is None else jnp.asarray(qd0, dtype=float)
     check_constraint_rank(model, q0, t0, "simulate")
     options = dict(
         t0=t0, t1=t1, dt=dt, nsteps=nsteps, integrator=integrator, save_every=save_every,
-        project_steps=project_steps, checkpoint=checkpoint, unroll=unroll, rtol=rtol, atol=atol, max_steps=max_steps,
-        max_violation=float(max_violation), memory_params=(float(memory_relaxation), float(memory_ramp)),
+        project_steps=project_steps, checkpoint=checkpoint, unroll=int(unroll), rtol=float(rtol), atol=float(atol),
+        max_steps=int(max_steps), max_violation=float(max_violation),
+        energy_tolerance=None if energy_tolerance is None else float(energy_tolerance),
+        memory_params=(float(memory_relaxation), float(memory_ramp)),
     )
     return finish(_simulate(model, q0, qd0, **options), throw)
 
 
 @functools.partial(jax.jit, static_argnames=(
     "t0", "t1", "dt", "nsteps", "integrator", "save_every", "project_steps", "checkpoint", "unroll", "rtol", "atol",
-    "max_steps", "max_violation", "memory_params",
+    "max_steps", "max_violation", "energy_tolerance", "memory_params",
 ))
 def _simulate(
     model, q0, qd0, *, t0, t1, dt, nsteps, integrator, save_every, project_steps, checkpoint, unroll, rtol, atol,
-    max_steps, max_violation, memory_params=(MEMORY_RELAXATION, MEMORY_RAMP),
+    max_steps, max_violation, energy_tolerance=ENERGY_TOLERANCE, memory_params=(MEMORY_RELAXATION, MEMORY_RAMP),
 ):
     model = prepare(model)
     nmemory = len(memory_indices(model))
@@ -290,6 +360,7 @@ def _simulate(
             model, y0, t0, dt, nsteps, save_every, step, project_steps, checkpoint, unroll, max_violation, memory_params
         )
     else:
-        ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, integrator, rtol, atol, max_steps, dt, memory_params)
+        ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, integrator, rtol, atol, max_steps, dt, max_violation, memory_params)
     memory = memory_of(ys, nmemory) if nmemory else None
-    return evaluate_dynamics(model, ts, *unpack(ys, nmemory), status, t_fail, row, memory)
+    solution = evaluate_dynamics(model, ts, *unpack(ys, nmemory), status, t_fail, row, memory)
+    return solution if energy_tolerance is None else check_energy(model, solution, energy_tolerance)

@@ -6,7 +6,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from ._checks import check_constraint_rank
+from ._checks import check_constraint_rank, check_history_size, check_model_values, check_positive, check_time_grid
 from ._errors import ModelError
 from ._linalg import min_norm_correction
 from ._model import Model
@@ -126,17 +126,20 @@ def kinematics(model: Model, t1: float, dt: float, *, t0: float = 0.0, q_guess=N
     default `model.q0`), then velocity and acceleration, then inverse dynamics: multipliers,
     joint reactions and driver forces (`Solution.driver_reactions`).
 
-    **Raises:** `ModelError` before tracing if the model does not have zero degrees of freedom;
-    with `throw`, `SimulationError` naming the time where Newton failed or Phi_q became singular.
+    **Raises:** before tracing, `ValueError` for a bad time grid or option and `ModelError` if
+    the model does not have zero degrees of freedom or holds non-finite or non-physical values;
+    with `throw`, `SimulationError` naming the time where Newton failed, Phi_q became singular
+    or a result became non-finite (later samples then hold the last good one).
     """
     _check_square(model, "kinematics")
     t0, t1, dt = float(t0), float(t1), float(dt)
-    nsteps = (t1 - t0) / dt
-    if not (dt > 0 and t1 >= t0) or abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
-        raise ValueError(f"need t1 >= t0, dt > 0 and (t1 - t0)/dt whole, got t0={t0}, t1={t1}, dt={dt}")
+    nsteps = check_time_grid(t0, t1, dt, "kinematics", allow_empty=True)
+    check_positive("kinematics", tol=tol, max_iter=max_iter)
+    check_history_size(model, nsteps + 1, "kinematics")
+    check_model_values(model, "kinematics")
     q_guess = model.q0 if q_guess is None else jnp.asarray(q_guess, dtype=float)
     check_constraint_rank(model, q_guess, t0, "kinematics")
-    sol = _kinematics(model, q_guess, t0=t0, dt=dt, nsteps=int(round(nsteps)), tol=tol, max_iter=max_iter)
+    sol = _kinematics(model, q_guess, t0=t0, dt=dt, nsteps=nsteps, tol=float(tol), max_iter=int(max_iter))
     return finish(sol, throw)
 
 

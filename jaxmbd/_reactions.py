@@ -6,7 +6,7 @@ import numpy as np
 
 from ._math import rotate
 from ._model import Model
-from ._solution import Solution
+from ._solution import RESULTS, Solution, first_failure
 from ._system import ConstraintSystem, augment
 
 
@@ -77,12 +77,31 @@ def instant_outputs(model: Model, system: ConstraintSystem, q, qd, t, lam):
 
 
 def make_solution(model: Model, t, q, qd, qdd, lam, outputs, work, status, t_fail, fail_row):
-    """Assemble a `Solution` from histories (ns, ...) and the stacked `instant_outputs`."""
+    """Assemble a `Solution` from histories (ns, ...) and the stacked `instant_outputs`, after
+    `hold_finite`: a non-finite value in any history is a failure at its sample's time."""
     reactions, drivers, position, velocity = outputs
+    histories = dict(q=q, qd=qd, qdd=qdd, lam=lam, reactions=reactions, driver_reactions=drivers,
+                     position_violation=position, velocity_violation=velocity, work=work)  # fmt: skip
+    histories, status, t_fail, fail_row = hold_finite(t, histories, status, t_fail, fail_row)
     return Solution(
-        t=t, q=q, qd=qd, qdd=qdd, lam=lam, reactions=reactions,
-        reactions_local=reactions_in_body_frames(model, q, reactions), driver_reactions=drivers,
-        position_violation=position, velocity_violation=velocity, work=work, status=status, t_fail=t_fail,
-        fail_row=fail_row, body_names=model.body_names, row_names=tuple(model.row_names()),
-        reaction_names=reaction_names(model), driver_names=driver_names(model),
+        t=t, **histories, reactions_local=reactions_in_body_frames(model, histories["q"], histories["reactions"]),
+        status=status, t_fail=t_fail, fail_row=fail_row, body_names=model.body_names,
+        row_names=tuple(model.row_names()), reaction_names=reaction_names(model), driver_names=driver_names(model),
     )
+
+
+def hold_finite(t, histories, status, t_fail, fail_row):
+    """Histories {name: (ns, ...)} with every sample from the first one holding a NaN or inf
+    (in any history) replaced by the sample before it, and the status updated: `nonfinite` at
+    that sample's time unless an earlier failure is recorded. Returns (histories, status,
+    t_fail, fail_row)."""
+    ns = t.shape[0]
+    finite = jnp.ones((ns,), bool)
+    for value in histories.values():
+        finite &= jnp.all(jnp.isfinite(value.reshape(ns, -1)), axis=1)
+    first = jnp.argmax(~finite)
+    bad = ~jnp.all(finite)
+    status, t_fail, fail_row = first_failure(status, t_fail, fail_row, RESULTS.nonfinite, bad, t[first])
+    index = jnp.arange(ns)
+    keep = jnp.where(bad & (index >= first), jnp.maximum(first - 1, 0), index)
+    return {k: v[keep] for k, v in histories.items()}, status, t_fail, fail_row

@@ -2,18 +2,22 @@
 
 import csv
 import pathlib
+import warnings
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import SimulationError
+from ._errors import SimulationError, SimulationWarning
 
 
 class RESULTS:
     """Status codes of a run (per element under vmap), their `messages` and the `hints` that
-    `Solution.raise_for_status` appends (what to try next)."""
+    `Solution.raise_for_status` appends (what to try next).
+
+    Codes in `warnings` mark a run that finished but cannot be trusted to its stated tolerance:
+    `raise_for_status` issues a `SimulationWarning` for them instead of raising."""
 
     successful = 0
     singular_jacobian = 1
@@ -21,22 +25,32 @@ class RESULTS:
     nonfinite = 3
     max_steps_reached = 4
     constraint_violation = 5
+    energy_drift = 6
+    solver_failed = 7
+    warnings = (energy_drift,)
     messages = {
         0: "successful",
         1: "the constraint Jacobian became singular (dependent constraints or a locking posture)",
         2: "the Newton-Raphson position solve did not converge",
-        3: "the state became non-finite (NaN or inf)",
+        3: "the state or a result derived from it (accelerations, multipliers, reactions) became non-finite (NaN or inf)",
         4: "the adaptive integrator reached its step limit",
         5: "the constraint violation exceeded max_violation (a locking posture forced by a driver, or too large a step)",
+        6: "the energy balance error exceeded energy_tolerance of the run's energy scale (the result is not accurate)",
+        7: "the adaptive integrator failed (its step size collapsed or its implicit solve did not converge)",
     }
     hints = {
         1: "run with throw=False and look at jaxmbd.singularity(model, solution)['sigma_min'] to see the lock coming; "
         "change the drivers' range or the geometry, or remove dependent constraints",
         2: "the driven motion leaves the reachable range or passes a dead point: check the driver functions and q_guess, "
         "or look at jaxmbd.singularity(model, solution) with throw=False",
-        3: "try a smaller dt, a stiff integrator (integrator='kvaerno5') for stiff springs or contacts, or check the parameters",
-        4: "raise max_steps, loosen rtol/atol, or use integrator='kvaerno5' for a stiff model",
+        3: "try a smaller dt or an adaptive integrator (integrator='tsit5', or 'kvaerno5' for stiff, well-damped "
+        "springs and contacts), or check the parameters and forces for non-finite or huge values",
+        4: "raise max_steps or loosen rtol/atol; 'kvaerno5' helps a stiff, well-damped model, while a stiff, lightly "
+        "damped spring needs steps that resolve its oscillation with any solver",
         5: "try a smaller dt, project_steps=True or larger alpha/beta; if a driver forces a locking posture, change its range",
+        6: "use a smaller dt (fixed steps) or tighter rtol/atol (adaptive) until the balance error is below the "
+        "tolerance; jaxmbd.energy(model, solution)['balance'] shows it along the run",
+        7: "loosen rtol/atol or change the solver; check the model for a discontinuity at t_fail",
     }
 
 
@@ -81,24 +95,39 @@ class Solution(eqx.Module):
 
     @property
     def ok(self):
+        """True where the run succeeded with no warning."""
         return self.status == RESULTS.successful
 
+    @property
+    def failed(self):
+        """True where the run failed (a warning status is not a failure)."""
+        return is_failure(self.status)
+
     def raise_for_status(self):
-        """Raise `SimulationError` with the time and constraint of the first failure, if any
-        (host side; with a batch, for every failed element)."""
+        """Raise `SimulationError` with the time and constraint of the first failure, if any, and
+        warn (`SimulationWarning`) for runs with a warning status (host side; with a batch, for
+        every such element)."""
         status = np.atleast_1d(np.asarray(self.status))
-        if np.all(status == RESULTS.successful):
-            return self
+        failed = np.asarray(is_failure(status))
+        warned = (status != RESULTS.successful) & ~failed
+        if np.any(warned):
+            warnings.warn(self._describe(status, warned), SimulationWarning, stacklevel=2)
+        if np.any(failed):
+            raise SimulationError(self._describe(status, failed))
+        return self
+
+    def _describe(self, status, which):
+        """One message for the elements `which` of a (batched) status: what, when, where, what to do."""
         t_fail = np.atleast_1d(np.asarray(self.t_fail))
         rows = np.atleast_1d(np.asarray(self.fail_row))
         parts = []
-        for idx in np.flatnonzero(status != RESULTS.successful):
+        for idx in np.flatnonzero(which):
             where = "" if status.size == 1 else f"element {idx}: "
             row = int(rows[idx])
             culprit = f" (constraint {self.row_names[row]!r})" if 0 <= row < len(self.row_names) else ""
             parts.append(f"{where}{RESULTS.messages[int(status[idx])]} at t = {t_fail[idx]:.6g} s{culprit}")
-        hints = dict.fromkeys(RESULTS.hints[int(c)] for c in status[status != RESULTS.successful] if int(c) in RESULTS.hints)
-        raise SimulationError("; ".join(parts) + "".join(f". What to do: {h}" for h in hints))
+        hints = dict.fromkeys(RESULTS.hints[int(c)] for c in status[which] if int(c) in RESULTS.hints)
+        return "; ".join(parts) + "".join(f". What to do: {h}" for h in hints)
 
     def __repr__(self):
         t = np.asarray(self.t)
@@ -109,6 +138,8 @@ class Solution(eqx.Module):
         batch = f" x {t.shape[:-1]} batch" if t.ndim > 1 else ""
         if failed == 0:
             message = "successful"
+        elif status.size == 1 and not bool(is_failure(status[0])):
+            message = f"warning: {RESULTS.messages[int(status[0])]} from t = {float(self.t_fail):.6g} s"
         elif status.size == 1:
             message = f"{RESULTS.messages[int(status[0])]} at t = {float(self.t_fail):.6g} s (see raise_for_status())"
         else:
@@ -179,6 +210,13 @@ def driver_unit(model, name):
     return "Nm" if family in ("angle-driver", "relative-angle-driver") else "N"
 
 
+def is_failure(status):
+    """True where a status code is a failure (not successful, not a warning)."""
+    status = jnp.asarray(status)
+    warned = jnp.any(status[..., None] == jnp.asarray(RESULTS.warnings), axis=-1)
+    return (status != RESULTS.successful) & ~warned
+
+
 def first_failure(status, t_fail, fail_row, code, failed, t, row=-1):
     """Record the first failure: returns the updated (status, t_fail, fail_row)."""
     new = (status == RESULTS.successful) & failed
@@ -198,7 +236,7 @@ def finish(solution: Solution, throw: bool) -> Solution:
     if not throw:
         return solution
     if is_tracing(solution.status):
-        failed = solution.status != RESULTS.successful
+        failed = is_failure(solution.status)
         t = eqx.error_if(solution.t, failed, "jaxmbd analysis failed; pass throw=False and read Solution.status")
         return eqx.tree_at(lambda s: s.t, solution, t)
     return solution.raise_for_status()
