@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import __version__
+from ._checks import check_model_values
 from ._diagnostics import max_constraint_violation
 from ._errors import ModelError, SimulationError
 from ._integrate import INTEGRATORS, simulate
@@ -124,6 +125,7 @@ def _simulate(args):
     for key in ("alpha", "beta"):
         if getattr(args, key) is not None:
             model = model.replace(**{key: jnp.asarray(getattr(args, key))})
+    check_model_values(model, f"simulate {args.model}")
     q, qd, converged = jax.jit(assemble)(model)
     if not bool(converged):
         raise SimulationError(f"{args.model}: assembly of the initial conditions did not converge")
@@ -138,6 +140,7 @@ def _simulate(args):
 
 def _kinematics(args):
     model = _load(args.model)
+    check_model_values(model, f"kinematics {args.model}")
     sol, compile_s, run_s = _timed(lambda m: kinematics(m, args.t1, args.dt, throw=False), model)
     sol.raise_for_status()
     _write_csv(args.out, sol, reactions=True)
