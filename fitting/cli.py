@@ -211,7 +211,8 @@ def _residual(args, out):
         if None in window:
             raise ValueError("the residual problem's stride needs both ends: --train T0 T1, or --t0 and --t1")
         kwargs.update(t0=window[0], t1=window[1])
-    result, report = residual.fit_residuals(ik, grf, osim, out=out, progress=not args.no_progress, max_iter=args.max_iter, **kwargs)
+    result, report = residual.fit_residuals(ik, grf, osim, out=out, resume=bool(args.resume), progress=not args.no_progress,
+                                            max_iter=args.max_iter, **kwargs)
     result.write(out)
     _print_table(result)
     return {"problem": "residual", **report, "fit": result.to_dict()}

@@ -39,6 +39,7 @@ import os
 import jax.numpy as jnp
 import numpy as np
 from jaxmbd.fitting import Parameter, ParameterSet, least_squares
+from jaxmbd.fitting.result import write_atomic
 
 from jaxmbd import inverse_dynamics, kinematics
 from jaxmbd.biomech import gait7_trial
@@ -276,33 +277,33 @@ def residual_report(problem, params, result, before, after):
 
 
 def fit_problem(problem, free=DEFAULT_FREE, *, priors=True, prior_weight=1.0, initial=None, force_scale=None, moment_scale=None,
-                mass_tol=0.01, method="inverse", max_iter=100, tol=1e-8, out=None, progress=True, **prior_options):  # fmt: skip
+                mass_tol=0.01, method="inverse", max_iter=100, tol=1e-8, out=None, resume=False, progress=True, **prior_options):  # fmt: skip
     """Fit `free` parameters of a `ResidualProblem` by Levenberg-Marquardt
     (`jaxmbd.fitting.least_squares`), starting from `initial` (default the priors).
     `prior_options`: `mass_sd`, `inertia_sd`, `com_sd`, `com_bound` of `segment_parameters`;
-    `method` of `residual_model`. Returns (FitResult, `residual_report` dict)."""
+    `method` of `residual_model`; `out`, `resume`: checkpoints as in `least_squares`. Returns
+    (FitResult, `residual_report` dict)."""
     parameters = segment_parameters(problem, free, priors=priors, initial=initial, **prior_options)
     params = ParameterSet(problem.model, parameters, prior_weight=prior_weight)
     scales = residual_scales(problem, force_scale, moment_scale)
     residuals = residual_vector(problem, params, scales, mass_tol, method)
     rows = 3 * len(problem.time)  # identifiability from the pelvis residuals alone
-    result = least_squares(residuals, params, max_iter=max_iter, tol=tol, out=out, progress=progress, data_rows=rows)
+    result = least_squares(residuals, params, max_iter=max_iter, tol=tol, out=out, resume=resume, progress=progress, data_rows=rows)
     before = np.asarray(pelvis_residuals(problem, problem.model))
     after = np.asarray(residual_model(problem, params)(jnp.asarray(result.z)))
     report = residual_report(problem, params, result, before, after)
     return result, report
 
 
-def fit_residuals(ik, grf, osim, t0=0.618, t1=1.853, *, free=DEFAULT_FREE, out=None, progress=True, **options):
+def fit_residuals(ik, grf, osim, t0=0.618, t1=1.853, *, free=DEFAULT_FREE, out=None, resume=False, progress=True, **options):
     """Problem A on a trial: IK .mot, GRF .mot and .osim paths, window [t0, t1] s (default the
     right stride of OpenSim's subject01 walk). `free`: "body.quantity" or "segment.quantity"
     entries (quantities mass, com_x, com_y, inertia), default all 28. `out`: folder for the
-    checkpoints, the `FitResult` files and `residual_report.json`. `options` go to `fit_problem`.
-    Returns (FitResult, report dict)."""
+    checkpoints, the `FitResult` files and `residual_report.json`; `resume` continues from its
+    checkpoint. `options` go to `fit_problem`. Returns (FitResult, report dict)."""
     problem = residual_problem(ik, grf, osim, t0, t1)
-    result, report = fit_problem(problem, free, out=out, progress=progress, **options)
+    result, report = fit_problem(problem, free, out=out, resume=resume, progress=progress, **options)
     if out is not None:
         result.write(out)
-        with open(os.path.join(out, "residual_report.json"), "w") as fh:
-            json.dump(report, fh, indent=2)
+        write_atomic(os.path.join(out, "residual_report.json"), json.dumps(report, indent=2))
     return result, report
