@@ -400,7 +400,8 @@ def _design_metrics(model, sol, analysis, metrics):
     """(metric vector (nmetric,) in `metric_units` order, status, t_fail) of one solution."""
     margins = _margins(model, sol) if metrics.singularity or analysis.min_margin is not None else None
     status, t_fail = _checked_status(sol, analysis, margins)
-    valid = (status == RESULTS.successful) | (sol.t < t_fail)
+    # A warning status (RESULTS.warnings) flags the run's accuracy, not a time after which it is void.
+    valid = (status == RESULTS.successful) | jnp.isin(status, jnp.asarray(RESULTS.warnings)) | (sol.t < t_fail)
     out = []
     driver_names = list(sol.driver_names)
     if metrics.drivers and driver_names:
