@@ -30,6 +30,7 @@ from ._diagnostics import singularity as singularity
 from ._dynamics import accelerations as accelerations
 from ._errors import ModelError as ModelError
 from ._errors import SimulationError as SimulationError
+from ._errors import SimulationWarning as SimulationWarning
 from ._functions import AbstractFunction as AbstractFunction
 from ._functions import Constant as Constant
 from ._functions import Linear as Linear

@@ -35,7 +35,7 @@ class RESULTS:
         3: "the state or a result derived from it (accelerations, multipliers, reactions) became non-finite (NaN or inf)",
         4: "the adaptive integrator reached its step limit",
         5: "the constraint violation exceeded max_violation (a locking posture forced by a driver, or too large a step)",
-        6: "the energy balance error exceeded energy_tolerance of the run's energy scale (the result is not accurate)",
+        6: "the energy balance error exceeded energy_tolerance times the run's energy scale (the result is less accurate than that)",
         7: "the adaptive integrator failed (its step size collapsed or its implicit solve did not converge)",
     }
     hints = {

@@ -21,9 +21,9 @@ import numpy as np
 
 from . import __version__
 from ._checks import check_model_values
-from ._diagnostics import max_constraint_violation
+from ._diagnostics import energy, max_constraint_violation
 from ._errors import ModelError, SimulationError
-from ._integrate import INTEGRATORS, simulate
+from ._integrate import ENERGY_TOLERANCE, INTEGRATORS, energy_scale, simulate
 from ._kinematics import assemble, kinematics
 from ._solution import RESULTS
 from .io import load_model, zoo_names, zoo_path
@@ -48,6 +48,9 @@ def _parser():
     sim.add_argument("--integrator", default="rk4", choices=INTEGRATORS, help="integrator (default rk4)")
     sim.add_argument("--alpha", type=float, metavar="A", help="Baumgarte alpha (1/s), overrides the model's")
     sim.add_argument("--beta", type=float, metavar="B", help="Baumgarte beta (1/s), overrides the model's")
+    sim.add_argument("--energy-tolerance", type=float, default=ENERGY_TOLERANCE, metavar="TOL",
+                     help="trust check: warn when the energy balance error exceeds TOL times the run's energy scale "
+                     f"(default {ENERGY_TOLERANCE:g})")
     sim.set_defaults(run=_simulate)
     kin.set_defaults(run=_kinematics)
     from .biomech.cli import add_parser as add_inverse_dynamics_parser
@@ -130,11 +133,14 @@ def _simulate(args):
     if not bool(converged):
         raise SimulationError(f"{args.model}: assembly of the initial conditions did not converge")
     model = model.replace(q0=q, qd0=qd)
-    run = lambda m: simulate(m, args.t1, args.dt, integrator=args.integrator, throw=False)
+    run = lambda m: simulate(m, args.t1, args.dt, integrator=args.integrator, energy_tolerance=args.energy_tolerance, throw=False)
     sol, compile_s, run_s = _timed(run, model)
     sol.raise_for_status()
     _write_csv(args.out, sol, reactions=False)
-    extras = dict(integrator=args.integrator, alpha=float(model.alpha), beta=float(model.beta))
+    energies = energy(model, sol)
+    extras = dict(integrator=args.integrator, alpha=float(model.alpha), beta=float(model.beta),
+                  energy_balance_max_J=float(np.max(np.abs(np.asarray(energies["balance"])))),
+                  energy_scale_J=float(energy_scale(energies)), energy_tolerance=args.energy_tolerance)  # fmt: skip
     _write_report(args, model, sol, compile_s, run_s, "simulate", extras)
 
 

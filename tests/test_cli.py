@@ -26,7 +26,7 @@ def read_csv(path):
 def test_simulate_file_with_overrides(tmp_path):
     out, report = tmp_path / "pendulum.csv", tmp_path / "report.json"
     argv = ["simulate", str(zoo_path("pendulum")), "--t1", "0.5", "--dt", "0.01", "--integrator", "gill",
-            "--alpha", "10", "--beta", "20", "--out", str(out), "--report", str(report)]
+            "--alpha", "10", "--beta", "20", "--energy-tolerance", "1e-5", "--out", str(out), "--report", str(report)]
     assert main(argv) == 0
     header, data = read_csv(out)
     assert header == ["t", "rod.x", "rod.y", "rod.phi"]
@@ -40,6 +40,8 @@ def test_simulate_file_with_overrides(tmp_path):
     assert (r["steps"], r["integrator"], r["alpha"], r["beta"], r["nbody"], r["ndof"]) == (50, "gill", 10.0, 20.0, 1, 1)
     assert r["status"] == "successful" and r["run_s"] > 0 and r["compile_s"] > 0
     assert r["max_constraint_violation"] < 1e-6
+    # the stabilisation's fast modes at dt = 0.01 s: about 1e-6 of the energy scale, under the 1e-5 asked
+    assert 1e-7 < r["energy_balance_max_J"] / r["energy_scale_J"] < r["energy_tolerance"] == 1e-5
 
 
 def test_simulate_zoo_name_full_precision(tmp_path):

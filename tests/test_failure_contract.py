@@ -13,7 +13,7 @@ import pytest
 
 import jaxmbd
 from jaxmbd import RESULTS, ModelError, SimulationError
-from jaxmbd._errors import SimulationWarning
+from jaxmbd import SimulationWarning
 from jaxmbd.cli import main
 
 
@@ -27,10 +27,11 @@ def _spring_pendulum(k):
 
 
 def _reference_angle(model, dt):
-    """Rod angle (rad) at 0.5 s by RK4 at dt and dt/2, which must agree to 1e-8 rad."""
+    """Rod angle (rad) at 0.5 s by RK4 at dt/2, checked against dt: they must agree to 1e-7 rad
+    (RK4's error at dt/2 is then about 1e-7 / 15, far below the 1e-6 rad asked of the run)."""
     angles = [float(jaxmbd.simulate(model, 0.5, h, save_every=round(0.05 / h), checkpoint=False).q[-1, 0, 2])
               for h in (dt, dt / 2)]  # fmt: skip
-    assert abs(angles[0] - angles[1]) < 1e-8, angles
+    assert abs(angles[0] - angles[1]) < 1e-7, angles
     return angles[1]
 
 

@@ -132,7 +132,7 @@ BROKEN = [
     ("mass-not-a-number", _edit(r"<mass>[^<]*</mass>", "<mass>heavy</mass>", 2), None, "Body[pelvis]", "not a list of numbers"),
     ("mass-negative", _edit(r"<mass>[^<]*</mass>", "<mass>-3</mass>", 2), None, "Body[pelvis]", "negative"),
     ("mass-infinite", _edit(r"<mass>[^<]*</mass>", "<mass>1e999</mass>", 2), None, "Body[pelvis]", "not finite"),
-    ("mass-huge", _edit(r"<mass>[^<]*</mass>", "<mass>1e308</mass>", 2), None, "Body[pelvis]", "beyond any body segment"),
+    ("mass-huge", _edit(r"<mass>[^<]*</mass>", "<mass>1e308</mass>", 2), None, "Body[pelvis]", "value beyond +-1e+06"),
     ("mass-nan", _edit(r"<mass>[^<]*</mass>", "<mass>nan</mass>", 2), None, "Body[pelvis]", "not finite"),
     ("unknown-function", _edit(r"<SimmSpline>(.*?)</SimmSpline>", r"<GCVSpline>\1</GCVSpline>"), None, "TransformAxis[translation1]", "unsupported function <GCVSpline>"),
     ("unknown-joint", _edit(r"<PinJoint name=\"hip_r\">(.*?)</PinJoint>", r'<EllipsoidJoint name="hip_r">\1</EllipsoidJoint>'), None, "EllipsoidJoint[hip_r]", "not supported"),

@@ -1,0 +1,7 @@
+"""`python -m jaxmbd ...`: the same command line as `jaxmbd ...`."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
