@@ -227,10 +227,12 @@ class _Document:
     def numbers(self, el, tag: str, n: int | None, default=None) -> np.ndarray:
         child = el.find(tag)
         text = None if child is None else (child.text or "")
-        if text is None or not text.strip():
-            if default is not None:
-                return np.asarray(default, dtype=float)
+        if text is None and default is not None:
+            return np.asarray(default, dtype=float)
+        if text is None:
             raise self.error(el, f"missing <{tag}>")
+        if not text.strip():
+            raise self.error(child, f"<{tag}> is empty; it needs {n or 'some'} number{'s' if n != 1 else ''}")
         try:
             values = np.asarray([float(v) for v in text.split()], dtype=float)
         except ValueError:

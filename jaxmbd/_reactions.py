@@ -6,7 +6,7 @@ import numpy as np
 
 from ._math import rotate
 from ._model import Model
-from ._solution import RESULTS, Solution, first_failure
+from ._solution import RESULTS, Solution
 from ._system import ConstraintSystem, augment
 
 
@@ -93,15 +93,16 @@ def make_solution(model: Model, t, q, qd, qdd, lam, outputs, work, status, t_fai
 def hold_finite(t, histories, status, t_fail, fail_row):
     """Histories {name: (ns, ...)} with every sample from the first one holding a NaN or inf
     (in any history) replaced by the sample before it, and the status updated: `nonfinite` at
-    that sample's time unless an earlier failure is recorded. Returns (histories, status,
-    t_fail, fail_row)."""
+    that sample's time unless a failure is recorded at an earlier time. Returns (histories,
+    status, t_fail, fail_row)."""
     ns = t.shape[0]
     finite = jnp.ones((ns,), bool)
     for value in histories.values():
         finite &= jnp.all(jnp.isfinite(value.reshape(ns, -1)), axis=1)
     first = jnp.argmax(~finite)
     bad = ~jnp.all(finite)
-    status, t_fail, fail_row = first_failure(status, t_fail, fail_row, RESULTS.nonfinite, bad, t[first])
+    earlier = bad & ((status == RESULTS.successful) | (t[first] < t_fail))
+    status, t_fail, fail_row = jnp.where(earlier, RESULTS.nonfinite, status), jnp.where(earlier, t[first], t_fail), jnp.where(earlier, -1, fail_row)
     index = jnp.arange(ns)
     keep = jnp.where(bad & (index >= first), jnp.maximum(first - 1, 0), index)
     return {k: v[keep] for k, v in histories.items()}, status, t_fail, fail_row

@@ -1,10 +1,12 @@
-"""The input fuzz harness (benchmarks/fuzz_inputs.py) on a reduced, seeded sample: no variant may
-end unclear (traceback, message without file and line or field) or silent (accepted with a
-changed or non-finite result and no warning)."""
+"""The fuzz harnesses: benchmarks/fuzz_inputs.py on a reduced, seeded sample and
+benchmarks/fuzz_engine.py whole. No case may end unclear (traceback, message without file and
+line or field or argument) or silent (accepted with a changed or non-finite result and no
+warning, or status 0 where a failure or warning was due)."""
 
 import importlib.util
 import json
 import pathlib
+import sys
 
 import pytest
 
@@ -15,11 +17,27 @@ SHARED = ROOT.parent / "shared" / "datasets"
 @pytest.mark.slow
 @pytest.mark.skipif(not (SHARED / "opensim-subject01").is_dir(), reason="the shared gait files (../shared/datasets) are absent")
 def test_fuzz_inputs_has_no_unclear_or_silent_outcome(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("fuzz_inputs", ROOT / "benchmarks" / "fuzz_inputs.py")
-    fuzz = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(fuzz)
-    code = fuzz.main(["--count", "200", "--cli", "8", "--subprocess", "2", "--seed", "1"])
+    code = _benchmark("fuzz_inputs").main(["--count", "200", "--cli", "8", "--subprocess", "2", "--seed", "1"])
     summary = json.loads(capsys.readouterr().out)
     assert summary["counts"]["total"] >= 200
     assert summary["counts"]["unclear"] == 0 and summary["counts"]["silent"] == 0, summary["unclear_and_silent"]
     assert code == 0
+
+
+@pytest.mark.slow
+def test_fuzz_engine_has_no_unclear_or_silent_outcome(capsys):
+    """benchmarks/fuzz_engine.py: bad arguments, model values, stiff numerics and command lines."""
+    code = _benchmark("fuzz_engine").main([])
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["counts"]["total"] >= 80
+    assert summary["counts"]["unclear"] == 0 and summary["counts"]["silent"] == 0, summary["unclear_and_silent"]
+    assert code == 0
+
+
+def _benchmark(name):
+    """Import benchmarks/<name>.py as a module (registered, so its dataclasses work)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
