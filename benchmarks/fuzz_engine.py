@@ -16,9 +16,7 @@ silent cases; exit 1 when there are any.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
-import io
 import json
 import pathlib
 import sys
@@ -27,6 +25,9 @@ import warnings
 from collections.abc import Callable
 
 import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+from fuzz_inputs import run_cli  # noqa: E402 - the sibling harness's in-process command line
 
 NAN, INF = float("nan"), float("inf")
 
@@ -135,22 +136,7 @@ def cli_cases(work: pathlib.Path) -> list[Case]:
     broken = work / "broken.toml"
     broken.write_text('[model]\nzoo = "four-bar"\n[[design\nname = "x"\n')
     lines.append(("broken.toml", ["sweep", str(broken), "--out", str(work / "sweep2")]))
-    return [Case(" ".join(line), lambda a=line: run_cli(a), word) for word, line in lines]
-
-
-def run_cli(line: list[str]) -> tuple[int, str]:
-    """(exit code, stderr) of `jaxmbd.cli.main(line)` in-process; argparse's exits included."""
-    from jaxmbd.cli import main
-
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        try:
-            code = main(line)
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else 1
-        except BaseException as e:  # noqa: BLE001 - an escaping exception is a finding
-            return 1, f"Traceback (escaped main): {type(e).__name__}: {e}"
-    return code, err.getvalue()
+    return [Case(" ".join(line), lambda a=line: run_cli(a, False), word) for word, line in lines]
 
 
 def classify(case: Case) -> tuple[str, str]:
