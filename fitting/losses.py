@@ -10,7 +10,7 @@ Array([0., 1.], dtype=float64)
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmbd._math import rotate
+from jaxmbd.geometry import rotate
 
 
 def tracking(predicted, measured, *, weight=1.0, mask=None, scale=1.0):

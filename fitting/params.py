@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmbd import Model, ModelError
-from jaxmbd._math import perp, rotate
+from jaxmbd.geometry import perpendicular, rotate
 
 TRANSFORMS = ("identity", "log", "softplus", "box")
 
@@ -193,7 +193,7 @@ def _shift_com(model: Model, row: int, shift):
 
     arm = rotate(model.q0[row, 2], shift)
     q0 = model.q0.at[row, :2].add(arm)
-    qd0 = model.qd0.at[row, :2].add(model.qd0[row, 2] * perp(arm))
+    qd0 = model.qd0.at[row, :2].add(model.qd0[row, 2] * perpendicular(arm))
     return model.replace(
         joints=tuple(moved(g) for g in model.joints),
         drivers=tuple(moved(g) for g in model.drivers),

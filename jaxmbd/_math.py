@@ -1,28 +1,49 @@
-"""Small planar geometry and linear-algebra helpers shared by the engine."""
+"""Small planar geometry and linear-algebra helpers shared by the engine.
+
+The planar helpers (`rotation`, `rotate`, `perp`, `cross`) are the one copy in the project; higher
+layers use them through the public module `jaxmbd.geometry`. They work on JAX and NumPy alike:
+with any JAX array among the arguments (traced ones included) they compute with `jax.numpy` and
+are differentiable; with only NumPy arrays, lists or floats they compute with NumPy and return
+NumPy arrays (float64), so host-side code (model builders, readers, plots) neither pays JAX's
+dispatch cost nor depends on `jax_enable_x64`.
+"""
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+
+def _namespace(*xs):
+    """`jax.numpy` if any of `xs` is a JAX array (traced included), else `numpy`."""
+    return jnp if any(isinstance(x, jax.Array) for x in xs) else np
 
 
 def rotation(phi):
-    """Rotation matrices A(phi), shape (..., 2, 2), from angles (...,) in rad."""
-    c, s = jnp.cos(phi), jnp.sin(phi)
-    return jnp.stack([jnp.stack([c, -s], -1), jnp.stack([s, c], -1)], -2)
+    """Rotation matrices A(phi) = [[cos, -sin], [sin, cos]], shape (..., 2, 2), from angles (...,) in rad."""
+    xp = _namespace(phi)
+    c, s = xp.cos(phi), xp.sin(phi)
+    return xp.stack([xp.stack([c, -s], -1), xp.stack([s, c], -1)], -2)
 
 
 def rotate(phi, s):
-    """A(phi) s for angles (...,) and body-fixed vectors (..., 2)."""
-    c, sn = jnp.cos(phi), jnp.sin(phi)
-    return jnp.stack([c * s[..., 0] - sn * s[..., 1], sn * s[..., 0] + c * s[..., 1]], -1)
+    """A(phi) s: vectors (..., 2) (any unit; the result has the same) rotated by angles (...,) in rad."""
+    xp = _namespace(phi, s)
+    s = xp.asarray(s)
+    c, sn = xp.cos(phi), xp.sin(phi)
+    return xp.stack([c * s[..., 0] - sn * s[..., 1], sn * s[..., 0] + c * s[..., 1]], -1)
 
 
 def perp(v):
     """Rotate vectors (..., 2) by +90 degrees: [-v_y, v_x]. B(phi) s = perp(A(phi) s)."""
-    return jnp.stack([-v[..., 1], v[..., 0]], -1)
+    xp = _namespace(v)
+    v = xp.asarray(v)
+    return xp.stack([-v[..., 1], v[..., 0]], -1)
 
 
 def cross(a, b):
-    """Planar cross product a_x b_y - a_y b_x of vectors (..., 2)."""
+    """Planar cross product a_x b_y - a_y b_x (...,) of vectors (..., 2)."""
+    xp = _namespace(a, b)
+    a, b = xp.asarray(a), xp.asarray(b)
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 

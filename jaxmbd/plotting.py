@@ -12,6 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._solution import driver_unit
+from .geometry import rotate
 
 _COMPONENTS = {"x": 0, "y": 1, "phi": 2}
 _DERIVATIVE = {"": ("q", ""), "_dot": ("qd", "/s"), "_ddot": ("qdd", "/s^2")}
@@ -37,15 +38,10 @@ def _pyplot():
     return plt
 
 
-def _rotate(phi, s):
-    c, sn = math.cos(phi), math.sin(phi)
-    return np.array([c * s[0] - sn * s[1], sn * s[0] + c * s[1]])
-
-
 def _global(q_aug, body, s):
     """Global position (2,) m of body-fixed point s (2,) m on `body` (augmented index)."""
     x, y, phi = q_aug[body]
-    return np.array([x, y]) + _rotate(phi, np.asarray(s, float))
+    return np.array([x, y]) + rotate(phi, np.asarray(s, float))
 
 
 def _constraint_points(model):
@@ -195,7 +191,7 @@ def _draw_joints(ax, model, q_aug, radius, color):
                 joints[name] = [ax.add_patch(circle)]
         elif g.family == "translational":
             for name, bi, s, axis in zip(g.names, g.body_i, np.asarray(g.points_i), np.asarray(g.axis)):
-                p, u = _global(q_aug, bi, s), _rotate(q_aug[bi, 2], axis / np.linalg.norm(axis))
+                p, u = _global(q_aug, bi, s), rotate(q_aug[bi, 2], axis / np.linalg.norm(axis))
                 joints.setdefault(name, []).extend(ax.plot(*np.array([p - 10 * radius * u, p + 10 * radius * u]).T, "--", color="0.4", lw=1))
         elif g.family == "distance":
             for name, bi, bj, si, sj in zip(g.names, g.body_i, g.body_j, np.asarray(g.points_i), np.asarray(g.points_j)):

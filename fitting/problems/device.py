@@ -36,7 +36,7 @@ import numpy as np
 
 import jaxmbd
 from jaxmbd import datasets
-from jaxmbd._math import rotate
+from jaxmbd.geometry import rotate, rotation_matrix
 from jaxmbd.models import orthosis_knee as ok
 
 from ..optimize import least_squares
@@ -141,7 +141,7 @@ def tibia_points(q_tibia, point, knee=ok.KNEE):
     """Global positions (n, 2) of the tibia point `point` (2,), given in the femur frame at
     extension, for tibia coordinates q_tibia (n, 3); jnp, traceable."""
     com = knee.tibia_top + 0.5 * (knee.ankle - knee.tibia_top)
-    local = jnp.asarray(ok._rot(math.pi / 2) @ (np.asarray(point, float) - com))
+    local = jnp.asarray(rotation_matrix(math.pi / 2) @ (np.asarray(point, float) - com))
     return q_tibia[:, :2] + rotate(q_tibia[:, 2], jnp.broadcast_to(local, q_tibia[:, :2].shape))
 
 
@@ -190,7 +190,7 @@ def orthosis_motion(params, z, t):
 def closed_form_hinge(theta, d, which="pivot+attachment"):
     """Linear least squares of the tibia translations d (n, 2) (healthy pose: p -> R p + d) by a
     hinge, d ~ h_f - R(theta) h_t: returns (h_f, h_t) (2,) each. Independent of jaxmbd."""
-    rot = np.array([ok._rot(-x) for x in theta])
+    rot = np.array([rotation_matrix(-x) for x in theta])
     if which == "pivot":
         a = (np.eye(2)[None] - rot).reshape(-1, 2)
         h = np.linalg.lstsq(a, np.asarray(d).reshape(-1), rcond=None)[0]

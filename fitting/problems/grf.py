@@ -35,6 +35,7 @@ from jaxmbd._contact import GroundContact
 from jaxmbd.datasets import gait_events, lowpass, read_storage
 from jaxmbd.datasets import read_osim
 from jaxmbd.biomech.gait7 import COORDINATES, Segment, segments_from_osim
+from jaxmbd.geometry import rotate
 
 from ..optimize import least_squares
 from ..params import Parameter, ParameterSet
@@ -114,11 +115,6 @@ class Stance:
         return x + self.belt_velocity * (self.time - self.time[0])
 
 
-def _rot(angle, p):
-    c, s = np.cos(angle), np.sin(angle)
-    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1)
-
-
 def coordinate_splines(ik_path, cutoff=6.0, order=4):
     """Cubic splines of the IK coordinates (rad, m), zero-lag Butterworth filtered at `cutoff` Hz."""
     ik = read_storage(ik_path)
@@ -138,13 +134,13 @@ def foot_pose(osim, splines, side, t):
     c = {k: splines[k](t) for k in COORDINATES}
     hip_j, knee_j, ankle_j = (osim.joints[f"{j}_{side}"] for j in ("hip", "knee", "ankle"))
     tilt = c["pelvis_tilt"]
-    hip = np.stack([c["pelvis_tx"], c["pelvis_ty"]], -1) + _rot(tilt, np.asarray(hip_j.parent.translation[:2]))
+    hip = np.stack([c["pelvis_tx"], c["pelvis_ty"]], -1) + rotate(tilt, np.asarray(hip_j.parent.translation[:2]))
     a_thigh = tilt + c[f"hip_flexion_{side}"]
     theta = c[f"knee_angle_{side}"]
     knee_local = np.array([knee_j.parent.translation[:2] + knee_j.translation(x)[:2] for x in theta]) - hip_j.child.translation[:2]
-    knee = hip + _rot(a_thigh, knee_local)
+    knee = hip + rotate(a_thigh, knee_local)
     a_shank = a_thigh + theta
-    ankle = knee + _rot(a_shank, np.asarray(ankle_j.parent.translation[:2]) - knee_j.child.translation[:2])
+    ankle = knee + rotate(a_shank, np.asarray(ankle_j.parent.translation[:2]) - knee_j.child.translation[:2])
     return ankle - ankle_j.child.translation[:2], a_shank + c[f"ankle_angle_{side}"]
 
 
@@ -153,7 +149,7 @@ def foot_state(osim, splines, side, t, com):
     step `FD_STEP` of the spline chain) in the lab frame."""
     def pose(s):
         ankle, phi = foot_pose(osim, splines, side, s)
-        return np.column_stack([ankle + _rot(phi, np.asarray(com)[None]), phi])
+        return np.column_stack([ankle + rotate(phi, np.asarray(com)[None]), phi])
 
     return pose(t), (pose(t + FD_STEP) - pose(t - FD_STEP)) / (2 * FD_STEP)
 
@@ -180,7 +176,7 @@ def load_trial(folder, *, cutoff=CUTOFF, order=4, rate=RATE, margin=MARGIN):
                 continue
             t = np.arange(hs - margin, later[0] + margin, 1.0 / rate)
             q, qd = foot_state(osim, splines, side, t, com)
-            ankle_vx = qd[:, 0] + qd[:, 2] * _rot(q[:, 2], com[None])[:, 1]
+            ankle_vx = qd[:, 0] + qd[:, 2] * rotate(q[:, 2], com[None])[:, 1]
             belt = float(np.median(ankle_vx[(t >= hs) & (t <= later[0])]))
             q[:, 0] -= belt * (t - t[0])
             qd[:, 0] -= belt
@@ -226,7 +222,7 @@ def foot_model(stance: Stance, spheres=None, *, radius=RADIUS, law=LAW, friction
     touch = {}
     for name, p in spheres.items():
         point = np.asarray(p, float) - stance.com
-        low = np.min((stance.q[:, :2] + _rot(stance.q[:, 2], point[None]))[stance.in_stance, 1])
+        low = np.min((stance.q[:, :2] + rotate(stance.q[:, 2], point[None]))[stance.in_stance, 1])
         touch[name] = float(point[1] - (low - start["ground_height"] - radius))
         mb.ground_contact(
             "foot", (point[0], touch[name] - start["depth"]), radius, start["stiffness"], start["exponent"], law, damping,

@@ -16,7 +16,6 @@ and k / I_knee: the priors hold the scale and the identifiability report names t
 
 import dataclasses
 import itertools
-import math
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +23,7 @@ import numpy as np
 
 import jaxmbd
 from jaxmbd import ModelBuilder, Spline
+from jaxmbd.geometry import perpendicular, rotate
 
 from ..losses import angle_tracking
 from ..optimize import least_squares, minimize
@@ -41,15 +41,6 @@ PRIOR_SD = 0.25
 COM_PRIOR_SD = 0.1
 
 
-def _rot(phi, v):
-    c, s = math.cos(phi), math.sin(phi)
-    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
-
-
-def _perp(v):
-    return np.array([-v[1], v[0]])
-
-
 def initial_state(swing: Swing):
     """q0, qd0 (3, 3) of thigh, shank, foot at toe-off from the measured angles and rates."""
     t0 = 0.0
@@ -61,11 +52,11 @@ def initial_state(swing: Swing):
     q, qd = [], []
     origin, origin_d = hip, hip_d
     for seg, phi, rate in ((swing.thigh, pt, ptd), (swing.shank, ps, psd), (swing.foot, pf, pfd)):
-        com = _rot(phi, seg.com)
+        com = rotate(phi, seg.com)
         q.append([*(origin + com), phi])
-        qd.append([*(origin_d + rate * _perp(com)), rate])
-        distal = _rot(phi, seg.distal)
-        origin, origin_d = origin + distal, origin_d + rate * _perp(distal)
+        qd.append([*(origin_d + rate * perpendicular(com)), rate])
+        distal = rotate(phi, seg.distal)
+        origin, origin_d = origin + distal, origin_d + rate * perpendicular(distal)
     return np.array(q), np.array(qd)
 
 

@@ -59,6 +59,7 @@ import numpy as np
 
 from jaxmbd import AbstractFunction, ModelBuilder, PiecewiseLinear, Spline, kinematics
 from jaxmbd.datasets import DataFormatError, load_default, read_csu
+from jaxmbd.geometry import rotate
 
 from .checks import check_finite_output
 
@@ -163,11 +164,6 @@ def _line_angle(p, pd, pdd, d, dd, ddd):
     return np.unwrap(np.arctan2(ry, rx)), w, wd
 
 
-def _rot(phi, v):
-    c, s = np.cos(phi), np.sin(phi)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
-
-
 @dataclasses.dataclass
 class LegKinematics:
     """Filtered trial: `time` (n,); `markers`, `markers_d`, `markers_dd` (n, 6, 2) by `MARKERS`;
@@ -211,7 +207,7 @@ def leg_kinematics(trial, cutoff=6.0, carry_state=True):
         ln = np.linalg.norm(r, axis=1)
         rrd = np.sum(r * rd, axis=1)
         kin.length_t[seg] = (ln, rrd / ln, (np.sum(rd * rd + r * rdd, axis=1)) / ln - rrd**2 / ln**3)
-    kin.ankle_in_foot = np.mean(_rot(-kin.angle["foot"], kin.marker("RLM") - kin.marker("RHEE")), axis=0)
+    kin.ankle_in_foot = np.mean(rotate(-kin.angle["foot"], kin.marker("RLM") - kin.marker("RHEE")), axis=0)
     load = np.column_stack([trial.force, trial.moment])
     kin.grf = winter_filtfilt(time, load, cutoff, carry_state=carry_state)[0]
     return kin
@@ -284,7 +280,7 @@ def leg_model(kin, mass=67.2, motion="filter", cop_threshold=20.0, fractions=Non
     cs = _segment("shank")[1]
     knee0 = h0 + lt * e(pt)
     ankle0 = knee0 + ls * e(ps)
-    foot0 = ankle0 - _rot(pf, a_f)
+    foot0 = ankle0 - rotate(pf, a_f)
 
     mb = ModelBuilder(gravity=(0.0, -GRAVITY))
     for name, com, phi, length in (("thigh", h0 + ct * lt * e(pt), pt, lt), ("shank", knee0 + cs * ls * e(ps), ps, ls), ("foot", foot0, pf, kin.length["foot"])):

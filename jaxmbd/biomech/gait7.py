@@ -20,11 +20,11 @@ torso into the HAT by the parallel-axis theorem), `segments_winter` from anthrop
 """
 
 import dataclasses
-import math
 
 import numpy as np
 
 from jaxmbd import Constant, ModelBuilder
+from jaxmbd.geometry import rotate
 
 SIDES = ("r", "l")
 COORDINATES = (
@@ -59,11 +59,6 @@ class Gait7Segments:
         return self.hat.mass + 2 * (self.thigh.mass + self.shank.mass + self.foot.mass)
 
 
-def _rot(angle, p):
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
-
-
 def lump(parts):
     """Combine rigid parts [(mass, izz, com (2,))] in one frame: (mass, izz about the combined
     centre of mass, com) by the parallel-axis theorem."""
@@ -87,7 +82,7 @@ def segments_from_osim(osim, side="r", lumbar_angle=0.0, knee_angle=0.0):
         raise ValueError(f"{osim.source}: the 7-body gait model needs a gait10dof18musc-type model; this one lacks {', '.join(missing)}")
     xy = lambda v: np.asarray(v, float)[:2]
     back = j["back"]
-    torso_com = xy(back.parent.translation) + _rot(lumbar_angle, xy(b["torso"].com) - xy(back.child.translation))
+    torso_com = xy(back.parent.translation) + rotate(lumbar_angle, xy(b["torso"].com) - xy(back.child.translation))
     m, izz, com = lump([(b["pelvis"].mass, b["pelvis"].izz, xy(b["pelvis"].com)), (b["torso"].mass, b["torso"].izz, torso_com)])
     hip = j[f"hip_{side}"]
     hat = Segment(m, izz, tuple(com), tuple(xy(hip.parent.translation)))
@@ -138,17 +133,17 @@ def pose(segments, coordinates):
     q = np.zeros((7, 3))
     origin = np.array([c["pelvis_tx"], c["pelvis_ty"]])
     phi = c["pelvis_tilt"]
-    q[0] = [*(origin + _rot(phi, s.hat.com)), phi]
-    hip = origin + _rot(phi, s.hat.distal)
+    q[0] = [*(origin + rotate(phi, s.hat.com)), phi]
+    hip = origin + rotate(phi, s.hat.distal)
     for k, side in enumerate(SIDES):
         a_thigh = phi + c[f"hip_flexion_{side}"]
         a_shank = a_thigh + c[f"knee_angle_{side}"]
         a_foot = a_shank + c[f"ankle_angle_{side}"]
-        knee = hip + _rot(a_thigh, s.thigh.distal)
-        ankle = knee + _rot(a_shank, s.shank.distal)
-        q[1 + 3 * k] = [*(hip + _rot(a_thigh, s.thigh.com)), a_thigh]
-        q[2 + 3 * k] = [*(knee + _rot(a_shank, s.shank.com)), a_shank]
-        q[3 + 3 * k] = [*(ankle + _rot(a_foot, s.foot.com)), a_foot]
+        knee = hip + rotate(a_thigh, s.thigh.distal)
+        ankle = knee + rotate(a_shank, s.shank.distal)
+        q[1 + 3 * k] = [*(hip + rotate(a_thigh, s.thigh.com)), a_thigh]
+        q[2 + 3 * k] = [*(knee + rotate(a_shank, s.shank.com)), a_shank]
+        q[3 + 3 * k] = [*(ankle + rotate(a_foot, s.foot.com)), a_foot]
     return q
 
 

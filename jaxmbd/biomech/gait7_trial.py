@@ -19,6 +19,7 @@ import numpy as np
 
 from jaxmbd import PiecewiseLinear, Spline, kinematics
 from jaxmbd.datasets import lowpass, read_osim, read_storage
+from jaxmbd.geometry import perpendicular, rotate
 
 from .gait7 import COORDINATES, gait7, pose, segments_from_osim
 
@@ -115,21 +116,15 @@ def _torso_correction(osim, knots, filt, lumbar, times, gravity):
     c = np.asarray(torso.com[:2]) - np.asarray(back.child.translation[:2])
     g = np.asarray(gravity[:2])
 
-    def rot(a, p):
-        return np.stack([np.cos(a) * p[0] - np.sin(a) * p[1], np.sin(a) * p[0] + np.cos(a) * p[1]], axis=-1)
-
-    def perp(v):
-        return np.stack([-v[..., 1], v[..., 0]], axis=-1)
-
     tilt, tilt_d, tilt_dd = d("pelvis_tilt", 0), d("pelvis_tilt", 1), d("pelvis_tilt", 2)
     o_dd = np.stack([d("pelvis_tx", 2), d("pelvis_ty", 2)], axis=-1)
-    rb = rot(tilt, b)
-    a_b = tilt_dd[:, None] * perp(rb) - tilt_d[:, None] ** 2 * rb
+    rb = rotate(tilt, b)
+    a_b = tilt_dd[:, None] * perpendicular(rb) - tilt_d[:, None] ** 2 * rb
 
     def wrench(psi, psi_d, psi_dd):
-        rc = rot(psi, c)
+        rc = rotate(psi, c)
         arm = rb + rc  # torso centre of mass from the pelvis origin
-        acc = o_dd + a_b + psi_dd[:, None] * perp(rc) - psi_d[:, None] ** 2 * rc
+        acc = o_dd + a_b + psi_dd[:, None] * perpendicular(rc) - psi_d[:, None] ** 2 * rc
         f = m * (acc - g)
         return np.column_stack([f, arm[:, 0] * f[:, 1] - arm[:, 1] * f[:, 0] + izz * psi_dd])
 

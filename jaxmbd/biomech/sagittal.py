@@ -29,6 +29,7 @@ import numpy as np
 
 from jaxmbd import Model, ModelBuilder
 from jaxmbd.datasets.osim import ROTATIONAL, OsimModel
+from jaxmbd.geometry import rotate
 
 from .opensim_kinematics import ModelKinematics
 
@@ -76,12 +77,6 @@ class PlanarStates:
 TIME_STEP = 1e-4
 #: Coordinate step (rad or m) of the finite differences that give d g / d c.
 COORDINATE_STEP = 1e-6
-
-
-def _rot2(phi, v):
-    """Rotate vectors v (..., 2) by angles phi (...,)."""
-    c, s = np.cos(phi), np.sin(phi)
-    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], axis=-1)
 
 
 class SagittalModel:
@@ -176,9 +171,9 @@ class SagittalModel:
             angle = np.arctan2(relative[..., 1, 0], relative[..., 0, 0])
             phi[body.name] = phi[body.parent] + angle
             origin[body.name] = p[..., :2]
-            offset = _rot2(-phi[body.parent], origin[body.name] - origin[body.parent])
+            offset = rotate(-phi[body.parent], origin[body.name] - origin[body.parent])
             g.append(np.concatenate([offset, angle[..., None]], axis=-1))
-            centre = origin[body.name] + _rot2(phi[body.name], np.broadcast_to(body.com, batch + (2,)))
+            centre = origin[body.name] + rotate(phi[body.name], np.broadcast_to(body.com, batch + (2,)))
             q.append(np.concatenate([centre, phi[body.name][..., None]], axis=-1))
         return np.stack(g, axis=-2), np.stack(q, axis=-2)
 

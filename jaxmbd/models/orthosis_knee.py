@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from .._builder import ModelBuilder
+from ..geometry import cross, perpendicular, rotate, rotation_matrix
 from .._functions import Constant, Linear, Sine, Spline
 
 Point = tuple[float, float]
@@ -103,15 +104,6 @@ ORTHOSIS = OrthosisGeometry()
 
 
 # closed-form geometry ----------------------------------------------------------------------
-def _rot(angle):
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([[c, -s], [s, c]])
-
-
-def _cross(a, b):
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
 def _circles(c1, r1, c2, r2, side):
     """Intersection of circles (c1, r1), (c2, r2) left (side +1) or right (-1) of c1 -> c2."""
     e = c2 - c1
@@ -125,7 +117,7 @@ def line_intersection(p1, p2, p3, p4):
     """Intersection (..., 2) of the line p1-p2 with the line p3-p4 (points (..., 2))."""
     p1, p2, p3, p4 = map(np.asarray, (p1, p2, p3, p4))
     d1, d2 = p2 - p1, p4 - p3
-    s = _cross(p3 - p1, d2) / _cross(d1, d2)
+    s = cross(p3 - p1, d2) / cross(d1, d2)
     return p1 + s[..., None] * d1
 
 
@@ -133,14 +125,14 @@ def _four_bar_side(g):
     """Branch (+1 or -1 for `_circles`) of the tibia's translation that is zero at extension."""
     c1 = np.asarray(g.acl_femur) - np.asarray(g.acl_tibia)
     e = (np.asarray(g.pcl_femur) - np.asarray(g.pcl_tibia)) - c1
-    return 1.0 if _cross(e, -c1) > 0 else -1.0
+    return 1.0 if cross(e, -c1) > 0 else -1.0
 
 
 def healthy_pose(g: KneeGeometry, theta: float):
     """Closed-form positions at flexion theta (rad): dict of the tibia's rotation `R` (2, 2) and
     translation `d` (2,) (a point p of the tibia at extension goes to R p + d), and the global
     points `acl_tibia`, `pcl_tibia`, `tuberosity`, `patella` (centre), `patella_top` (2,)."""
-    rot = _rot(-theta)
+    rot = rotation_matrix(-theta)
     la = math.dist(g.acl_femur, g.acl_tibia)
     lp = math.dist(g.pcl_femur, g.pcl_tibia)
     c1 = np.asarray(g.acl_femur) - rot @ np.asarray(g.acl_tibia)
@@ -178,9 +170,8 @@ def tibia_point(q_tibia, g: KneeGeometry, point=None):
     """Global position (..., 2) of a tibia point given at extension (default: the ankle)."""
     point = g.ankle if point is None else np.asarray(point, float)
     q = np.asarray(q_tibia)
-    local = _rot(math.pi / 2) @ (point - _tibia_q(g)[:2])  # extension frame has phi = -pi/2
-    c, s = np.cos(q[..., 2]), np.sin(q[..., 2])
-    return q[..., :2] + np.stack([c * local[0] - s * local[1], s * local[0] + c * local[1]], -1)
+    local = rotation_matrix(math.pi / 2) @ (point - _tibia_q(g)[:2])  # extension frame has phi = -pi/2
+    return q[..., :2] + rotate(q[..., 2], local)
 
 
 def knee_flexion(q_tibia):
@@ -204,10 +195,9 @@ def stock_travel(o: OrthosisGeometry, theta):
     theta = np.asarray(theta, float)
     h, k0, r0 = (np.asarray(v, float) for v in (o.hinge, o.lever_pin, o.rail_point))
     u = np.asarray(o.rail_axis, float) / math.hypot(*o.rail_axis)
-    c, s = np.cos(-theta)[..., None], np.sin(-theta)[..., None]
-    arm = k0 - h
-    k = h + c * arm + s * np.array([-arm[1], arm[0]])
-    dk = s * arm - c * np.array([-arm[1], arm[0]])  # dK/dtheta
+    arm = rotate(-theta, k0 - h)  # hinge -> lever pin at theta
+    k = h + arm
+    dk = -perpendicular(arm)  # dK/dtheta
     w = r0 - k
     b = w @ u
     cc = np.sum(w * w, -1) - o.lever_length**2
@@ -233,7 +223,7 @@ def _tibia_q(g, rot=None, d=None):
 
 def _local(q, p):
     """Body-frame coordinates of the global point p for a body at q."""
-    return _rot(-q[2]) @ (np.asarray(p, float) - q[:2])
+    return rotation_matrix(-q[2]) @ (np.asarray(p, float) - q[:2])
 
 
 def flexion_to_tibia_angle(function):
@@ -319,7 +309,7 @@ def orthosis_knee_builder(g: KneeGeometry = KNEE, o: OrthosisGeometry = ORTHOSIS
     (tibia welded to the lower shell), `hinge`, `lever_shell`, `lever_stock`, `rail`,
     `tuberosity`, `trochlea`; distance driver `ball_screw` (screw length, m: default
     `default_screw`), whose reaction is the axial force pushing the stock away from the motor."""
-    rot = _rot(-flexion)
+    rot = rotation_matrix(-flexion)
     hinge = np.asarray(o.hinge, float)
     pose = _with_patella(g, rot, hinge - rot @ hinge)
     mb = ModelBuilder(gravity=(0.0, -gravity), alpha=alpha, beta=beta)

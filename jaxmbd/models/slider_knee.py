@@ -28,6 +28,8 @@ import math
 
 import numpy as np
 
+from ..geometry import rotate
+
 from .._builder import ModelBuilder
 from .._errors import ModelError
 from .._functions import AbstractFunction, Sine
@@ -43,11 +45,6 @@ def _rod_inertia(mass, length):
 def stroke_function(housing_length, omega):
     """Eq. 2's offset f(t) = -(l8/4) cos(omega t) (m) as a `Sine`, along the housing's x axis."""
     return Sine(amplitude=-housing_length / 4.0, omega=omega, phase=math.pi / 2.0)
-
-
-def _rotate(angle, v):
-    c, s = math.cos(angle), math.sin(angle)
-    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
 def slider_knee_builder(
@@ -90,8 +87,8 @@ def slider_knee_builder(
         if not isinstance(thigh_motion, AbstractFunction):
             raise ModelError(f"thigh_motion must be a jaxmbd function of time, got {type(thigh_motion).__name__}")
         thigh_angle = float(thigh_motion(0.0)[0])
-    d = _rotate(thigh_angle, (1.0, 0.0))  # hip -> knee
-    forward = _rotate(thigh_angle, (0.0, 1.0))  # in front of the knee when the thigh hangs
+    d = rotate(thigh_angle, (1.0, 0.0))  # hip -> knee
+    forward = rotate(thigh_angle, (0.0, 1.0))  # in front of the knee when the thigh hangs
     knee = thigh_length * d
 
     def point(x_forward, y_up):
@@ -101,7 +98,7 @@ def slider_knee_builder(
     # t = 0: shank at flexion knee_angle0, patella pin C, stock pin B above it on the guide line.
     shank_angle = thigh_angle - knee_angle0
     down, ahead = lever
-    c = _rotate(-knee_angle0, (ahead, -down))  # C forwards / above the knee
+    c = rotate(-knee_angle0, (ahead, -down))  # C forwards / above the knee
     reach = link_length**2 - (guide_offset - c[0]) ** 2
     if reach <= 0:
         raise ModelError(
@@ -115,7 +112,7 @@ def slider_knee_builder(
     link_angle = math.atan2(*(pin_c - pin_b)[::-1])
 
     builder = ModelBuilder(gravity=(0.0, -gravity), alpha=alpha, beta=beta)
-    shank_centre = knee + 0.5 * shank_length * _rotate(shank_angle, (1.0, 0.0))
+    shank_centre = knee + 0.5 * shank_length * rotate(shank_angle, (1.0, 0.0))
     rods = (  # name, mass, length, q at t = 0
         ("thigh", thigh_mass, thigh_length, (*(0.5 * knee), thigh_angle)),
         ("housing", housing_mass, housing_length, (*point(guide_offset, housing_up), thigh_angle)),
