@@ -27,6 +27,7 @@ import numpy as np
 
 from ._xml import element_path, parent_map, parse_xml
 from .errors import DataFormatError
+from .osim_functions import evaluate
 
 ROTATIONAL, TRANSLATIONAL, COUPLED = "rotational", "translational", "coupled"
 
@@ -131,8 +132,6 @@ class OsimJoint:
     def translation(self, value) -> np.ndarray:
         """Translation (3,) of the child frame in the parent frame at coordinate `value` of a
         one-coordinate joint (a moving knee centre); zero for joints without translations."""
-        from .osim_functions import evaluate
-
         out = np.zeros(3)
         for axis in self.axes:
             if not axis.is_rotation and axis.function is not None:

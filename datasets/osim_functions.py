@@ -11,10 +11,13 @@ the knot at or below x. These match OpenSim 4.6's `calcValue` (tests/test_opensi
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .osim import OsimFunction
+
+if TYPE_CHECKING:  # osim.py imports this module for OsimJoint.translation: no import circle
+    from .osim import OsimFunction
 
 
 def fmm_coefficients(x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -1,4 +1,4 @@
-"""Plots of a finished sweep (matplotlib, Agg): metric maps, Pareto front, parallel coordinates,
+"""Plots of a finished sweep (PNG files): metric maps, Pareto front, parallel coordinates,
 the best designs' motions; `pareto_front` is the non-dominated set of a table.
 
 `[plots]` keys of a sweep config (every one optional; a missing one skips its figure):
@@ -8,21 +8,22 @@ pareto.png; `parallel` (columns, default the design variables and the Pareto met
 parallel.png; `best_metric`, `best_sense`, `best_k` (default 3) and `best_coordinate`
 ("body.x|y|phi"): the k best successful designs re-run and that coordinate plotted over time,
 best_motions.png. Failed designs (status != 0) are marked with a red x and left out of the rest.
+
+The figures are `matplotlib.figure.Figure` objects saved to their files, never pyplot figures:
+drawing them neither selects nor changes the caller's matplotlib backend.
 """
 
 import json
 import pathlib
 
-import matplotlib
-
-matplotlib.use("Agg")
 import jax
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from jaxmbd import ModelError
 
 from .sweep import CSV_NAME, _coordinate, analysis_model, read_table, solve_design
+from .sweep_config import load_config, read_config
 
 
 def pareto_front(values, senses):
@@ -52,6 +53,12 @@ def pareto_front(values, senses):
     return front
 
 
+def _axes(figsize):
+    """A Figure of matplotlib's object API (the backend is left alone) and its one Axes."""
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots()
+
+
 def _label(name, units):
     unit = units.get(name, "")
     return f"{name} ({unit})" if unit else name
@@ -64,7 +71,7 @@ def _failed(table):
 def plot_map(table, units, x, y, metric, file):
     """Metric over two design variables: pcolormesh on a full grid, else tricontourf; failed x."""
     fx, fy, fz, bad = table[x], table[y], np.where(_failed(table), np.nan, table[metric]), _failed(table)
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = _axes((6, 4.5))
     ux, uy = np.unique(fx), np.unique(fy)
     if len(ux) * len(uy) == len(fx) and len(np.unique(np.stack([fx, fy], 1), axis=0)) == len(fx):
         grid = np.full((len(uy), len(ux)), np.nan)
@@ -82,7 +89,6 @@ def plot_map(table, units, x, y, metric, file):
     ax.set_ylabel(_label(y, units))
     fig.tight_layout()
     fig.savefig(file, dpi=110)
-    plt.close(fig)
 
 
 def plot_pareto(table, units, metrics, senses, file):
@@ -90,7 +96,7 @@ def plot_pareto(table, units, metrics, senses, file):
     ok = ~_failed(table)
     v = np.stack([table[m] for m in metrics], 1)
     front = pareto_front(np.where(ok[:, None], v, np.nan), senses) & ok
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, ax = _axes((6, 4.5))
     ax.plot(v[ok, 0], v[ok, 1], ".", color="0.6", label="designs")
     order = np.argsort(v[front, 0])
     ax.plot(v[front, 0][order], v[front, 1][order], "o-", color="C3", label="Pareto front")
@@ -99,7 +105,6 @@ def plot_pareto(table, units, metrics, senses, file):
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(file, dpi=110)
-    plt.close(fig)
     return front
 
 
@@ -109,7 +114,7 @@ def plot_parallel(table, units, columns, file, highlight=None):
     v = np.stack([table[c] for c in columns], 1)[ok]
     lo, hi = np.nanmin(v, 0), np.nanmax(v, 0)
     u = (v - lo) / np.where(hi > lo, hi - lo, 1.0)
-    fig, ax = plt.subplots(figsize=(1.6 * len(columns) + 2, 4.5))
+    fig, ax = _axes((1.6 * len(columns) + 2, 4.5))
     ax.plot(np.arange(len(columns)), u.T, color="0.5", alpha=0.3, lw=0.7)
     if highlight is not None and highlight[ok].any():
         ax.plot(np.arange(len(columns)), u[highlight[ok]].T, color="C3", lw=1.4)
@@ -117,7 +122,6 @@ def plot_parallel(table, units, columns, file, highlight=None):
     ax.set_ylabel("scaled to each column's range")
     fig.tight_layout()
     fig.savefig(file, dpi=110)
-    plt.close(fig)
 
 
 def best_designs(table, metric, sense="min", k=3):
@@ -135,7 +139,7 @@ def plot_best_motions(loaded, table, rows, coordinate, file):
     z = np.stack([table[n][rows] for n in design.names], 1)
     body, axis = _coordinate(model, coordinate)
     sols = jax.jit(jax.vmap(lambda zi: solve_design(model, pset, analysis, zi)[1]))(z)
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = _axes((6, 4))
     for r, (t, q) in enumerate(zip(np.asarray(sols.t), np.asarray(sols.q))):
         ax.plot(t, q[:, body, axis], label=", ".join(f"{n}={table[n][rows[r]]:.4g}" for n in design.names))
     ax.set_xlabel("t (s)")
@@ -143,15 +147,12 @@ def plot_best_motions(loaded, table, rows, coordinate, file):
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(file, dpi=110)
-    plt.close(fig)
 
 
 def plot_sweep(out_dir, config) -> list:
     """Draw the figures a config's `[plots]` asks for from `out_dir`/sweep.csv; `config` a
     config path (the best designs' motions need its model) or a `[plots]`-holding dict.
     Returns the files written."""
-    from .sweep_cli import load_config, read_config
-
     out = pathlib.Path(out_dir)
     raw = read_config(config) if not isinstance(config, dict) else config
     plots = raw.get("plots", {})
