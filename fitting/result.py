@@ -116,13 +116,19 @@ def _csv(header, rows) -> str:
     return text.getvalue()
 
 
-def _png(fig, path):
-    """Save a figure atomically and close it."""
-    import matplotlib.pyplot as plt
+def _axes(figsize):
+    """A Figure of matplotlib's object API and its one Axes: no pyplot, so writing the plots of a
+    fit never selects or changes the caller's backend."""
+    from matplotlib.figure import Figure
 
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots()
+
+
+def _png(fig, path):
+    """Save a figure atomically."""
     image = io.BytesIO()
     fig.savefig(image, format="png", dpi=120)
-    plt.close(fig)
     write_atomic(path, image.getvalue())
 
 
@@ -138,12 +144,7 @@ def _finite(obj):
 
 
 def plot_loss(result: FitResult, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.5))
+    fig, ax = _axes((5, 3.5))
     loss = [h["loss"] for h in result.history]
     ax.semilogy([h["iteration"] for h in result.history], loss, marker=".")
     ax.set_xlabel("iteration")
@@ -154,13 +155,8 @@ def plot_loss(result: FitResult, path):
 
 
 def plot_correlation(result: FitResult, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     p = len(result.names)
-    fig, ax = plt.subplots(figsize=(1.2 + 0.55 * p, 0.8 + 0.5 * p))
+    fig, ax = _axes((1.2 + 0.55 * p, 0.8 + 0.5 * p))
     image = ax.imshow(np.asarray(result.correlation), vmin=-1, vmax=1, cmap="RdBu_r")
     ax.set_xticks(range(p), result.names, rotation=60, ha="right", fontsize=7)
     ax.set_yticks(range(p), result.names, fontsize=7)

@@ -1,18 +1,9 @@
 """jaxmbd: differentiable planar multibody dynamics in JAX for biomechanics."""
 
 import importlib.metadata
-import os
 
-import jax
-
-
-# JAX's asynchronous dispatch on the CPU backend can deadlock intermittently on programs with
-# nested while loops and LAPACK calls, such as the kinematic analysis (JAX issue #25861; seen
-# here on repeated calls). jaxmbd therefore runs CPU computations synchronously; set
-# JAXMBD_CPU_ASYNC_DISPATCH=1 to keep JAX's default.
-if os.environ.get("JAXMBD_CPU_ASYNC_DISPATCH", "0") != "1":
-    jax.config.update("jax_cpu_enable_async_dispatch", False)
-
+# Importing jaxmbd changes no global setting (JAX configuration, matplotlib backend) and starts
+# no JAX computation: see use_synchronous_cpu_dispatch for the CPU dispatch workaround.
 from . import models as models
 from ._builder import ModelBuilder as ModelBuilder
 from ._constraints import AbstractConstraint as AbstractConstraint
@@ -46,6 +37,7 @@ from ._kinematics import solve_acceleration as solve_acceleration
 from ._kinematics import solve_position as solve_position
 from ._kinematics import solve_velocity as solve_velocity
 from ._model import Model as Model
+from ._runtime import use_synchronous_cpu_dispatch as use_synchronous_cpu_dispatch
 from .io import dump_model as dump_model
 from .io import load_model as load_model
 from .io import loads_model as loads_model

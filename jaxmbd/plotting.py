@@ -255,8 +255,8 @@ def animate(model, solution, path, *, fps=30, every=1, dpi=80, **draw_options):
     `draw_model`. Returns the path (pathlib.Path).
     """
     from matplotlib import animation
+    from matplotlib.figure import Figure
 
-    plt = _pyplot()
     path = pathlib.Path(path)
     suffix = path.suffix.lower()
     if suffix == ".gif":
@@ -272,7 +272,8 @@ def animate(model, solution, path, *, fps=30, every=1, dpi=80, **draw_options):
         raise ValueError(f"animate needs one trajectory q (ns, nbody, 3), got shape {q.shape}; index a batched solution first")
     frames = range(0, len(t), every)
     xlim, ylim = _limits(model, q[::every])
-    fig, ax = plt.subplots(dpi=dpi)
+    fig = Figure(dpi=dpi)  # not pyplot: writing a file opens no window and keeps the backend
+    ax = fig.subplots()
 
     def frame(k):
         ax.clear()
@@ -283,7 +284,6 @@ def animate(model, solution, path, *, fps=30, every=1, dpi=80, **draw_options):
 
     path.parent.mkdir(parents=True, exist_ok=True)
     animation.FuncAnimation(fig, frame, frames=frames, repeat=False).save(path, writer=writer)
-    plt.close(fig)
     return path
 
 

@@ -216,13 +216,12 @@ def evaluate(params: ParameterSet, z, train: Swing, heldout: Swing):
 
 
 def plot_swings(fit: SwingFit, path):
-    """Measured against fitted knee angle on both swings, with the baselines (PNG)."""
-    import matplotlib
+    """Measured against fitted knee angle on both swings, with the baselines (PNG). Drawn on a
+    `matplotlib.figure.Figure`, not pyplot: the caller's backend is left as it is."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    fig = Figure(figsize=(10, 4))
+    axes = fig.subplots(1, 2, sharey=True)
     for ax, tag in zip(axes, ("train", "heldout")):
         c = fit.curves[tag]
         t = c["elapsed_s"]
@@ -238,4 +237,3 @@ def plot_swings(fit: SwingFit, path):
     axes[1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -100,12 +100,14 @@ def _write_json(path, report):
 
 
 def plot_panels(path, time, panels, title):
-    """PNG of panels [(label, ours, reference or None)] against time."""
-    import matplotlib.pyplot as plt
+    """PNG of panels [(label, ours, reference or None)] against time (a `Figure` of the object
+    API, so the command run in-process leaves the caller's matplotlib backend alone)."""
+    from matplotlib.figure import Figure
 
     ncol = 3
     nrow = -(-len(panels) // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 2.6 * nrow), squeeze=False)
+    fig = Figure(figsize=(4 * ncol, 2.6 * nrow))
+    axes = fig.subplots(nrow, ncol, squeeze=False)
     for ax, (label, ours, ref) in zip(axes.ravel(), panels):
         ax.plot(time, ours, label="jaxmbd")
         if ref is not None:
@@ -118,7 +120,6 @@ def plot_panels(path, time, panels, title):
     fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
-    plt.close(fig)
 
 
 def _opensim(args, out):

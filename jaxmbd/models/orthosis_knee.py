@@ -243,7 +243,17 @@ def flexion_to_tibia_angle(function):
     raise TypeError(f"flexion function must be Constant, Linear, Sine or Spline, got {type(function).__name__}")
 
 
-DEFAULT_FLEXION = Sine(amplitude=math.radians(30.0), omega=2 * math.pi, phase=-math.pi / 2, offset=math.radians(30.0))
+def default_flexion() -> Sine:
+    """The healthy knee's default flexion theta(t) (rad): 0 -> 60 deg -> 0 in 1 s."""
+    return Sine(amplitude=math.radians(30.0), omega=2 * math.pi, phase=-math.pi / 2, offset=math.radians(30.0))
+
+
+def __getattr__(name):
+    # DEFAULT_FLEXION (= default_flexion()) is made when asked for, not at import: a JAX array
+    # made at import starts JAX's backends and fixes the dtype before the user configures JAX.
+    if name == "DEFAULT_FLEXION":
+        return default_flexion()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _patella(mb, g, pose, tibia_q):
@@ -269,7 +279,7 @@ def healthy_knee_builder(g: KneeGeometry = KNEE, *, flexion=0.0, knee_angle=None
     joints `acl`, `pcl` (distances), `tuberosity` (revolute), `trochlea` (distance). Driven by
     either `quadriceps_length` (a jaxmbd function, m: distance driver `quadriceps`, whose
     reaction is minus the muscle tension) or `knee_angle` (flexion function theta(t), rad: angle
-    driver `knee`; default `DEFAULT_FLEXION`, 0 -> 60 deg -> 0 in 1 s)."""
+    driver `knee`; default `default_flexion()`, 0 -> 60 deg -> 0 in 1 s)."""
     if knee_angle is not None and quadriceps_length is not None:
         raise ValueError("give knee_angle or quadriceps_length, not both")
     pose = healthy_pose(g, flexion)
@@ -281,7 +291,7 @@ def healthy_knee_builder(g: KneeGeometry = KNEE, *, flexion=0.0, knee_angle=None
     if quadriceps_length is not None:
         mb.distance_driver(("ground", "patella"), (g.quadriceps_origin, (-g.patella_radius, 0.0)), quadriceps_length, name="quadriceps")
     else:
-        mb.angle_driver("tibia", flexion_to_tibia_angle(DEFAULT_FLEXION if knee_angle is None else knee_angle), name="knee")
+        mb.angle_driver("tibia", flexion_to_tibia_angle(default_flexion() if knee_angle is None else knee_angle), name="knee")
     return mb
 
 
