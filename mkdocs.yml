@@ -39,6 +39,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Conventions: conventions.md
+  - Architecture: architecture.md
   - Model file format: model-format.md
   - Analyses:
       - Kinematics: analyses/kinematics.md
