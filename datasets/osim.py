@@ -25,6 +25,8 @@ from typing import Mapping
 
 import numpy as np
 
+from jaxmbd import PHYSICAL_BOUNDS
+
 from ._xml import element_path, parent_map, parse_xml
 from .errors import DataFormatError
 from .osim_functions import evaluate
@@ -43,6 +45,11 @@ JOINT_TYPES = (
 #: beyond these is a typing or unit error (1e308), not a segment.
 MAX_BODY_MASS = 1.0e4
 MAX_BODY_INERTIA = 1.0e4
+#: Smallest mass (kg) and principal moment of inertia (kg m^2): the engine's lower bounds
+#: (`jaxmbd.PHYSICAL_BOUNDS`), reached rather than exceeded, because an OpenSim model may hold
+#: massless bodies (frames), which a planar model lumps into their neighbours.
+MIN_BODY_MASS = PHYSICAL_BOUNDS["mass"].lower
+MIN_BODY_INERTIA = PHYSICAL_BOUNDS["inertia"].lower
 #: Largest magnitude of any number the reader takes from the file (an overflow beyond it).
 MAX_MAGNITUDE = 1.0e6
 _FORCE_TAG = re.compile(r"(Force|Muscle|Actuator|Ligament|Spring|Damper|Bushing)$")
@@ -428,14 +435,14 @@ def _joint_v3(doc: _Document, el, child: str) -> tuple[OsimJoint, list[OsimCoord
 def _body(doc: _Document, b) -> OsimBody:
     name = b.get("name")
     mass = doc.number(b, "mass", 0.0)
-    if not 0 <= mass <= MAX_BODY_MASS:
-        raise doc.error(b, f"body {name!r}: mass {mass:g} kg is {'negative' if mass < 0 else 'beyond any body segment'}")
+    if not MIN_BODY_MASS <= mass <= MAX_BODY_MASS:
+        raise doc.error(b, f"body {name!r}: mass {mass:g} kg is {'negative' if mass < MIN_BODY_MASS else 'beyond any body segment'}")
     com = doc.numbers(b, "mass_center", 3, [0, 0, 0])
     if b.find("inertia") is not None:
         inertia = doc.numbers(b, "inertia", 6)
     else:  # 2.x/3.x
         inertia = np.asarray([doc.number(b, f"inertia_{k}", 0.0) for k in ("xx", "yy", "zz", "xy", "xz", "yz")])
-    if np.any(inertia[:3] < 0) or np.any(np.abs(inertia) > MAX_BODY_INERTIA):
+    if np.any(inertia[:3] < MIN_BODY_INERTIA) or np.any(np.abs(inertia) > MAX_BODY_INERTIA):
         raise doc.error(b, f"body {name!r}: moments of inertia {inertia.tolist()} kg m^2 are negative or beyond any body segment")
     return OsimBody(name, mass, com, inertia, doc.path(b), doc.line(b))
 

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxmbd import RESULTS, ModelBuilder, ModelError, Spline
+from jaxmbd import PHYSICAL_BOUNDS, RESULTS, ModelBuilder, ModelError, Spline
 from jaxmbd._checks import check_constraint_rank
 from jaxmbd._constraints.distance import Distance
 from jaxmbd._constraints.drivers import AngleDriver, RelativeAngleDriver
@@ -163,20 +163,19 @@ class Design:
 
 
 # physical ranges ----------------------------------------------------------------------------------
-# The lower bound (value, strict) of each leaf a design may set: the rules `ModelBuilder` applies
-# when it builds (masses, inertias, distance lengths, contact parameters; it has no public
-# validator to call on a built model) and, for springs and dampers, which it does not check,
-# the physical ones: stiffness, damping and free length >= 0. Other leaves (points, angles,
-# driver functions, preloads) are unbounded.
-_POSITIVE, _NONNEGATIVE = (0.0, True), (0.0, False)
-_BODY_BOUNDS = {"mass": _POSITIVE, "inertia": _POSITIVE}
-_LEAF_BOUNDS = (
-    (Distance, {"length": _POSITIVE}),
-    (SpringDamper, {"k": _NONNEGATIVE, "c": _NONNEGATIVE, "l0": _NONNEGATIVE}),
-    (RotationalSpringDamper, {"k": _NONNEGATIVE, "c": _NONNEGATIVE}),
-    (AbstractContact, {"stiffness": _POSITIVE, "exponent": _POSITIVE, "smoothing": _POSITIVE,
-                       "approach_velocity": _POSITIVE, "damping": _NONNEGATIVE, "mu": _NONNEGATIVE,
-                       "radius": _NONNEGATIVE, "radius_i": _NONNEGATIVE, "radius_j": _NONNEGATIVE}),
+# The lower bound (`jaxmbd.Bound`: value, strict) of each leaf a design may set, by the engine's
+# rule for its quantity (`jaxmbd.PHYSICAL_BOUNDS`, which `ModelBuilder` and the model-file reader
+# apply too; springs and dampers, which the builder does not check, by their physical range:
+# stiffness, damping and free length >= 0). Other leaves (points, angles, driver functions,
+# preloads) are unbounded.
+_BODY_QUANTITIES = {"mass": "mass", "inertia": "inertia"}
+_LEAF_QUANTITIES = (
+    (Distance, {"length": "length"}),
+    (SpringDamper, {"k": "spring_stiffness", "c": "spring_damping", "l0": "free_length"}),
+    (RotationalSpringDamper, {"k": "spring_stiffness", "c": "spring_damping"}),
+    (AbstractContact, {"stiffness": "contact_stiffness", "exponent": "exponent", "smoothing": "smoothing",
+                       "approach_velocity": "approach_velocity", "damping": "contact_damping", "mu": "mu",
+                       "radius": "radius", "radius_i": "radius", "radius_j": "radius"}),
 )
 
 
@@ -188,14 +187,14 @@ def lower_bound(model, path):
         return None
     section, name, field, _ = match.groups()
     if section == "bodies":
-        return _BODY_BOUNDS.get(field)
+        return PHYSICAL_BOUNDS.get(_BODY_QUANTITIES.get(field))
     if section == "forces":
         owners = [f for f in model.forces if f.name == name]
     else:
         owners = [g for g in (model.joints if section == "joints" else model.drivers) if name in g.names]
-    for cls, bounds in _LEAF_BOUNDS:
+    for cls, quantities in _LEAF_QUANTITIES:
         if owners and isinstance(owners[0], cls):
-            return bounds.get(field)
+            return PHYSICAL_BOUNDS.get(quantities.get(field))
     return None
 
 
@@ -206,13 +205,11 @@ def check_physical(model, design: Design, values, what="design"):
     values = np.asarray(values, float).reshape(-1, len(design.variables))
     for k, v in enumerate(design.variables):
         x = values[:, k]
-        bad = ~np.isfinite(x)
         bound = lower_bound(model, v.path)
-        if bound is not None:
-            bad |= (x <= bound[0]) if bound[1] else (x < bound[0])
+        bad = ~np.isfinite(x) if bound is None else ~bound.admits(x)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            rule = "finite" if bound is None else f"{'>' if bound[1] else '>='} {bound[0]:g}"
+            rule = "finite" if bound is None else bound.rule
             raise ModelError(f"design variable {v.label!r} ({v.path}): {what} index {i} has the value "
                              f"{float(x[i])!r}, outside its physical range (must be {rule}; {int(bad.sum())} of "
                              f"{len(x)} {what}s are); narrow its min/max")

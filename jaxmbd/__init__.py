@@ -43,6 +43,8 @@ from .io import load_model as load_model
 from .io import loads_model as loads_model
 from ._solution import RESULTS as RESULTS
 from ._solution import Solution as Solution
+from ._validate import PHYSICAL_BOUNDS as PHYSICAL_BOUNDS
+from ._validate import Bound as Bound
 from ._system import constraint_system as constraint_system
 from ._system import generalized_forces as generalized_forces
 

@@ -11,6 +11,7 @@ from ._errors import ModelError
 from ._forces import AppliedLoad, GeneralizedForce, RotationalSpringDamper, SpringDamper
 from ._functions import AbstractFunction, Constant, function_signature, stack_functions
 from ._model import Model
+from ._validate import check_inertia, check_length, check_mass, check_quantity
 
 
 def _vector(value, shape, what):
@@ -48,11 +49,7 @@ class ModelBuilder:
             raise ModelError(f"body name must be a non-empty string, got {name!r}")
         if name == "ground" or any(b[0] == name for b in self._bodies):
             raise ModelError(f"duplicate body name {name!r}")
-        mass, inertia = float(mass), float(inertia)
-        if not mass > 0:
-            raise ModelError(f"body {name!r}: mass must be positive, got {mass}")
-        if not inertia > 0:
-            raise ModelError(f"body {name!r}: inertia must be positive, got {inertia}")
+        mass, inertia = check_mass(float(mass), f"body {name!r}"), check_inertia(float(inertia), f"body {name!r}")
         q = _vector(q, (3,), f"body {name!r}: q")
         qd = _vector(qd, (3,), f"body {name!r}: qd")
         self._bodies.append((name, mass, inertia, q, qd))
@@ -136,8 +133,7 @@ class ModelBuilder:
         name = self._name(name, "distance")
         bi, bj = self._pair(bodies, f"joint {name!r}")
         p = self._points(points, f"joint {name!r}")
-        if not float(length) > 0:
-            raise ModelError(f"joint {name!r}: length must be positive, got {length}")
+        length = check_length(float(length), f"joint {name!r}")
         return self._add(self._joints, C.Distance, name, bi, bj, points_i=p[0], points_j=p[1], length=float(length))
 
     def absolute(self, body, fix=("x", "y", "phi"), values=None, name=None):
@@ -262,21 +258,17 @@ class ModelBuilder:
             approach_velocity=approach_velocity,
         )
         values = {k: float(_vector(v, (), f"{where}: {k}")) for k, v in values.items()}
-        for key in ("stiffness", "exponent", "smoothing", "approach_velocity"):
-            if not values[key] > 0:
-                raise ModelError(f"{where}: {key} must be positive, got {values[key]}")
-        if values["mu"] < 0:
-            raise ModelError(f"{where}: mu must be non-negative, got {values['mu']}")
+        check_quantity("contact_stiffness", values["stiffness"], where, "stiffness")
+        for key in ("exponent", "smoothing", "approach_velocity", "mu"):
+            check_quantity(key, values[key], where)
         if law in NEEDS_APPROACH and not 0 < values["damping"] <= 1:
             raise ModelError(f"{where}: the coefficient of restitution (damping) must lie in (0, 1], got {values['damping']}")
-        if law == "hunt-crossley" and values["damping"] < 0:
-            raise ModelError(f"{where}: damping chi must be non-negative, got {values['damping']}")
+        if law == "hunt-crossley":
+            check_quantity("contact_damping", values["damping"], where, "damping chi")
         return {k: jnp.asarray(v) for k, v in values.items()}
 
     def _radius(self, radius, where):
-        radius = float(_vector(radius, (), f"{where}: radius"))
-        if radius < 0:
-            raise ModelError(f"{where}: radius must be non-negative, got {radius}")
+        radius = check_quantity("radius", float(_vector(radius, (), f"{where}: radius")), where)
         return jnp.asarray(radius)
 
     def ground_contact(

@@ -9,6 +9,7 @@ import numpy as np
 
 from ._errors import ModelError
 from ._model import Model
+from ._validate import PHYSICAL_BOUNDS, check_quantity
 from ._system import constraint_system, prepare
 
 # Relative singular-value level below which a constraint row counts as redundant.
@@ -64,10 +65,10 @@ def check_model_values(model: Model, analysis: str):
             raise ModelError(f"{analysis}: model field {jax.tree_util.keystr(path)} holds a non-finite value ({value.tolist()})")
     for field in ("mass", "inertia"):
         value = np.asarray(getattr(model, field))
-        bad = np.flatnonzero(~(value > 0))
+        bad = np.flatnonzero(~PHYSICAL_BOUNDS[field].admits(value))
         if bad.size:
             i = int(bad[0])
-            raise ModelError(f"{analysis}: body {model.body_names[i]!r}: {field} must be positive, got {value[i]}")
+            check_quantity(field, value[i], f"{analysis}: body {model.body_names[i]!r}")
     for field in ("alpha", "beta"):
         value = float(np.asarray(getattr(model, field)))
         if value < 0:

@@ -23,8 +23,10 @@ from .._contact import FRICTION_MODELS, NORMAL_LAWS, CircleContact, GroundContac
 from .._forces import AppliedLoad, RotationalSpringDamper, SpringDamper
 from .._functions import Constant, Linear, Sine, Spline
 from .._model import Model
+from .._validate import PHYSICAL_BOUNDS
 
-# Kinds of values a key may hold; `_parse_value` converts and checks each.
+# Kinds of values a key may hold; `_parse_value` converts and checks each. POSITIVE: a number in
+# the physical range that `PHYSICAL_BOUNDS` gives for its key (mass, inertia, length).
 BODY, PAIR, POINTS, VEC2, NUMBER, POSITIVE, FUNCTION, FIX, VALUES, AXIS, FRAME, LAW, FRICTION = (
     "body", "pair", "points", "vec2", "number", "positive", "function", "fix", "values", "axis", "frame", "law",
     "friction",
@@ -169,7 +171,7 @@ class _Reader:
             self.fail(where, f"name: expected a non-empty string, got {_show(name)}")
         if name in self.bodies:
             self.fail(where, f"name: duplicate body name {name!r}")
-        mass, inertia = (self.number(f"{where}: {k}", table[k], positive=True) for k in ("mass", "inertia"))
+        mass, inertia = (self.number(f"{where}: {k}", table[k], quantity=k) for k in ("mass", "inertia"))
         q = self.array(f"{where}: q", table["q"], (3,))
         qd = self.array(f"{where}: qd", table.get("qd", [0.0, 0.0, 0.0]), (3,))
         self.wrap(where, lambda: builder.body(name, mass, inertia, q, qd))
@@ -196,7 +198,7 @@ class _Reader:
         kwargs = {"name": name}
         for key, kind_of in {**required, **optional}.items():
             if key in table:
-                kwargs[key] = self.value(f"{where}: {key}", kind_of, table[key], kwargs)
+                kwargs[key] = self.value(f"{where}: {key}", kind_of, table[key], kwargs, key)
         self.wrap(where, lambda: getattr(builder, method)(**kwargs))
 
     def wrap(self, where, call):
@@ -206,7 +208,7 @@ class _Reader:
             self.fail(where, re.sub(r"^(body|joint|driver|force|contact) '[^']*': ", "", str(e)))
 
     # values ------------------------------------------------------------------------------------
-    def value(self, where, kind, value, previous):
+    def value(self, where, kind, value, previous, key=None):
         if kind == BODY:
             return self.body_name(where, value)
         if kind == PAIR:
@@ -220,7 +222,7 @@ class _Reader:
         if kind == VEC2:
             return self.array(where, value, (2,))
         if kind in (NUMBER, POSITIVE):
-            return self.number(where, value, positive=kind == POSITIVE)
+            return self.number(where, value, quantity=key if kind == POSITIVE else None)
         if kind == FUNCTION:
             return self.function(where, value)
         if kind == FIX:
@@ -240,7 +242,7 @@ class _Reader:
             self.fail(where, f"unknown body {_show(value)}; bodies are {self.bodies[1:]} and 'ground'")
         return value
 
-    def number(self, where, value, positive=False, minimum=None):
+    def number(self, where, value, quantity=None, minimum=None):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(where, f"expected a number, got {_show(value)}")
         try:
@@ -251,8 +253,9 @@ class _Reader:
             self.fail(where, f"expected a finite number, got {_show(value)}")
         if abs(x) > MAX_MAGNITUDE:
             self.fail(where, f"{x!r} is beyond +-{MAX_MAGNITUDE:g}: an overflow or a typing error")
-        if positive and not x > 0:
-            self.fail(where, f"must be positive, got {x!r}")
+        problem = None if quantity is None else PHYSICAL_BOUNDS[quantity].violation(x)
+        if problem is not None:
+            self.fail(where, problem)
         if minimum is not None and x < minimum:
             self.fail(where, f"must be at least {minimum!r}, got {x!r}")
         return x
