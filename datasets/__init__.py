@@ -18,6 +18,7 @@ Conventions (engine: SI, radians, knee flexion positive, x forward, y up):
   OPENSIM_KNEE_FLEXION_SIGN, knee_flexion_sign, sagittal, ENGINE_CONVENTION
 Processing:
   lowpass, reflect_pad, butterworth3_zero_lag, opensim_coordinate_filter, natural_spline,
+  winter_filtfilt, WINTER_CORRECTION,
   resample, time_grid, common_time_grid, gait_events (GaitEvents), strides,
   cut_strides, normalise_stride, normalise_strides, mask_cop
 Registry:
@@ -66,6 +67,8 @@ from .processing import cut_strides as cut_strides
 from .processing import gait_events as gait_events
 from .processing import lowpass as lowpass
 from .processing import butterworth3_zero_lag as butterworth3_zero_lag
+from .processing import WINTER_CORRECTION as WINTER_CORRECTION
+from .processing import winter_filtfilt as winter_filtfilt
 from .processing import mask_cop as mask_cop
 from .processing import natural_spline as natural_spline
 from .processing import opensim_coordinate_filter as opensim_coordinate_filter

@@ -1,5 +1,13 @@
 """Signal processing for gait data (host-side NumPy/SciPy): filtering, resampling, gait events,
-stride cutting and normalisation, centre-of-pressure masking. Time axis is axis 0 throughout."""
+stride cutting and normalisation, centre-of-pressure masking. Time axis is axis 0 throughout.
+
+Filters (the project's only ones): `lowpass` is SciPy's zero-phase Butterworth (`sosfiltfilt`),
+for data that no reference tool dictates. Two reproduce a reference's arithmetic to round-off, so
+that results match it (and its regression files) to 1e-12, which SciPy's filters do not (other
+discretisation and start-up): `butterworth3_zero_lag`, OpenSim's `Signal::LowpassIIR` (for
+`opensim_coordinate_filter`), and `winter_filtfilt`, the dual-pass second-order filter of Winter
+as in the Cleveland State `leg2d.m` (trapezoidal steps on uneven times, derivatives included).
+"""
 
 from __future__ import annotations
 
@@ -92,6 +100,54 @@ def butterworth3_zero_lag(values, step: float, cutoff: float) -> np.ndarray:
         return out
 
     return once(once(x)[::-1])[::-1].copy()
+
+
+#: Winter's correction of the cut-off of a dual-pass second-order Butterworth (`winter_filtfilt`):
+#: each pass runs at cutoff / 0.802 so that the two together are -3 dB at the cut-off.
+WINTER_CORRECTION = 0.802
+
+
+def _butter2_pass(t, x, f0, state=None):
+    """One causal pass of a second-order Butterworth low-pass (cut-off f0 Hz) over samples
+    x (n, k) at times t (n,), its state equation y'' = a (x - y) - b y' integrated per step with the
+    trapezoidal rule. Starts at y = x, y' = 0 unless `state` = (t, x, y, yd) continues a previous
+    pass (which it does only if t[0] > state t). Returns y, yd, ydd (n, k) and the final state."""
+    a = (2 * np.pi * f0) ** 2
+    b = np.sqrt(2.0) * 2 * np.pi * f0
+    y, yd, ydd = np.zeros_like(x), np.zeros_like(x), np.zeros_like(x)
+    for i in range(len(t)):
+        if state is None or t[i] <= state[0]:
+            y[i], yd[i], ydd[i] = x[i], 0.0, 0.0
+        else:
+            ts, xs, ys, yds = state
+            h = t[i] - ts
+            den = 4 + 2 * h * b + h * h * a
+            u = (x[i] + xs) / 2
+            y[i] = ((4 + 2 * h * b - h * h * a) * ys + 4 * h * yds + 2 * h * h * a * u) / den
+            yd[i] = (-4 * h * a * ys + (4 - 2 * h * b - h * h * a) * yds + 4 * h * a * u) / den
+            ydd[i] = (yd[i] - yds) / h
+        state = (t[i], x[i], y[i], yd[i])
+    return y, yd, ydd, state
+
+
+def winter_filtfilt(t, x, cutoff=6.0, correction=WINTER_CORRECTION, carry_state=True):
+    """Zero-lag low-pass and derivatives of samples x (n,) or (n, k) at times t (n,) s:
+    a second-order Butterworth at `cutoff / correction` Hz run backward in time, then forward
+    (Winter's dual pass, -3 dB at about `cutoff`). Returns (y, yd, ydd) with x's shape; the
+    derivatives come from the forward pass (yd its state, ydd its difference quotient).
+
+    `carry_state` (default, as the reference leg2d.m's persistent filter state): the forward pass
+    does not restart at its first sample but continues the backward pass's final state across a
+    first step of t[0] - (-t[0]) = 2 t[0] (when t[0] > 0); otherwise it starts at rest.
+
+    Not `scipy.signal`: the trapezoidal rule on each (possibly uneven) step, without prewarping,
+    and the carried start-up state are the reference's, which its results depend on."""
+    t = np.asarray(t, float)
+    x = np.asarray(x, float)
+    flat = x.reshape(len(t), -1)
+    back, _, _, state = _butter2_pass(-t[::-1], flat[::-1], cutoff / correction)
+    y, yd, ydd, _ = _butter2_pass(t, back[::-1], cutoff / correction, state if carry_state else None)
+    return y.reshape(x.shape), yd.reshape(x.shape), ydd.reshape(x.shape)
 
 
 def opensim_coordinate_filter(time, values, cutoff: float) -> tuple[np.ndarray, np.ndarray]:

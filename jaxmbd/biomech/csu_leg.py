@@ -10,7 +10,7 @@ analysis follows the Winter-style 2-D inverse dynamics of the lab's `leg2d.m`
   integrated per sample with the trapezoidal rule, which also yields the first derivative (its
   state) and the second (difference of the first); missing marker samples are then filled by
   linear interpolation of the filtered signals and derivatives. As in the reference the forward
-  pass starts from the backward pass's final state (see `winter_filtfilt`).
+  pass starts from the backward pass's final state (see `jaxmbd.datasets.winter_filtfilt`).
 * Segments from the filtered markers: thigh RGTRO -> RLEK (hip at RGTRO), shank RLEK -> RLM
   (knee at RLEK), foot RHEE -> RMT5 (ankle at RLM; the heel-toe line is the foot axis); HAT
   RSHO -> RGTRO only for the hip angle. Winter's fractions of body mass `mass` (default 67.2 kg),
@@ -58,7 +58,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmbd import AbstractFunction, ModelBuilder, PiecewiseLinear, Spline, kinematics
-from jaxmbd.datasets import DataFormatError, load_default, read_csu
+from jaxmbd.datasets import DataFormatError, load_default, read_csu, winter_filtfilt
 from jaxmbd.geometry import rotate
 
 from .checks import check_finite_output
@@ -79,7 +79,6 @@ REFERENCE_FRACTIONS = {"thigh": (0.0145, 0.433, 0.475), "shank": (0.0145, 0.433,
 REFERENCE_CUTOFF = 4.0
 JOINTS = ("hip", "knee", "ankle")
 GRAVITY = 9.81
-WINTER_CORRECTION = 0.802
 # Column names of the reference (refresults_leg2d.tsv) and of `CSUResult.write_csv`.
 COLUMNS = (
     "hip_angle_rad", "knee_angle_rad", "ankle_angle_rad",
@@ -91,46 +90,6 @@ COLUMNS = (
 
 # ---------------------------------------------------------------------------------------------
 # filter
-
-
-def _butter2_pass(t, x, f0, state=None):
-    """One causal pass of a second-order Butterworth low-pass (cut-off f0 Hz) over samples
-    x (n, k) at times t (n,), its state equation y'' = a (x - y) - b y' integrated per step with the
-    trapezoidal rule. Starts at y = x, y' = 0 unless `state` = (t, x, y, yd) continues a previous
-    pass (which it does only if t[0] > state t). Returns y, yd, ydd (n, k) and the final state."""
-    a = (2 * math.pi * f0) ** 2
-    b = math.sqrt(2) * 2 * math.pi * f0
-    y, yd, ydd = np.zeros_like(x), np.zeros_like(x), np.zeros_like(x)
-    for i in range(len(t)):
-        if state is None or t[i] <= state[0]:
-            y[i], yd[i], ydd[i] = x[i], 0.0, 0.0
-        else:
-            ts, xs, ys, yds = state
-            h = t[i] - ts
-            den = 4 + 2 * h * b + h * h * a
-            u = (x[i] + xs) / 2
-            y[i] = ((4 + 2 * h * b - h * h * a) * ys + 4 * h * yds + 2 * h * h * a * u) / den
-            yd[i] = (-4 * h * a * ys + (4 - 2 * h * b - h * h * a) * yds + 4 * h * a * u) / den
-            ydd[i] = (yd[i] - yds) / h
-        state = (t[i], x[i], y[i], yd[i])
-    return y, yd, ydd, state
-
-
-def winter_filtfilt(t, x, cutoff=6.0, correction=WINTER_CORRECTION, carry_state=True):
-    """Zero-lag low-pass and derivatives of samples x (n,) or (n, k) at times t (n,) s:
-    a second-order Butterworth at `cutoff / correction` Hz run backward in time, then forward
-    (Winter's dual pass, -3 dB at about `cutoff`). Returns (y, yd, ydd) with x's shape; the
-    derivatives come from the forward pass (yd its state, ydd its difference quotient).
-
-    `carry_state` (default, as the reference leg2d.m's persistent filter state): the forward pass
-    does not restart at its first sample but continues the backward pass's final state across a
-    first step of t[0] - (-t[0]) = 2 t[0] (when t[0] > 0); otherwise it starts at rest."""
-    t = np.asarray(t, float)
-    x = np.asarray(x, float)
-    flat = x.reshape(len(t), -1)
-    back, _, _, state = _butter2_pass(-t[::-1], flat[::-1], cutoff / correction)
-    y, yd, ydd, _ = _butter2_pass(t, back[::-1], cutoff / correction, state if carry_state else None)
-    return y.reshape(x.shape), yd.reshape(x.shape), ydd.reshape(x.shape)
 
 
 def filter_markers(time, markers, cutoff=6.0, carry_state=True, names=None, source=None):
