@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from jaxmbd import ConfigurationError
 from jaxmbd.biomech.cli import yes_no
 
 from .result import write_atomic
@@ -99,10 +100,10 @@ def _saved_options(path: pathlib.Path) -> dict:
     try:
         saved = json.loads(path.read_bytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: not a readable fit configuration ({e}); fit again with --out") from None
+        raise ConfigurationError(f"{path}: not a readable fit configuration ({e}); fit again with --out") from None
     if not isinstance(saved, dict) or set(saved) != set(OPTIONS):
         have = set(saved) if isinstance(saved, dict) else set()
-        raise ValueError(f"{path}: not a fit configuration of this jaxmbd (missing {sorted(set(OPTIONS) - have)}, "
+        raise ConfigurationError(f"{path}: not a fit configuration of this jaxmbd (missing {sorted(set(OPTIONS) - have)}, "
                          f"unknown {sorted(have - set(OPTIONS))}); fit again with --out")  # fmt: skip
     return saved
 
@@ -122,10 +123,10 @@ def _opensim_files(args):
         return args.ik or spec.coordinates_file, grf, args.model or spec.model_file
     if args.ik:
         if args.model is None:
-            raise ValueError(f"--ik {args.ik}: the {args.problem} problem needs the OpenSim model too (--model)")
+            raise ConfigurationError(f"--ik {args.ik}: the {args.problem} problem needs the OpenSim model too (--model)")
         return args.ik, args.grf, args.model
     if args.trial != "opensim-subject01":
-        raise ValueError(f"--trial {args.trial}: the {args.problem} problem needs OpenSim files (--ik/--model) or --trial opensim-subject01")
+        raise ConfigurationError(f"--trial {args.trial}: the {args.problem} problem needs OpenSim files (--ik/--model) or --trial opensim-subject01")
     from jaxmbd.datasets import fetch
 
     folder = fetch("opensim-subject01")
@@ -138,7 +139,7 @@ def _swing(args, out):
     from .problems import swing, swing_data
 
     if bool(args.train) != bool(args.heldout):
-        raise ValueError("give both --train and --heldout, or neither (the swings are then found in the trial)")
+        raise ConfigurationError("give both --train and --heldout, or neither (the swings are then found in the trial)")
     given = [tuple(args.train), tuple(args.heldout)] if args.train else None
     if args.ik or args.setup or args.trial == "opensim-subject01":
         ik, grf, osim = _opensim_files(args)
@@ -154,7 +155,7 @@ def _swing(args, out):
         data = None if args.trial == "csu" else args.trial
         mass = 67.2 if args.mass is None else args.mass
         if args.mass is not None and not args.mass > 0:
-            raise ValueError(f"--mass must be positive, got {args.mass}")
+            raise ConfigurationError(f"--mass must be positive, got {args.mass}")
         csu = csu_leg.load_trial(data)
         found, how = (given, "--train and --heldout") if given else (swing_data.csu_swing_windows(csu), "force plate above 20 N")
         found = _within(found, args)
@@ -203,13 +204,13 @@ def _residual(args, out):
 
     ik, grf, osim = _opensim_files(args)
     if grf is None or osim is None:
-        raise ValueError("the residual problem needs --ik, --grf and --model (or --trial opensim-subject01)")
+        raise ConfigurationError("the residual problem needs --ik, --grf and --model (or --trial opensim-subject01)")
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
     kwargs = {} if free is None else {"free": free}
     if args.train or args.t0 is not None or args.t1 is not None:
         window = args.train or (args.t0, args.t1)
         if None in window:
-            raise ValueError("the residual problem's stride needs both ends: --train T0 T1, or --t0 and --t1")
+            raise ConfigurationError("the residual problem's stride needs both ends: --train T0 T1, or --t0 and --t1")
         kwargs.update(t0=window[0], t1=window[1])
     result, report = residual.fit_residuals(ik, grf, osim, out=out, resume=bool(args.resume), progress=not args.no_progress,
                                             max_iter=args.max_iter, **kwargs)

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmbd import Model, ModelError
+from jaxmbd import ConfigurationError, Model, ModelError
 from jaxmbd.geometry import perpendicular, rotate
 
 TRANSFORMS = ("identity", "log", "softplus", "box")
@@ -62,7 +62,7 @@ class Parameter:
 def _kind(transform):
     kind = transform[0] if isinstance(transform, tuple) else transform
     if kind not in TRANSFORMS:
-        raise ModelError(f"unknown transform {transform!r}; use one of {TRANSFORMS} (box as ('box', lo, hi))")
+        raise ConfigurationError(f"unknown transform {transform!r}; use one of {TRANSFORMS} (box as ('box', lo, hi))")
     return kind
 
 

@@ -42,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxmbd import PHYSICAL_BOUNDS, RESULTS, ModelBuilder, ModelError, Spline
+from jaxmbd import PHYSICAL_BOUNDS, RESULTS, ConfigurationError, ModelBuilder, ModelError, Spline
 from jaxmbd._checks import check_constraint_rank
 from jaxmbd._constraints.distance import Distance
 from jaxmbd._constraints.drivers import AngleDriver, RelativeAngleDriver
@@ -102,10 +102,10 @@ class Design:
     def __post_init__(self):
         object.__setattr__(self, "variables", tuple(self.variables))
         if not self.variables:
-            raise ModelError("a design needs at least one variable")
+            raise ConfigurationError("a design needs at least one variable")
         for v in self.variables:
             if not v.max >= v.min:
-                raise ModelError(f"design variable {v.label!r}: max {v.max} below min {v.min}")
+                raise ConfigurationError(f"design variable {v.label!r}: max {v.max} below min {v.min}")
 
     @property
     def names(self):
@@ -120,7 +120,7 @@ class Design:
         """Full factorial grid, `Variable.n` levels each (end points included); last varies fastest."""
         for v in self.variables:
             if not v.n or v.n < 1:
-                raise ModelError(f"grid sampler: design variable {v.label!r} needs n >= 1 levels")
+                raise ConfigurationError(f"grid sampler: design variable {v.label!r} needs n >= 1 levels")
         levels = [np.linspace(v.min, v.max, v.n) for v in self.variables]
         return np.array(list(itertools.product(*levels)), float).reshape(-1, len(self.variables))
 
@@ -155,7 +155,7 @@ class Design:
             return self.lhs(n, seed)
         if kind == "table":
             return self.table(file)
-        raise ModelError(f"unknown sampler {kind!r}; use one of {SAMPLERS}")
+        raise ConfigurationError(f"unknown sampler {kind!r}; use one of {SAMPLERS}")
 
     def parameter_set(self, model):
         """`ParameterSet` with identity transforms: z = physical values in variable order."""
@@ -252,9 +252,9 @@ class Analysis:
 
     def __post_init__(self):
         if self.type not in ANALYSES:
-            raise ModelError(f"unknown analysis {self.type!r}; use one of {ANALYSES}")
+            raise ConfigurationError(f"unknown analysis {self.type!r}; use one of {ANALYSES}")
         if (self.type == "inverse_dynamics") != (self.motion is not None):
-            raise ModelError('analysis "inverse_dynamics" needs a motion, and only it takes one')
+            raise ConfigurationError('analysis "inverse_dynamics" needs a motion, and only it takes one')
 
 
 def analysis_model(model, analysis: Analysis):

@@ -22,7 +22,7 @@ import tomllib
 
 import numpy as np
 
-from jaxmbd import ModelBuilder, ModelError
+from jaxmbd import ConfigurationError, ModelBuilder, ModelError
 from jaxmbd.io import load_model
 from jaxmbd.io.toml_model import zoo_names, zoo_path
 
@@ -38,7 +38,7 @@ def _model(spec, folder):
         path = folder / path
     if not path.exists():
         if spec.removesuffix(".toml") not in zoo_names():
-            raise ModelError(f"{spec}: no such model file, nor a zoo model of that name; zoo models are {zoo_names()}")
+            raise ConfigurationError(f"{spec}: no such model file, nor a zoo model of that name; zoo models are {zoo_names()}")
         path = zoo_path(spec)
     return load_model(path)
 
@@ -55,11 +55,11 @@ def add_forces(model, forces, where="[[force]]"):
         spec = dict(spec)
         kind = spec.pop("type", None)
         if kind not in FORCE_TYPES:
-            raise ModelError(f"{where}: type must be one of {FORCE_TYPES}, got {kind!r}")
+            raise ConfigurationError(f"{where}: type must be one of {FORCE_TYPES}, got {kind!r}")
         try:
             getattr(helper, kind)(**spec)
         except TypeError as e:
-            raise ModelError(f"{where}: {e}") from None
+            raise ConfigurationError(f"{where}: {e}") from None
     return model.replace(forces=tuple(model.forces) + tuple(helper.build().forces))
 
 
@@ -67,7 +67,7 @@ def _make(cls, table, path, where):
     try:
         return cls(**table)
     except TypeError as e:
-        raise ModelError(f"{path}: {where}: {e}") from None
+        raise ConfigurationError(f"{path}: {where}: {e}") from None
 
 
 def read_series(file):
@@ -87,17 +87,17 @@ def _series(table, folder, where):
 
         t, v = (tuple(np.asarray(a, float).tolist()) for a in datasets.stride_knee_flexion(datasets.load_default()))
     else:
-        raise ModelError(f"{where}: give `file` (CSV t,value) or source = \"csu-stride\"")
+        raise ConfigurationError(f"{where}: give `file` (CSV t,value) or source = \"csu-stride\"")
     return table, t, v
 
 
 def read_config(path):
-    """The config file as a dict (TOML errors as ModelError)."""
+    """The config file as a dict (TOML errors as ConfigurationError)."""
     with open(path, "rb") as f:
         try:
             return tomllib.load(f)
         except tomllib.TOMLDecodeError as e:
-            raise ModelError(f"{path}: {e}") from None
+            raise ConfigurationError(f"{path}: {e}") from None
 
 
 def load_config(path):
@@ -106,7 +106,7 @@ def load_config(path):
     config = read_config(path)
     folder = path.parent
     if "model" not in config or not config.get("design"):
-        raise ModelError(f"{path}: a sweep config needs `model` and at least one [[design]] table")
+        raise ConfigurationError(f"{path}: a sweep config needs `model` and at least one [[design]] table")
     model = add_forces(_model(config["model"], folder), config.get("force", ()), f"{path}: [[force]]")
     design = Design([_make(Variable, d, path, "[[design]]") for d in config["design"]])
     sampler = dict(config.get("sampler", {"kind": "grid"}))

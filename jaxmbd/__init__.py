@@ -19,6 +19,7 @@ from ._diagnostics import energy as energy
 from ._diagnostics import max_constraint_violation as max_constraint_violation
 from ._diagnostics import singularity as singularity
 from ._dynamics import accelerations as accelerations
+from ._errors import ConfigurationError as ConfigurationError
 from ._errors import ModelError as ModelError
 from ._errors import SimulationError as SimulationError
 from ._errors import SimulationWarning as SimulationWarning

@@ -8,6 +8,13 @@ class ModelError(ValueError):
     path) and what was expected; `print(model)` shows the bodies, constraints and dof."""
 
 
+class ConfigurationError(ValueError):
+    """A configuration is malformed: a sweep or fit config file that is not valid TOML or lacks a
+    required table, an unknown option value (a parameter transform, a sampler), a bad command-line
+    option. The message names the file or option and what was expected. Model values and
+    structure raise `ModelError`; data files `jaxmbd.datasets.DataFormatError`."""
+
+
 class SimulationError(RuntimeError):
     """An analysis failed during a run (singular Jacobian, Newton not converging, non-finite state).
 

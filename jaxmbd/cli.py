@@ -22,7 +22,7 @@ import numpy as np
 from . import __version__
 from ._checks import check_model_values
 from ._diagnostics import energy, max_constraint_violation
-from ._errors import ModelError, SimulationError
+from ._errors import ConfigurationError, ModelError, SimulationError
 from ._integrate import ENERGY_TOLERANCE, INTEGRATORS, energy_scale, simulate
 from ._kinematics import assemble, kinematics
 from ._solution import RESULTS
@@ -108,7 +108,7 @@ def _load(spec):
     path = pathlib.Path(spec)
     if not path.exists():
         if spec.removesuffix(".toml") not in zoo_names():
-            raise ModelError(f"{spec}: no such model file, nor a zoo model of that name; zoo models are {zoo_names()}")
+            raise ConfigurationError(f"{spec}: no such model file, nor a zoo model of that name; zoo models are {zoo_names()}")
         path = zoo_path(spec)
     return load_model(path)
 

@@ -88,12 +88,16 @@ def test_total_mass_is_held():
         (Parameter("mass"), "not understood"),
         (Parameter("forces.spring.k", transform="log", initial=-1.0), "positive start value"),
         (Parameter("forces.spring.k", transform=("box", 0.0, 1.0), initial=5.0), "not inside its box"),
-        (Parameter("forces.spring.k", transform="cube"), "unknown transform"),
     ],
 )
 def test_bad_parameters_are_named(parameter, message):
     with pytest.raises(ModelError, match=message):
         ParameterSet(jaxmbd.models.spring_pendulum(), [parameter])
+
+
+def test_unknown_transform_is_a_configuration_error():
+    with pytest.raises(jaxmbd.ConfigurationError, match="unknown transform"):
+        ParameterSet(jaxmbd.models.spring_pendulum(), [Parameter("forces.spring.k", transform="cube")])
 
 
 def test_least_squares_matches_closed_form_with_textbook_errors():

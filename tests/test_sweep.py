@@ -240,8 +240,17 @@ def test_slider_knee_paths_match_the_builder_parameters(tmp_path):
 def test_bad_config_names_the_table(tmp_path):
     config = tmp_path / "bad.toml"
     config.write_text('model = "slider-crank"\n[[design]]\npath = "x"\nlow = 0\n')
-    with pytest.raises(jaxmbd.ModelError, match=r"\[\[design\]\]"):
+    with pytest.raises(jaxmbd.ConfigurationError, match=r"\[\[design\]\]"):
         sweep_cli.load_config(config)
+
+
+def test_config_syntax_error_is_a_configuration_error(tmp_path):
+    """A sweep config that is not TOML: ConfigurationError (a ValueError, not a ModelError)."""
+    config = tmp_path / "broken.toml"
+    config.write_text('model = = "slider-crank"\n')
+    with pytest.raises(jaxmbd.ConfigurationError, match="broken.toml") as info:
+        sweep_cli.load_config(config)
+    assert isinstance(info.value, ValueError) and not isinstance(info.value, jaxmbd.ModelError)
 
 
 # sweep checks: near-singular postures and branch jumps ---------------------------------------------

@@ -10,6 +10,8 @@ import time
 
 import numpy as np
 
+from jaxmbd import ConfigurationError
+
 DESCRIPTION = """Net joint moments of a recorded gait trial.
 OpenSim form (--setup SETUP.xml, or --ik with --model and --external-loads or --grf): the
 sagittal multibody model of any OpenSim model (2.x, 3.x or 4.x XML), driven by the coordinates as
@@ -63,22 +65,22 @@ def add_parser(commands):
 
 def run(args):
     if args.mass is not None and not args.mass > 0:
-        raise ValueError(f"inverse-dynamics: --mass must be positive, got {args.mass}")
+        raise ConfigurationError(f"inverse-dynamics: --mass must be positive, got {args.mass}")
     if args.trial is None:
         if args.setup is None:
             missing = [f"--{k}" for k in ("ik", "model") if getattr(args, k) is None]
             if missing:
-                raise ValueError(f"inverse-dynamics: {', '.join(missing)} required (or --setup, or --trial csu)")
+                raise ConfigurationError(f"inverse-dynamics: {', '.join(missing)} required (or --setup, or --trial csu)")
         for k in ("data", "refresults_settings"):
             if getattr(args, k) not in (None, False):
-                raise ValueError(f"inverse-dynamics: --{k.replace('_', '-')} goes with --trial csu")
+                raise ConfigurationError(f"inverse-dynamics: --{k.replace('_', '-')} goes with --trial csu")
     else:
         given = [f"--{k.replace('_', '-')}" for k in ("setup", "ik", "grf", "external_loads", "model", "t0", "t1", "in_degrees")
                  if getattr(args, k) is not None]  # fmt: skip
         if given:
-            raise ValueError(f"inverse-dynamics: {', '.join(given)} cannot be used with --trial {args.trial}")
+            raise ConfigurationError(f"inverse-dynamics: {', '.join(given)} cannot be used with --trial {args.trial}")
     if args.cutoff is not None and args.trial is not None and not args.cutoff > 0:
-        raise ValueError(f"inverse-dynamics: --cutoff must be positive, got {args.cutoff}")
+        raise ConfigurationError(f"inverse-dynamics: --cutoff must be positive, got {args.cutoff}")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (_csu if args.trial == "csu" else _opensim)(args, out)
