@@ -176,10 +176,8 @@ def _shift_com(model: Model, row: int, shift):
 
     def moved(entry):
         changes = {}
-        for side in ("i", "j"):
-            bodies, points = getattr(entry, f"body_{side}", None), f"points_{side}"
-            if bodies is None or not hasattr(entry, points):
-                continue
+        for side in entry.point_sides:
+            bodies, points = getattr(entry, f"body_{side}"), f"points_{side}"
             if isinstance(bodies, int):
                 if bodies == body:
                     changes[points] = getattr(entry, points) - shift

@@ -42,12 +42,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxmbd import PHYSICAL_BOUNDS, RESULTS, ConfigurationError, ModelBuilder, ModelError, Spline
+from jaxmbd import (
+    PHYSICAL_BOUNDS, RESULTS, AbstractContact, AngleDriver, ConfigurationError, Distance, ModelBuilder, ModelError,
+    RelativeAngleDriver, RotationalSpringDamper, SpringDamper, Spline,
+)
 from jaxmbd._checks import check_constraint_rank
-from jaxmbd._constraints.distance import Distance
-from jaxmbd._constraints.drivers import AngleDriver, RelativeAngleDriver
-from jaxmbd._contact import AbstractContact
-from jaxmbd._forces import RotationalSpringDamper, SpringDamper
 from jaxmbd._integrate import _simulate, _steps
 from jaxmbd._kinematics import _assemble, _check_square, _kinematics
 from jaxmbd._svd import svd_jacobi

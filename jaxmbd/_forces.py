@@ -7,7 +7,7 @@ discarded), `e.potential(q) -> scalar` (J, zero for non-conservative elements) a
 Gravity is not an element: it comes from `Model.gravity`.
 """
 
-from typing import Callable
+from typing import Callable, ClassVar
 
 import equinox as eqx
 import jax
@@ -27,6 +27,9 @@ class AbstractForce(eqx.Module):
     """A force element acting on one or two bodies."""
 
     name: str = eqx.field(static=True)
+    #: The sides ("i", "j") whose body-fixed points the element holds as `points_i` / `points_j`
+    #: (2,) m (see `AbstractConstraint.point_sides`).
+    point_sides: ClassVar[tuple[str, ...]] = ()
 
     def generalized(self, q, qd, t):
         raise NotImplementedError
@@ -45,6 +48,7 @@ class SpringDamper(AbstractForce):
     k N/m, c N s/m, l0 m, fa N; points_i, points_j (2,) m in the body frames.
     """
 
+    point_sides = ("i", "j")
     body_i: int = eqx.field(static=True)
     body_j: int = eqx.field(static=True)
     points_i: jax.Array

@@ -30,8 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from jaxmbd import ModelBuilder
-from jaxmbd._contact import GroundContact
+from jaxmbd import GroundContact, ModelBuilder
 from jaxmbd.datasets import gait_events, lowpass, read_storage
 from jaxmbd.datasets import read_osim
 from jaxmbd.biomech.gait7 import COORDINATES, Segment, segments_from_osim

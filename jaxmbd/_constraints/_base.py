@@ -58,6 +58,9 @@ class AbstractConstraint(eqx.Module):
     body_j: tuple[int, ...] = eqx.field(static=True)
     family: ClassVar[str]
     nequations: ClassVar[int]
+    #: The sides ("i", "j") whose body-fixed points the family holds as `points_i` / `points_j`
+    #: (k, 2) m, in the frames of `body_i` / `body_j`: what moves with a body's centre of mass.
+    point_sides: ClassVar[tuple[str, ...]] = ()
 
     def terms(self, qi, qdi, qj, qdj, t) -> ConstraintTerms:
         """Residual, Jacobian blocks, Phi_t and gamma for bodies qi, qj (k, 3) at time t (s)."""

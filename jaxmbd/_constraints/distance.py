@@ -32,6 +32,7 @@ class Distance(AbstractConstraint):
     length: jax.Array
     family = "distance"
     nequations = 1
+    point_sides = ("i", "j")
 
     def terms(self, qi, qdi, qj, qdj, t):
         dist, jac_i, jac_j, dist_tt, _ = distance_terms(qi, qdi, qj, qdj, self.points_i, self.points_j)

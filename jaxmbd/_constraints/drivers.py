@@ -64,6 +64,7 @@ class CoordinateDriver(AbstractDriver):
     coordinate: tuple[int, ...] = eqx.field(static=True)
     family = "coordinate-driver"
     nequations = 1
+    point_sides = ("i",)
 
     def terms(self, qi, qdi, qj, qdj, t):
         f, fd, fdd = self.function(t)
@@ -91,6 +92,7 @@ class RelativeCoordinateDriver(AbstractDriver):
     coordinate: tuple[int, ...] = eqx.field(static=True)
     family = "relative-coordinate-driver"
     nequations = 1
+    point_sides = ("i", "j")
 
     def _axis(self, qi):
         local = jnp.eye(2)[np.asarray(self.coordinate)]
@@ -122,6 +124,7 @@ class DistanceDriver(AbstractDriver):
     function: AbstractFunction
     family = "distance-driver"
     nequations = 1
+    point_sides = ("i", "j")
 
     def terms(self, qi, qdi, qj, qdj, t):
         f, fd, fdd = self.function(t)
@@ -144,6 +147,7 @@ class PointOffsetDriver(AbstractDriver):
     function: AbstractFunction
     family = "point-offset-driver"
     nequations = 2
+    point_sides = ("i", "j")
 
     def _unit(self):
         return self.direction / jnp.linalg.norm(self.direction, axis=-1, keepdims=True)

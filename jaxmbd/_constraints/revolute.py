@@ -13,6 +13,7 @@ class Revolute(AbstractConstraint):
     points_j: jax.Array
     family = "revolute"
     nequations = 2
+    point_sides = ("i", "j")
 
     def terms(self, qi, qdi, qj, qdj, t):
         pi = body_point(qi, qdi, self.points_i)

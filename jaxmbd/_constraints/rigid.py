@@ -16,6 +16,7 @@ class Rigid(AbstractConstraint):
     angle: jax.Array
     family = "rigid"
     nequations = 3
+    point_sides = ("i", "j")
 
     def terms(self, qi, qdi, qj, qdj, t):
         ids = dict(names=self.names, body_i=self.body_i, body_j=self.body_j)

@@ -23,6 +23,7 @@ class Translational(AbstractConstraint):
     angle: jax.Array
     family = "translational"
     nequations = 2
+    point_sides = ("i", "j")
 
     def terms(self, qi, qdi, qj, qdj, t):
         pi = body_point(qi, qdi, self.points_i)

@@ -360,16 +360,16 @@ def _entries(families, types, bodies):
                 entry["body"] = bodies[bi]
             else:
                 entry["bodies"] = [bodies[bi], bodies[bj]]
-            if hasattr(g, "points_j"):
+            if g.point_sides == ("i", "j"):
                 entry["points"] = [g.points_i[k], g.points_j[k]]
-            elif hasattr(g, "points_i"):
+            elif g.point_sides == ("i",):
                 entry["point"] = g.points_i[k]
             if isinstance(g, (C.CoordinateDriver, C.RelativeCoordinateDriver)):
                 entry["axis"] = ("x", "y")[g.coordinate[k]]
             for field in ("axis", "direction", "angle", "length"):
                 if isinstance(getattr(g, field, None), np.ndarray):
                     entry[field] = getattr(g, field)[k]
-            if hasattr(g, "function"):
+            if isinstance(g, C.AbstractDriver):
                 entry["function"] = _function(jax.tree_util.tree_map(lambda x: x[k], g.function))
             entries.append(entry)
     return entries
