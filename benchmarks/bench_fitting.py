@@ -2,13 +2,13 @@
 
 For each of the three identification problems of `jaxmbd.fitting.problems`
 
-- swing (B): the swing-phase knee on the embedded Cleveland State trial (`swing.fit_swing` on
+- swing (knee swing): the swing-phase knee on the embedded Cleveland State trial (`swing.fit_swing` on
   `swing_data.csu_swings()`, what `jaxmbd fit` runs), 9 free parameters, output error through
   RK4 forward simulation;
-- residual (A): segment parameters from the pelvis residual loads of OpenSim's subject01 stride
+- residual (residual loads): segment parameters from the pelvis residual loads of OpenSim's subject01 stride
   (`residual.fit_residuals`), 28 free parameters, equation error by inverse dynamics; skipped
   with the reason when the data folder is absent;
-- device (C): the orthosis hinge geometry ("pivot+attachment", 4 free parameters) fitted to the
+- device (orthosis geometry): the orthosis hinge geometry ("pivot+attachment", 4 free parameters) fitted to the
   healthy knee's tibia path along the embedded CSU stride (`device.fit_geometry`);
 
 it measures, in one run:

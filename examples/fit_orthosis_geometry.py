@@ -1,4 +1,4 @@
-"""Problem C: fit the seed-002 orthosis's hinge to the healthy knee's motion, then its spring to
+"""Orthosis geometry: fit the seed-002 orthosis's hinge to the healthy knee's motion, then its spring to
 the ball-screw force, along the measured stride of the embedded Cleveland State trial.
 
     python examples/fit_orthosis_geometry.py [--out out/fit_orthosis_geometry]

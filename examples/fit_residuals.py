@@ -1,4 +1,4 @@
-"""Problem A: fit the 7-body gait model's segment masses, centres of mass and inertias so that
+"""Residual loads: fit the 7-body gait model's segment masses, centres of mass and inertias so that
 the pelvis residuals of OpenSim's subject01 right stride fall (as RRA / AddBiomechanics do).
 
     python examples/fit_residuals.py [--data ../shared/datasets/opensim-subject01] [--out out/fit_residuals]

@@ -1,6 +1,6 @@
 """`jaxmbd fit`: parameter identification from the command line.
 
-With no arguments it fits the swing knee (problem B) on the embedded Cleveland State trial:
+With no arguments it fits the swing knee (`problems.swing`) on the embedded Cleveland State trial:
 training swing 7.986-8.404 s, held-out swing 9.173-9.592 s of the right leg. Output folder
 (`--out`, default ./fit-output): fit_report.json (error figures with their units, the fitted
 parameters, identifiability warnings, timings), fit_result.json, parameters.csv, history.csv,
@@ -29,7 +29,7 @@ REPORT = "fit_report.json"
 def add_parser(commands):
     fit = commands.add_parser(
         "fit", help="identify model parameters from gait data (default: swing knee on the embedded trial)",
-        description="Fit model parameters to gait data. With no options: the swing-phase knee (problem B) on the "
+        description="Fit model parameters to gait data. With no options: the swing-phase knee on the "
         "embedded Cleveland State trial, trained on one swing and tested on another.",
     )
     fit.add_argument("--problem", choices=("swing", "residual"), default="swing",

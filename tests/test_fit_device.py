@@ -1,4 +1,4 @@
-"""Problem C (jaxmbd.fitting.problems.device): the orthosis hinge fitted to the healthy knee's
+"""The orthosis-geometry fit (jaxmbd.fitting.problems.device): the orthosis hinge fitted to the healthy knee's
 tibia path against the closed-form linear least-squares hinge, synthetic recovery of a known
 hinge from noisy angles with a pair made unidentifiable on purpose, and (slow) the spring fit
 against the virtual-work regression and the example script."""

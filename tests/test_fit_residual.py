@@ -1,4 +1,4 @@
-"""Problem A (jaxmbd.fitting.problems.residual): pelvis residuals of the 7-body gait model as a
+"""The residual-loads fit (jaxmbd.fitting.problems.residual): pelvis residuals of the 7-body gait model as a
 differentiable function of segment parameters, and their fit.
 
 Truths: whole-body Newton-Euler (the ground reaction that the motion of the bodies needs, summed

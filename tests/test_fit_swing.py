@@ -1,4 +1,4 @@
-"""Problem B, the swing knee: the model against the data's geometry, synthetic recovery of the
+"""The knee-swing fit (jaxmbd.fitting.problems.swing): the model against the data's geometry, synthetic recovery of the
 knee spring-damper, the identifiability report on the mass properties, and `jaxmbd fit`."""
 
 import json

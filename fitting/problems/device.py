@@ -1,4 +1,4 @@
-"""Problem C: the geometry and spring of the seed-002 knee orthosis fitted to the healthy knee.
+"""Orthosis geometry: the geometry and spring of the seed-002 knee orthosis fitted to the healthy knee.
 
 The healthy knee (`jaxmbd.models.orthosis_knee`) is a crossed four-bar: its tibia turns about a
 moving instant centre and translates (femoral rollback). The orthosis is a one-dof hinge, so a

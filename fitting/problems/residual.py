@@ -1,4 +1,4 @@
-"""Problem A, equation error: fit segment masses, centres of mass and inertias of the 7-body
+"""Residual loads, equation error: fit segment masses, centres of mass and inertias of the 7-body
 gait model (`jaxmbd.biomech.gait7`) so that the pelvis residual forces and moment of a trial's
 inverse dynamics fall, as OpenSim's RRA and AddBiomechanics adjust a scaled model.
 
@@ -296,7 +296,7 @@ def fit_problem(problem, free=DEFAULT_FREE, *, priors=True, prior_weight=1.0, in
 
 
 def fit_residuals(ik, grf, osim, t0=0.618, t1=1.853, *, free=DEFAULT_FREE, out=None, resume=False, progress=True, **options):
-    """Problem A on a trial: IK .mot, GRF .mot and .osim paths, window [t0, t1] s (default the
+    """The residual-loads fit on a trial: IK .mot, GRF .mot and .osim paths, window [t0, t1] s (default the
     right stride of OpenSim's subject01 walk). `free`: "body.quantity" or "segment.quantity"
     entries (quantities mass, com_x, com_y, inertia), default all 28. `out`: folder for the
     checkpoints, the `FitResult` files and `residual_report.json`; `resume` continues from its

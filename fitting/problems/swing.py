@@ -1,4 +1,4 @@
-"""Problem B, output error through forward simulation: the swing phase of the knee.
+"""Knee swing, output error through forward simulation: the swing phase of the knee.
 
 The thigh's motion (hip centre and thigh angle) and the ankle angle are prescribed from the data
 by spline drivers; the shank and foot swing freely about the knee under gravity and a rotational
