@@ -208,7 +208,8 @@ def _nan_below(t, q, qd):
 def test_vmap_status_per_element_dynamics():
     """Three releases from rest under vmap with throw=False: from 1 rad the rod stays above
     -1 rad for 0.5 s (healthy), from 0 rad it swings below -1 rad at ~0.38 s, from -1.2 rad the
-    force is NaN from the first step. Each element has its own status and time."""
+    force is NaN at the start (the accelerations at t = 0 already are). Each element has its own
+    status and time."""
     base = _pendulum_with(_nan_below)
     dt = 1e-3
 
@@ -221,7 +222,7 @@ def test_vmap_status_per_element_dynamics():
     t_fail = np.asarray(sols.t_fail)
     assert np.isnan(t_fail[0])
     assert 0.3 < t_fail[1] < 0.45
-    assert t_fail[2] == pytest.approx(dt)
+    assert t_fail[2] == 0.0
     assert np.all(np.isfinite(sols.q)) and np.all(np.isfinite(sols.qd))
     # the healthy element equals its own single run
     single = run(jnp.asarray(1.0))
