@@ -30,7 +30,6 @@ import dataclasses
 import io
 import json
 import math
-import os
 import pathlib
 import re
 import subprocess

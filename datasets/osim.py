@@ -21,7 +21,7 @@ import dataclasses
 import math
 import re
 from types import MappingProxyType
-from typing import Mapping
+from collections.abc import Mapping
 
 import numpy as np
 

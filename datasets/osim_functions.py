@@ -63,7 +63,7 @@ def fmm_coefficients(x, y) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return b, c, d
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _spline_table(f: OsimFunction):
     """(x, y, b, c, d) of a SimmSpline (NumPy), computed once per function."""
     x, y = np.asarray(f.values["x"], float), np.asarray(f.values["y"], float)

@@ -17,7 +17,7 @@ by hand. Paths name leaves the way users think of them:
 import dataclasses
 import math
 import re
-from typing import Callable
+from collections.abc import Callable
 
 import equinox as eqx
 import jax

@@ -7,7 +7,8 @@ discarded), `e.potential(q) -> scalar` (J, zero for non-conservative elements) a
 Gravity is not an element: it comes from `Model.gravity`.
 """
 
-from typing import Callable, ClassVar
+from typing import ClassVar
+from collections.abc import Callable
 
 import equinox as eqx
 import jax

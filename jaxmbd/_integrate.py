@@ -23,7 +23,7 @@ from ._dynamics import accelerations, mass_terms
 from ._linalg import SINGULAR_PIVOT, min_norm_correction
 from ._model import Model
 from ._reactions import instant_outputs, make_solution
-from ._solution import RESULTS, Solution, finish, first_failure, is_failure
+from ._solution import RESULTS, Solution, finish, first_failure
 from ._system import constraint_system, prepare
 
 FIXED_STEP = ("rk4", "gill")

@@ -18,3 +18,5 @@ from ._math import cross as cross
 from ._math import perp as perpendicular
 from ._math import rotate as rotate
 from ._math import rotation as rotation_matrix
+
+__all__ = ["cross", "perpendicular", "rotate", "rotation_matrix"]

@@ -144,7 +144,6 @@ def test_identifiability_names_the_combination():
 
 def test_divergence_keeps_the_best_point():
     params = _line_params()
-    calls = {"n": 0}
 
     def loss(z):
         v = jnp.stack(list(params.values(z).values()))
