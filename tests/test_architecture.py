@@ -235,7 +235,7 @@ def _private_engine_imports():
 
 # Sweeps and design optimisation reach into the engine's private modules; issue 15 moves what
 # they need behind public names, and this then passes (strict: it must be turned on then).
-PRIVATE_OFFENDERS = "fitting/sweep.py (_checks, _constraints, _contact, _forces, _integrate._simulate/_steps, _kinematics._assemble/_check_square/_kinematics, _svd, _system), fitting/design_opt.py (_system), fitting/problems/grf.py (_contact)"
+PRIVATE_OFFENDERS = "fitting/sweep.py (_checks, _integrate._simulate/_steps, _kinematics._assemble/_check_square/_kinematics, _svd, _system), fitting/design_opt.py (_system)"
 
 
 @pytest.mark.xfail(strict=True, reason=f"private engine imports, issue 15: {PRIVATE_OFFENDERS}")
@@ -247,7 +247,7 @@ def test_fitting_uses_public_engine_names_only():
 def test_private_engine_offenders_are_the_known_ones():
     """The xfail above lists what fails now; a new private import is not hidden by it."""
     files = {line.split(":")[0] for line in _private_engine_imports()}
-    assert files <= {"fitting/sweep.py", "fitting/design_opt.py", "fitting/problems/grf.py"}, files
+    assert files <= {"fitting/sweep.py", "fitting/design_opt.py"}, files
 
 
 def _run_clean(code: str) -> dict:
