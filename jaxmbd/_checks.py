@@ -2,6 +2,7 @@
 rank of the constraints."""
 
 import math
+import numbers
 import os
 
 import jax
@@ -112,7 +113,7 @@ def check_history_size(model: Model, nsamples: int, analysis: str, state_size: i
 def check_positive(analysis: str, **values):
     """`ValueError` naming the first option that is not a finite positive number."""
     for name, value in values.items():
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
             raise ValueError(f"{analysis}: {name} must be a finite positive number, got {value!r}")
 
 

@@ -196,7 +196,7 @@ def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt, max_
     reached = jnp.all(jnp.isfinite(ys), axis=1)
     pivot, pivot_row, violation, worst = jax.vmap(lambda t, y: _rhs(model, t, y, memory_params=memory_params)[1])(ts, ys)
     solver_code = jnp.where(sol.result == diffrax.RESULTS.max_steps_reached, RESULTS.max_steps_reached, RESULTS.solver_failed)
-    unreached = ~reached | (sol.result != diffrax.RESULTS.successful) & (jnp.arange(ts.shape[0]) == ts.shape[0] - 1)
+    unreached = ~reached | ((sol.result != diffrax.RESULTS.successful) & (jnp.arange(ts.shape[0]) == ts.shape[0] - 1))
     # (code, flag per saved time, constraint row, index of the state to hold from the flagged one)
     checks = (
         (solver_code, unreached, jnp.full(ts.shape, -1), -1),
@@ -220,8 +220,7 @@ def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt, max_
 def energy_scale(energies):
     """Energy scale of a run (J) from `jaxmbd.energy`'s dict: the largest kinetic energy plus the
     ranges of the gravity and elastic energies."""
-    e = energies
-    return jnp.max(e["kinetic"]) + jnp.ptp(e["gravity"]) + jnp.ptp(e["elastic"])
+    return jnp.max(energies["kinetic"]) + jnp.ptp(energies["gravity"]) + jnp.ptp(energies["elastic"])
 
 
 def check_energy(model: Model, solution: Solution, tolerance):
@@ -300,7 +299,7 @@ def simulate(
       are checked at the saved times.
     - `energy_tolerance`: trust check. Where the energy balance error |E - E(t0) - W| exceeds
       this times the run's energy scale (largest kinetic energy + ranges of the gravity and
-      elastic energies + largest |W|, J), the run gets the warning status `energy_drift` with
+      elastic energies, J), the run gets the warning status `energy_drift` with
       the first such time: it finished, but its step or tolerances are too coarse for its
       fastest motion. None switches the check off.
     - `throw`: raise `SimulationError` on failure (time and constraint named) and warn
