@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxmbd import ModelError
+from jaxmbd import RESULTS, ModelError
 from jaxmbd._system import constraint_system, prepare
 
 from . import sweep_store as store
@@ -213,7 +213,7 @@ def optimize_from_config(loaded, table, out, progress=False):
     objective, sense = table["objective"], table.get("sense", "min")
     constraints = [Constraint(**c) for c in table.get("constraint", ())]
     sweep_table = read_table(pathlib.Path(out) / "sweep.csv")
-    ok = np.flatnonzero((sweep_table["status"] == 0) & np.isfinite(sweep_table[objective]))
+    ok = np.flatnonzero(~RESULTS.is_failure(np.asarray(sweep_table["status"])) & np.isfinite(sweep_table[objective]))
     for c in constraints:  # start from designs that meet the constraints where there are some
         met = ok[_meets(sweep_table[c.metric][ok], c)]
         ok = met if len(met) else ok

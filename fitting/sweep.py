@@ -46,8 +46,8 @@ from jaxmbd import (
     PHYSICAL_BOUNDS, RESULTS, AbstractContact, AngleDriver, ConfigurationError, Distance, ModelBuilder, ModelError,
     RelativeAngleDriver, RotationalSpringDamper, SpringDamper, Spline,
 )
-from jaxmbd._checks import check_constraint_rank
-from jaxmbd._integrate import _simulate, _steps
+from jaxmbd._checks import check_constraint_rank, check_time_grid
+from jaxmbd._integrate import _simulate
 from jaxmbd._kinematics import _assemble, _check_square, _kinematics
 from jaxmbd._svd import svd_jacobi
 from jaxmbd._system import constraint_system, prepare
@@ -397,7 +397,7 @@ def _design_metrics(model, sol, analysis, metrics):
     margins = _margins(model, sol) if metrics.singularity or analysis.min_margin is not None else None
     status, t_fail = _checked_status(sol, analysis, margins)
     # A warning status (RESULTS.warnings) flags the run's accuracy, not a time after which it is void.
-    valid = (status == RESULTS.successful) | jnp.isin(status, jnp.asarray(RESULTS.warnings)) | (sol.t < t_fail)
+    valid = ~RESULTS.is_failure(status) | (sol.t < t_fail)
     out = []
     driver_names = list(sol.driver_names)
     if metrics.drivers and driver_names:
@@ -435,7 +435,7 @@ def solve_design(model, pset, analysis, z):
     if analysis.type == "simulate":
         q0, qd0, _ = _assemble(m, t0, None, None, tol=1e-12, max_iter=50)
         sol = _simulate(
-            m, q0, qd0, t0=t0, t1=t1, dt=dt, nsteps=_steps(t0, t1, dt, 1), integrator=analysis.integrator, save_every=1,
+            m, q0, qd0, t0=t0, t1=t1, dt=dt, nsteps=check_time_grid(t0, t1, dt, "simulate"), integrator=analysis.integrator, save_every=1,
             project_steps=False, checkpoint=False, unroll=1, rtol=1e-8, atol=1e-8, max_steps=100_000,
             max_violation=float(analysis.max_violation),
         )
@@ -445,11 +445,7 @@ def solve_design(model, pset, analysis, z):
 
 
 def _kinematic_steps(analysis):
-    t0, t1, dt = float(analysis.t0), float(analysis.t1), float(analysis.dt)
-    nsteps = (t1 - t0) / dt
-    if not (dt > 0 and t1 >= t0) or abs(nsteps - round(nsteps)) > 1e-6 * max(1.0, nsteps):
-        raise ValueError(f"need t1 >= t0, dt > 0 and (t1 - t0)/dt whole, got t0={t0}, t1={t1}, dt={dt}")
-    return round(nsteps)
+    return check_time_grid(float(analysis.t0), float(analysis.t1), float(analysis.dt), "kinematics", allow_empty=True)
 
 
 def evaluator(model, design: Design, analysis: Analysis, metrics: Metrics):

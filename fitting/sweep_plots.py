@@ -20,7 +20,7 @@ import jax
 import numpy as np
 from matplotlib.figure import Figure
 
-from jaxmbd import ModelError
+from jaxmbd import RESULTS, ModelError
 
 from .sweep import CSV_NAME, _coordinate, analysis_model, read_table, solve_design
 from .sweep_config import load_config, read_config
@@ -65,7 +65,8 @@ def _label(name, units):
 
 
 def _failed(table):
-    return table["status"] != 0
+    """Designs whose run failed (a warning status, such as energy drift, is not a failure)."""
+    return RESULTS.is_failure(np.asarray(table["status"]))
 
 
 def plot_map(table, units, x, y, metric, file):

@@ -211,10 +211,14 @@ def driver_unit(model, name):
 
 
 def is_failure(status):
-    """True where a status code is a failure (not successful, not a warning)."""
-    status = jnp.asarray(status)
-    warned = jnp.any(status[..., None] == jnp.asarray(RESULTS.warnings), axis=-1)
-    return (status != RESULTS.successful) & ~warned
+    """True where a status code is a failure (not successful, not a warning); NumPy in, NumPy
+    out (sweep tables), JAX otherwise. Also `RESULTS.is_failure`."""
+    xp = np if isinstance(status, (np.ndarray, np.generic, int)) else jnp
+    status = xp.asarray(status)
+    return (status != RESULTS.successful) & ~xp.isin(status, xp.asarray(RESULTS.warnings))
+
+
+RESULTS.is_failure = staticmethod(is_failure)
 
 
 def first_failure(status, t_fail, fail_row, code, failed, t, row=-1):
