@@ -107,11 +107,6 @@ def project(model, q, qd, t, iterations=2):
     return q, qd - dqd.reshape(shape)
 
 
-def _steps(t0, t1, dt, save_every):
-    """Number of steps of a simulation grid (`check_time_grid`), for the sweep pipeline."""
-    return check_time_grid(t0, t1, dt, "simulate", save_every=save_every)
-
-
 def _fixed_step(model, y0, t0, dt, nsteps, save_every, step, do_project, checkpoint, unroll, max_violation, memory_params):
     nsaves = nsteps // save_every
     constants = mass_terms(model)
