@@ -15,6 +15,7 @@ import pytest
 import jaxmbd
 from jaxmbd.fitting import Parameter, least_squares
 from jaxmbd.fitting.problems import device as dv
+from jaxmbd.geometry import rotation_matrix
 from jaxmbd.models import orthosis_knee as ok
 
 ROOT = pathlib.Path(__file__).parent.parent
@@ -46,7 +47,7 @@ def test_hinge_fit_matches_closed_form_least_squares(stride):
     np.testing.assert_allclose(dv.hinge_points(result.values), (femur, tibia), atol=POINT_TOL)
     # the default hinge: the number examples/seed002_orthosis_knee.py reports
     assert report["before"]["deviation"] == pytest.approx(0.0624, abs=5e-4)
-    rot = np.array([ok._rot(-x) for x in theta])
+    rot = np.array([rotation_matrix(-x) for x in theta])
     gap = np.linalg.norm(femur - rot @ tibia - _healthy_translation(theta), axis=1)
     assert report["after"]["max_distance_mm"] == pytest.approx(1e3 * gap.max(), abs=1e-4)
     assert report["after"]["deviation"] < 0.1 * report["before"]["deviation"]
