@@ -171,8 +171,9 @@ def _csu_checks(trial, mass: float) -> None:
     from jaxmbd.datasets import DataWarning
 
     from .checks import check_ground_reactions
+    from .csu_leg import GRAVITY
 
-    check_ground_reactions(f"{trial.source}: {trial.plate}", trial.time, trial.force, mass, 9.81)
+    check_ground_reactions(f"{trial.source}: {trial.plate}", trial.time, trial.force, mass, GRAVITY)
     missing = int(trial.header.get("missing_values", "0"))
     if missing:
         warnings.warn(DataWarning(trial.source, None, None, f"{missing} marker value(s) missing (NaN or the lab's (0, 0)) "
