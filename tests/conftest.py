@@ -1,11 +1,43 @@
-"""Test-wide JAX configuration: double precision everywhere (the tolerances assume float64)."""
+"""Test-wide configuration and the fixtures shared by every layer's tests.
 
+JAX runs in double precision (the tolerances assume float64) and refuses implicit rank
+promotion, so a shape mistake raises instead of broadcasting silently. Helpers live in the
+`tests/helpers/` package (`helpers.paths`, `helpers.references`, `helpers.opensim_cases`,
+`helpers.oracle`); this folder is on `sys.path` so that `import helpers` works from any rootdir.
+"""
+
+import functools
 import os
 import sys
 
 import jax
+import pytest
 
 jax.config.update("jax_enable_x64", True)
 
-# tests/ on the path so that `import references` and `import helpers` work from any rootdir.
 sys.path.insert(0, os.path.dirname(__file__))
+
+from jaxmbd.models import ZOO
+from helpers.oracle import opensim_or_skip
+from helpers.paths import SHARED, SHARED_ABSENT
+
+
+@pytest.fixture(scope="session")
+def shared_datasets():
+    """The shared gait data folder (`../shared/datasets`), or a skip with the one reason `SHARED_ABSENT`."""
+    if not SHARED.is_dir():
+        pytest.skip(SHARED_ABSENT)
+    return SHARED
+
+
+@pytest.fixture(scope="session")
+def opensim():
+    """The OpenSim 4.6 module (the oracle), or a skip saying how to install it."""
+    return opensim_or_skip()
+
+
+@pytest.fixture(scope="session")
+def zoo():
+    """`zoo(name)`: the model `name` of `jaxmbd.models.ZOO` with its default parameters, built once
+    per session (models are immutable; runs of equal models share their compiled code)."""
+    return functools.cache(lambda name: ZOO[name]())

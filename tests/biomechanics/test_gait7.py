@@ -14,11 +14,10 @@ from jaxmbd.biomech import gait7_trial
 from jaxmbd.datasets import read_osim
 from jaxmbd.biomech.gait7 import BODIES, COORDINATES, gait7, pose, segments_from_osim, segments_winter
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DATA = os.path.join(ROOT, "..", "shared", "datasets", "opensim-subject01")
-needs_data = pytest.mark.skipif(
-    not os.path.isdir(DATA), reason="OpenSim subject01 data not found at ../shared/datasets/opensim-subject01"
-)
+from helpers.paths import SHARED_ABSENT, SUBJECT01, needs_shared
+
+DATA = str(SUBJECT01)
+needs_data = needs_shared
 OSIM = os.path.join(DATA, "subject01.osim")
 G = 9.80665
 # Right stride (heel strike to heel strike) of subject01_walk.
@@ -123,7 +122,7 @@ def test_static_single_support_matches_closed_form():
 @pytest.fixture(scope="module")
 def trial():
     if not os.path.isdir(DATA):
-        pytest.skip("OpenSim subject01 data not found at ../shared/datasets/opensim-subject01")
+        pytest.skip(SHARED_ABSENT)
     result = gait7_trial.inverse_dynamics_trial(
         os.path.join(DATA, "subject01_walk_IK.mot"), os.path.join(DATA, "subject01_walk_grf.mot"), OSIM, *STRIDE
     )

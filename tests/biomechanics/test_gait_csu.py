@@ -1,18 +1,16 @@
 """Planar leg inverse dynamics of the Cleveland State trial (jaxmbd.biomech.csu_leg) against the lab's
 own Winter-style 2-D inverse dynamics (leg2d.m's regression output refresults_leg2d.tsv)."""
 
-import os
 
 import numpy as np
 import pytest
 
 from jaxmbd.biomech import csu_leg
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-REFERENCE = os.path.join(ROOT, "..", "shared", "datasets", "csu-gait2d-subject7", "refresults_leg2d.tsv")
-needs_reference = pytest.mark.skipif(
-    not os.path.isfile(REFERENCE), reason="refresults_leg2d.tsv is only in the shared data folder (../shared/datasets), absent here"
-)
+from helpers.paths import CSU, needs_shared
+
+REFERENCE = str(CSU / "refresults_leg2d.tsv")
+needs_reference = needs_shared
 
 
 @pytest.fixture(scope="module")

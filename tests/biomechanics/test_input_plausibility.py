@@ -2,8 +2,6 @@
 scale against the declared unit, truncated C3D, model TOML errors, ground reactions against body
 weight, non-finite outputs, and the command line's error lines."""
 
-import os
-import pathlib
 import warnings
 
 import numpy as np
@@ -15,11 +13,11 @@ from jaxmbd.biomech import checks
 from jaxmbd.cli import main
 from jaxmbd.io import load_model, zoo_path
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "datasets"
-S01 = SHARED / "opensim-subject01"
-CSU = SHARED / "csu-gait2d-subject7" / "rawdata.txt"
-needs_shared = pytest.mark.skipif(not S01.is_dir(), reason="the shared gait files (../shared/datasets) are absent")
+from helpers.paths import CSU as CSU_FOLDER
+from helpers.paths import SUBJECT01 as S01
+from helpers.paths import needs_shared
+
+CSU = CSU_FOLDER / "rawdata.txt"
 
 STO = "t\nversion=1\ninDegrees=yes\nendheader\ntime\tknee_angle_r\tground_force_vy\n0\t1.0\t700\n0.01\t2.0\t710\n0.02\t3.0\t720\n"
 TRC_HEAD = ("PathFileType\t4\t(X/Y/Z)\tw.trc\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n"
@@ -261,7 +259,7 @@ def test_embedded_trial_reads_with_warning_free_numbers():
     assert np.isfinite(trial.force).all()
 
 
-@pytest.mark.skipif(not os.path.isfile(CSU), reason="the shared CSU trial is absent")
+@needs_shared
 def test_shared_csu_trial_reads_with_its_missing_markers():
     trial = ds.read_csu(CSU)
     assert int(trial.header["missing_values"]) == 22

@@ -7,7 +7,9 @@ import re
 
 import numpy as np
 import pytest
-from opensim_cases import MODELS, SHARED
+from helpers.opensim_cases import MODELS
+from helpers.paths import SUBJECT01 as SUBJECT01_FOLDER
+from helpers.paths import needs_shared
 
 from jaxmbd.biomech import PlausibilityError, SagittalModel
 from jaxmbd.biomech.checks import check_segments
@@ -16,9 +18,9 @@ from jaxmbd.biomech.opensim_kinematics import ModelKinematics
 from jaxmbd.datasets import DataFormatError, read_osim
 from jaxmbd.datasets.osim_functions import evaluate, fmm_coefficients
 
-needs_models = pytest.mark.skipif(not os.path.isdir(MODELS), reason="the shared OpenSim models (../shared/datasets) are absent")
+needs_models = needs_shared
 ALL = sorted(f for f in os.listdir(MODELS) if f.endswith(".osim")) if os.path.isdir(MODELS) else []
-SUBJECT01 = os.path.join(SHARED, "opensim-subject01", "subject01.osim")
+SUBJECT01 = str(SUBJECT01_FOLDER / "subject01.osim")
 V3 = os.path.join(MODELS, "gait10dof18musc_subject01_v30000.osim")
 
 
@@ -56,14 +58,6 @@ def test_fmm_spline_reproduces_a_cubic_and_its_end_conditions():
     i = np.clip(np.searchsorted(x, t, side="right") - 1, 0, x.size - 1)
     h = t - x[i]
     np.testing.assert_allclose(cubic(x)[i] + h * (b[i] + h * (c[i] + h * d[i])), cubic(t), atol=1e-12)
-
-
-@pytest.fixture(scope="module")
-def opensim():
-    osim = pytest.importorskip("opensim", reason="OpenSim 4.6 is the oracle here: pip install 'jaxmbd[opensim]'")
-    osim.Logger.removeFileSink()
-    osim.Logger.setLevelString("error")
-    return osim
 
 
 @pytest.mark.parametrize("kind", ["SimmSpline", "PiecewiseLinearFunction", "PiecewiseConstantFunction"])

@@ -12,14 +12,14 @@ import warnings
 
 import numpy as np
 import pytest
-from opensim_cases import MODELS, SHARED, without_component_forces, write_trial
+from helpers.opensim_cases import MODELS, without_component_forces, write_trial
+from helpers.oracle import opensim_or_skip
+from helpers.paths import MOCO_2D, needs_shared
 
 from jaxmbd.biomech import opensim_inverse_dynamics
 from jaxmbd.datasets import read_storage
 
-osim = pytest.importorskip("opensim", reason="OpenSim 4.6 is the oracle here: pip install 'jaxmbd[opensim]'")
-osim.Logger.removeFileSink()  # no opensim.log in the working directory
-osim.Logger.setLevelString("error")
+osim = opensim_or_skip()
 
 CASES = [
     "gait10dof18musc.osim", "gait10dof18musc_subject01_v30000.osim", "leg6dof9musc.osim", "leg6dof9musc_v20303.osim",
@@ -35,7 +35,7 @@ DEVIATION = {
     ("leg6dof9musc_v20303.osim", "ankle_angle_r_moment"): (0.015, 0.999),
 }  # fmt: skip
 ARMS = ("arm_", "elbow_", "wrist_")
-pytestmark = pytest.mark.skipif(not os.path.isdir(MODELS), reason="the shared OpenSim models (../shared/datasets) are absent")
+pytestmark = needs_shared
 
 
 def _opensim_id(setup):
@@ -91,11 +91,10 @@ def test_filtered_degrees_as_opensim(tmp_path):
     _compare(result, reference, "leg6dof9musc_v20303.osim")
 
 
-@pytest.mark.skipif(not os.path.isdir(os.path.join(SHARED, "opensim-moco-2d")), reason="the Moco 2-D model is absent")
 def test_component_forces_are_reported_and_the_rest_matches(tmp_path):
     """OpenSim applies the contact spheres and muscles among 2D_gait's <components> whatever the
     setup excludes; jaxmbd says so, and matches OpenSim once they are removed."""
-    model = os.path.join(SHARED, "opensim-moco-2d", "2D_gait.osim")
+    model = str(MOCO_2D / "2D_gait.osim")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = opensim_inverse_dynamics(setup=write_trial(model, str(tmp_path)))

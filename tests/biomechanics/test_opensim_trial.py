@@ -11,14 +11,14 @@ import warnings
 
 import numpy as np
 import pytest
-from opensim_cases import SHARED
+from helpers.paths import CSU, SHARED_ABSENT, SUBJECT01, needs_shared
 
 from jaxmbd.biomech import opensim_inverse_dynamics
 from jaxmbd.cli import main
 from jaxmbd.datasets import DataFormatError, DataWarning, read_coordinates, read_csu, read_osim, read_storage
 
-S01 = os.path.join(SHARED, "opensim-subject01")
-needs_s01 = pytest.mark.skipif(not os.path.isdir(S01), reason="the OpenSim subject01 files are only in ../shared/datasets, absent here")
+S01 = str(SUBJECT01)
+needs_s01 = needs_shared
 f = lambda name: os.path.join(S01, name)
 
 
@@ -32,7 +32,7 @@ def _id(**kw):
 @pytest.fixture(scope="module")
 def reference():
     if not os.path.isdir(S01):
-        pytest.skip("the OpenSim subject01 files are absent")
+        pytest.skip(SHARED_ABSENT)
     return _id()
 
 
@@ -198,10 +198,10 @@ def test_implausible_moments_are_refused(tmp_path):
         _id(mass=3.0)
 
 
-CSU_RAW = os.path.join(SHARED, "csu-gait2d-subject7", "rawdata.txt")
+CSU_RAW = str(CSU / "rawdata.txt")
 
 
-@pytest.mark.skipif(not os.path.isfile(CSU_RAW), reason="the shared CSU trial is absent")
+@needs_shared
 def test_csu_file_without_header_and_with_zero_markers(tmp_path):
     lines = open(CSU_RAW).read().split("\n")
     headerless = tmp_path / "raw.txt"

@@ -10,10 +10,10 @@ from jaxmbd.biomech import csu_leg
 from jaxmbd.cli import main
 from jaxmbd.datasets import read_storage
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SHARED = os.path.join(ROOT, "..", "shared", "datasets")
-CSU_REFERENCE = os.path.join(SHARED, "csu-gait2d-subject7", "refresults_leg2d.tsv")
-OPENSIM = os.path.join(SHARED, "opensim-subject01")
+from helpers.paths import CSU, SHARED, SUBJECT01, needs_shared
+
+CSU_REFERENCE = str(CSU / "refresults_leg2d.tsv")
+OPENSIM = str(SUBJECT01)
 
 
 def _error(capsys, argv):
@@ -27,7 +27,7 @@ def _error(capsys, argv):
 
 def test_csu_end_to_end(tmp_path, monkeypatch):
     if os.path.isdir(SHARED):  # the lab's reference is found in the offline mirror
-        monkeypatch.setenv("JAXMBD_DATA_MIRROR", SHARED)
+        monkeypatch.setenv("JAXMBD_DATA_MIRROR", str(SHARED))
     out = tmp_path / "csu"
     assert main(["inverse-dynamics", "--trial", "csu", "--refresults-settings", "--out", str(out)]) == 0
     with open(out / "inverse_dynamics_csu.csv") as f:
@@ -79,7 +79,7 @@ def test_missing_out_is_a_usage_error(capsys):
     assert code == 2 and "--out" in err
 
 
-@pytest.mark.skipif(not os.path.isdir(OPENSIM), reason="the OpenSim subject01 files are only in ../shared/datasets, absent here")
+@needs_shared
 def test_opensim_form_against_opensim_id(tmp_path):
     """OpenSim's subject01 walk over the right stride, against OpenSim's own ID of the same files."""
     f = lambda name: os.path.join(OPENSIM, name)

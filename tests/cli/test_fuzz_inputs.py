@@ -5,17 +5,15 @@ warning, or status 0 where a failure or warning was due)."""
 
 import importlib.util
 import json
-import pathlib
 import sys
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "datasets"
+from helpers.paths import ROOT, needs_shared
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not (SHARED / "opensim-subject01").is_dir(), reason="the shared gait files (../shared/datasets) are absent")
+@needs_shared
 def test_fuzz_inputs_has_no_unclear_or_silent_outcome(tmp_path, capsys):
     code = _benchmark("fuzz_inputs").main(["--count", "200", "--cli", "8", "--subprocess", "2", "--seed", "1"])
     summary = json.loads(capsys.readouterr().out)

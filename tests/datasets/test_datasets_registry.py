@@ -6,7 +6,8 @@ import pathlib
 import urllib.request
 
 import pytest
-from test_datasets_samples import ROOT, real_data
+from helpers.paths import ROOT
+from test_datasets_samples import real_data
 
 from jaxmbd import datasets as ds
 from jaxmbd.datasets import registry

@@ -1,13 +1,12 @@
 """Small valid sample files for the jaxmbd.datasets tests (imported by the other test_datasets_*
 modules), and the helper that finds the offline mirror of real data."""
 
-import pathlib
 
 import pytest
 
 from jaxmbd import datasets as ds
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from helpers.paths import SHARED, SHARED_ABSENT
 
 STO = """Coordinates
 version=1
@@ -119,9 +118,9 @@ def write(tmp_path, text, suffix=".txt", name="sample"):
 
 def real_data(*parts):
     """Path inside the offline mirror ($JAXMBD_DATA_MIRROR or ../shared/datasets), or skip."""
-    mirror = ds.mirror_dir(default=ROOT.parent / "shared" / "datasets")
+    mirror = ds.mirror_dir(default=SHARED)
     if mirror is None or not mirror.joinpath(*parts).exists():
-        pytest.skip("real gait data absent: set JAXMBD_DATA_MIRROR or provide ../shared/datasets")
+        pytest.skip(f"{SHARED_ABSENT} (or $JAXMBD_DATA_MIRROR lacks {'/'.join(parts)})")
     return mirror.joinpath(*parts)
 
 

@@ -19,7 +19,7 @@ import tomllib
 import pytest
 
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+from helpers.paths import ROOT
 LAYERS = ("engine", "datasets", "biomech", "fitting", "cli")
 CLI_MODULES = frozenset({"jaxmbd.cli", "jaxmbd.__main__", "jaxmbd.biomech.cli", "jaxmbd.fitting.cli", "jaxmbd.fitting.sweep_cli"})
 

@@ -5,14 +5,13 @@ the `docs` extra) are not installed.
 """
 
 import os
-import pathlib
 import shutil
 import subprocess
 import sys
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+from helpers.paths import ROOT
 NOTEBOOKS = sorted((ROOT / "docs" / "examples").glob("*.ipynb"))
 CELL_TIMEOUT_S = 120  # per cell; each notebook takes under 30 s on 2 idle cores
 

@@ -7,7 +7,7 @@ import zipfile
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from helpers.paths import ROOT
 
 FIND_SPECS = """
 import importlib.util, json

@@ -10,7 +10,7 @@ from scipy.integrate import simpson
 
 import jaxmbd
 from helpers import rod_inertia
-from references import double_pendulum_reference, double_pendulum_terms, simple_pendulum_period
+from helpers.references import double_pendulum_reference, double_pendulum_terms, simple_pendulum_period
 
 L1, M1, L2, M2, G = 1.0, 1.0, 0.7, 0.5, 9.81
 T_END, DT = 3.0, 1e-3

@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import eigh
 
-from references import (
+from helpers.references import (
     double_pendulum_linearised,
     double_pendulum_reference,
     simple_pendulum_period,

@@ -17,6 +17,8 @@ import jaxmbd
 from jaxmbd.io import zoo_path
 from jaxmbd.models import slider_knee as sk
 
+from helpers.paths import ROOT
+
 T1, DT = 6.0, 1e-3  # one drive cycle (2 pi / omega), table 1's step
 OMEGA = math.pi / 3
 # Newton to |Phi| < 1e-12 on O(0.1 m) links: angles and rates agree with the closed form to this.
@@ -210,7 +212,7 @@ def test_actuator_work_equals_mechanical_energy_change(runs, forward):
 
 @pytest.mark.slow
 def test_example_writes_figures(tmp_path):
-    script = os.path.join(os.path.dirname(__file__), "..", "examples", "seed000_slider_knee.py")
+    script = os.path.join(ROOT, "examples", "seed000_slider_knee.py")
     command = [sys.executable, script, "--out", str(tmp_path)]
     done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 0, done.stderr

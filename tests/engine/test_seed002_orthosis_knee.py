@@ -6,7 +6,6 @@ sit-to-stand loads against the hand calculation of section 5.2, the shipped mode
 import importlib.util
 import json
 import math
-import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -17,7 +16,7 @@ import jaxmbd
 from jaxmbd.io import zoo_path
 from jaxmbd.models import orthosis_knee as ok
 
-ROOT = pathlib.Path(__file__).parent.parent
+from helpers.paths import ROOT
 # Newton to |Phi| < 1e-12 on positions of O(0.1 m): positions, angles and rates agree to this.
 KIN_TOL = 1e-9
 # Power balance: both sides from the same solution, exact up to the linear solves.

@@ -6,7 +6,6 @@ against the virtual-work regression and the example script."""
 import importlib.util
 import json
 import math
-import pathlib
 
 import jax.numpy as jnp
 import numpy as np
@@ -18,7 +17,7 @@ from jaxmbd.fitting.problems import device as dv
 from jaxmbd.geometry import rotation_matrix
 from jaxmbd.models import orthosis_knee as ok
 
-ROOT = pathlib.Path(__file__).parent.parent
+from helpers.paths import ROOT
 # Newton to |Phi| < 1e-12 and LM to a gradient of 1e-10: fitted points agree to well below a um.
 POINT_TOL = 1e-7
 NOISE = math.radians(0.5)  # the issue's angle noise

@@ -17,11 +17,10 @@ from jaxmbd.fitting import Parameter, ParameterSet
 from jaxmbd.fitting.params import to_unconstrained
 from jaxmbd.fitting.problems import grf
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DATA = os.path.join(ROOT, "..", "shared", "datasets", "opensim-subject01")
-needs_data = pytest.mark.skipif(
-    not os.path.isdir(DATA), reason="OpenSim subject01 data not found at ../shared/datasets/opensim-subject01"
-)
+from helpers.paths import ROOT, SUBJECT01, needs_shared
+
+DATA = str(SUBJECT01)
+needs_data = needs_shared
 
 
 def _still_stance(n, y, vx=0.0, phi=0.0):

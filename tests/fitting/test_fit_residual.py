@@ -20,8 +20,9 @@ import jaxmbd
 from jaxmbd.biomech import gait7_trial
 from jaxmbd.biomech.gait7 import BODIES, gait7, pose, segments_winter
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DATA = os.path.join(ROOT, "..", "shared", "datasets", "opensim-subject01")
+from helpers.paths import SUBJECT01, needs_shared
+
+DATA = str(SUBJECT01)
 W = 2 * np.pi
 # Sagittal motion at 1 Hz with the left leg held (welded to the HAT): the left thigh and shank
 # turn with the HAT, so their inertias act only in the sum I_hat + I_thigh_l + I_shank_l.
@@ -160,7 +161,7 @@ def test_synthetic_recovery_and_identifiability(synthetic):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not os.path.isdir(DATA), reason="OpenSim subject01 data not found at ../shared/datasets/opensim-subject01")
+@needs_shared
 def test_real_stride_fit(tmp_path):
     """Subject01's right stride: at the priors the residuals are those of
     `gait7_trial.inverse_dynamics_trial` (checked against OpenSim in test_gait7); the fit holds the

@@ -127,14 +127,9 @@ def test_main_job_reaches_the_goals(tmp_path):
 
 
 @pytest.mark.slow
-def test_cli_residual_problem_on_subject01(tmp_path, monkeypatch):
+def test_cli_residual_problem_on_subject01(tmp_path, monkeypatch, shared_datasets):
     """`jaxmbd fit --problem residual --trial opensim-subject01` through the registry's mirror."""
-    import os
-
-    shared = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "datasets")
-    if not os.path.isdir(os.path.join(shared, "opensim-subject01")):
-        pytest.skip("OpenSim subject01 data not found at ../shared/datasets/opensim-subject01")
-    monkeypatch.setenv("JAXMBD_DATA_MIRROR", shared)
+    monkeypatch.setenv("JAXMBD_DATA_MIRROR", str(shared_datasets))
     assert cli.main(["fit", "--problem", "residual", "--trial", "opensim-subject01", "--out", str(tmp_path), "--no-progress"]) == 0
     report = json.loads((tmp_path / "fit_report.json").read_text())
     assert report["problem"] == "residual" and report["fit"]["status"] == "converged"

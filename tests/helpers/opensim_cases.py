@@ -12,8 +12,9 @@ from jaxmbd.biomech.sagittal import SagittalModel
 from jaxmbd.datasets import read_osim, write_storage
 from jaxmbd.datasets.osim import ROTATIONAL
 
-SHARED = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "datasets")
-MODELS = os.path.join(SHARED, "opensim-models")
+from .paths import OPENSIM_MODELS
+
+MODELS = str(OPENSIM_MODELS)
 
 
 def synthetic_motion(osim, duration=1.0, rate=100.0):

@@ -19,7 +19,9 @@ from jaxmbd.io import zoo_names, zoo_path
 from jaxmbd.models import ZOO
 from jaxmbd.models.zoo import STANDARD
 
-DOCS = pathlib.Path(__file__).parent.parent / "docs" / "model-format.md"
+from helpers.paths import ROOT
+
+DOCS = ROOT / "docs" / "model-format.md"
 
 
 def assert_same_model(a, b):

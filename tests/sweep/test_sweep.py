@@ -5,7 +5,6 @@ import argparse
 import json
 import math
 import os
-import pathlib
 import subprocess
 import sys
 import textwrap
@@ -18,7 +17,7 @@ from jaxmbd.fitting.sweep import Analysis, Design, Metrics, Variable, read_table
 
 import jaxmbd
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+from helpers.paths import ROOT
 # slider-crank (zoo defaults): crank 0.1 m about the origin, rod 0.3 m, zero offset,
 # theta = 0.3 + 2 pi t. The crank-pin sits PIN0 past the crank's centre: crank = 0.05 + pin.
 ROD, THETA0, OMEGA, HALF_CRANK = 0.3, 0.3, 2 * math.pi, 0.05

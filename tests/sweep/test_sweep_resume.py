@@ -17,7 +17,7 @@ from jaxmbd.fitting.sweep import Analysis, Design, Metrics, Variable, lower_boun
 
 import jaxmbd
 
-# the slider-crank sweep of tests/test_sweep.py (one compile for both files)
+# the slider-crank sweep of tests/sweep/test_sweep.py (one compile for both files)
 PIN = "joints.crank-pin.points_i[0]"
 KIN = Analysis("kinematics", t1=1.0, dt=0.01)
 MODEL = jaxmbd.models.slider_crank()
