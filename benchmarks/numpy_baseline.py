@@ -11,7 +11,7 @@ baseline for the benchmark scripts and has no JAX dependency.
 
 Bodies i = 1, 2 with q_i = [x_i, y_i, phi_i] (centre of mass in m, angle in
 rad); q = [q_1, q_2] has shape (6,). Run as a script to time it and to check it
-against the independent reference in ``tests/references.py``.
+against the independent reference in ``tests/helpers/references.py``.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ SimmSpline (and NaturalCubicSpline, which OpenSim 4 reads as a SimmSpline) is th
 of Forsythe, Malcolm and Moler (end conditions: the third derivative at each end matches that of
 the cubic through the four end knots), extended linearly with the end slope beyond the knots;
 PiecewiseLinearFunction extends its end segments; PiecewiseConstantFunction holds the value of
-the knot at or below x. These match OpenSim 4.6's `calcValue` (tests/test_opensim_model.py).
+the knot at or below x. These match OpenSim 4.6's `calcValue` (tests/biomechanics/test_opensim_model.py).
 """
 
 from __future__ import annotations

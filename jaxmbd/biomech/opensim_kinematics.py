@@ -7,7 +7,7 @@ parent body (translation, then body-fixed X-Y-Z Euler orientation), applies its 
 transform (the rotation axes in turn, each about the axis carried by the rotations before it,
 then the translations along parent-frame axes) and reaches the child body through the inverse
 of its child frame. Host-side and compile-free: a trial of thousands of samples takes
-milliseconds (tests/test_opensim_kinematics.py checks it against OpenSim 4.6).
+milliseconds (tests/biomechanics/test_opensim_model.py checks it against OpenSim 4.6).
 """
 
 from __future__ import annotations

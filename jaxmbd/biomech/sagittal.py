@@ -35,7 +35,7 @@ from .opensim_kinematics import ModelKinematics
 
 #: A rotational coordinate is in the plane when its joint axis, in the default pose, is within
 #: this angle of the ground z axis; a translational one when its direction is within it of the
-#: plane. Against OpenSim 4.6 on sagittal motions (tests/test_opensim_oracle.py), axes tilted by
+#: plane. Against OpenSim 4.6 on sagittal motions (tests/biomechanics/test_opensim_oracle.py), axes tilted by
 #: 12-17 deg (ankles, the Walker knee, elbows) give moments within 0.2-3 % of peak; the 35 deg
 #: metatarsophalangeal axes of the gait2354 family give 30-40 %, so they are left out.
 IN_PLANE_TOLERANCE_DEG = 30.0
