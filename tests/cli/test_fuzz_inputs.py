@@ -3,13 +3,12 @@ benchmarks/fuzz_engine.py whole. No case may end unclear (traceback, message wit
 line or field or argument) or silent (accepted with a changed or non-finite result and no
 warning, or status 0 where a failure or warning was due)."""
 
-import importlib.util
 import json
-import sys
 
 import pytest
 
-from helpers.paths import ROOT, needs_shared
+from helpers import load_script
+from helpers.paths import needs_shared
 
 
 @pytest.mark.slow
@@ -33,9 +32,4 @@ def test_fuzz_engine_has_no_unclear_or_silent_outcome(capsys):
 
 
 def _benchmark(name):
-    """Import benchmarks/<name>.py as a module (registered, so its dataclasses work)."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_script(f"benchmarks/{name}.py", name)

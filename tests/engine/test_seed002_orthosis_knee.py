@@ -3,7 +3,6 @@ crossing, centrodes rolling without slip, actuator power against the rate of mec
 sit-to-stand loads against the hand calculation of section 5.2, the shipped model files, and
 (slow) the example's stride study and its motion-deviation figure."""
 
-import importlib.util
 import json
 import math
 
@@ -16,7 +15,7 @@ import jaxmbd
 from jaxmbd.io import zoo_path
 from jaxmbd.models import orthosis_knee as ok
 
-from helpers.paths import ROOT
+from helpers import load_script, mechanical_energy_rate
 # Newton to |Phi| < 1e-12 on positions of O(0.1 m): positions, angles and rates agree to this.
 KIN_TOL = 1e-9
 # Power balance: both sides from the same solution, exact up to the linear solves.
@@ -24,10 +23,7 @@ POWER_RTOL = 1e-8
 
 
 def _load_example():
-    spec = importlib.util.spec_from_file_location("seed002_example", ROOT / "examples" / "seed002_orthosis_knee.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("examples/seed002_orthosis_knee.py", "seed002_example")
 
 
 @pytest.fixture(scope="module")
@@ -64,12 +60,7 @@ def _body_points(q, local):
     return q[:, :2] + np.stack([c * local[0] - s * local[1], s * local[0] + c * local[1]], -1)
 
 
-def _energy_rate(model, sol):
-    """d(kinetic + gravity potential)/dt (ns,) from the solution's velocities and accelerations."""
-    m, J, g = (np.asarray(x) for x in (model.mass, model.inertia, model.gravity))
-    qd, qdd = np.asarray(sol.qd), np.asarray(sol.qdd)
-    kinetic = np.sum(m * np.sum(qd[..., :2] * qdd[..., :2], -1) + J * qd[..., 2] * qdd[..., 2], -1)
-    return kinetic - np.sum(m * (qd[..., :2] @ g), -1)
+_energy_rate = mechanical_energy_rate
 
 
 def _driver_power(model, sol, function):

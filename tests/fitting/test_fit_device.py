@@ -3,7 +3,6 @@ tibia path against the closed-form linear least-squares hinge, synthetic recover
 hinge from noisy angles with a pair made unidentifiable on purpose, and (slow) the spring fit
 against the virtual-work regression and the example script."""
 
-import importlib.util
 import json
 import math
 
@@ -17,7 +16,7 @@ from jaxmbd.fitting.problems import device as dv
 from jaxmbd.geometry import rotation_matrix
 from jaxmbd.models import orthosis_knee as ok
 
-from helpers.paths import ROOT
+from helpers import load_script, mechanical_energy_rate
 # Newton to |Phi| < 1e-12 and LM to a gradient of 1e-10: fitted points agree to well below a um.
 POINT_TOL = 1e-7
 NOISE = math.radians(0.5)  # the issue's angle noise
@@ -90,12 +89,7 @@ def test_synthetic_hinge_recovery_and_unidentifiable_pair(stride):
     assert 0.7 * NOISE * lever < rms < 1.3 * NOISE * lever
 
 
-def _energy_rate(model, sol):
-    """d(kinetic + gravity potential)/dt (n,) W from the solution's velocities and accelerations."""
-    m, J, g = (np.asarray(x) for x in (model.mass, model.inertia, model.gravity))
-    qd, qdd = np.asarray(sol.qd), np.asarray(sol.qdd)
-    kinetic = np.sum(m * np.sum(qd[..., :2] * qdd[..., :2], -1) + J * qd[..., 2] * qdd[..., 2], -1)
-    return kinetic - np.sum(m * (qd[..., :2] @ g), -1)
+_energy_rate = mechanical_energy_rate
 
 
 @pytest.mark.slow
@@ -132,9 +126,7 @@ def test_spring_fit_matches_virtual_work_regression(stride, spring):
 
 @pytest.mark.slow
 def test_example_writes_report_and_figures(tmp_path):
-    spec = importlib.util.spec_from_file_location("fit_orthosis_example", ROOT / "examples" / "fit_orthosis_geometry.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("examples/fit_orthosis_geometry.py", "fit_orthosis_example")
     report = module.main(["--out", str(tmp_path)])
     saved = json.loads((tmp_path / "fit_report.json").read_text())
     assert saved["geometry"]["pivot+attachment"]["after"]["deviation"] < 0.15

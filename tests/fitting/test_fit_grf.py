@@ -4,7 +4,6 @@ against the engine's kinematics of the 7-body model, recovery of known contact p
 GRF they generate on the real foot motion, and the held-out fit on OpenSim's subject01 walk."""
 
 import dataclasses
-import importlib.util
 import math
 import os
 
@@ -17,7 +16,8 @@ from jaxmbd.fitting import Parameter, ParameterSet
 from jaxmbd.fitting.params import to_unconstrained
 from jaxmbd.fitting.problems import grf
 
-from helpers.paths import ROOT, SUBJECT01, needs_shared
+from helpers import load_script
+from helpers.paths import SUBJECT01, needs_shared
 
 DATA = str(SUBJECT01)
 needs_data = needs_shared
@@ -144,10 +144,7 @@ def test_prescribed_foot_matches_engine_kinematics():
 
 
 def _example(name):
-    spec = importlib.util.spec_from_file_location(name, os.path.join(ROOT, "examples", f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(f"examples/{name}.py", name)
 
 
 @needs_data

@@ -1,4 +1,7 @@
-"""Small shared utilities for the engine tests (no engine logic is reimplemented here)."""
+"""Small shared utilities of the tests (no engine logic is reimplemented here)."""
+
+import importlib.util
+import sys
 
 import numpy as np
 
@@ -44,3 +47,23 @@ def driven_pendulum(length=0.8, mass=1.3, function=None, gravity=9.81):
         .build()
     )
     return model, d, inertia
+
+
+def mechanical_energy_rate(model, sol):
+    """d(kinetic + gravity potential)/dt (n,) W from a solution's velocities and accelerations."""
+    m, J, g = (np.asarray(x) for x in (model.mass, model.inertia, model.gravity))
+    qd, qdd = np.asarray(sol.qd), np.asarray(sol.qdd)
+    kinetic = np.sum(m * np.sum(qd[..., :2] * qdd[..., :2], -1) + J * qd[..., 2] * qdd[..., 2], -1)
+    return kinetic - np.sum(m * (qd[..., :2] @ g), -1)
+
+
+def load_script(relative_path, name):
+    """Import a script of the repository (`examples/x.py`, `benchmarks/x.py`) as module `name`,
+    registered in sys.modules so that its dataclasses work."""
+    from .paths import ROOT
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / relative_path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
