@@ -184,7 +184,7 @@ def _shift_com(model: Model, row: int, shift):
             else:
                 mask = np.asarray(bodies) == body
                 if mask.any():
-                    changes[points] = getattr(entry, points) - jnp.asarray(mask, float)[:, None] * shift
+                    changes[points] = getattr(entry, points) - jnp.asarray(mask, float)[:, None] * jnp.asarray(shift)[None, :]
         if not changes:
             return entry
         return eqx.tree_at(lambda e: [getattr(e, k) for k in changes], entry, list(changes.values()))

@@ -58,6 +58,7 @@ def normal_force(law, depth, rate, stiffness, exponent, damping, approach_veloci
         e = damping
         c = 0.75 * (1.0 - e**2) if law == "lankarani-nikravesh" else 1.6 * (1.0 - e) / e
         factor = 1.0 + c * rate / jnp.maximum(approach_velocity, MIN_APPROACH_VELOCITY)
+    elastic, factor = jnp.broadcast_arrays(elastic, factor)  # broadcastable arguments, explicitly
     force = elastic * factor
     return jnp.where(force > 0, force, 0.0)
 

@@ -20,8 +20,8 @@ def energy(model: Model, solution: Solution):
     `total` their sum; `work` of non-conservative forces since t0 (dynamics only);
     `balance` = total - total[0] - work, zero for an exact integration.
     """
-    kinetic = 0.5 * jnp.sum(model.mass_diagonal() * solution.qd.reshape(solution.qd.shape[0], -1) ** 2, axis=1)
-    gravity = -jnp.sum(model.mass * jnp.einsum("sbi,i->sb", solution.q[:, :, :2], model.gravity), axis=1)
+    kinetic = 0.5 * jnp.sum(model.mass_diagonal()[None, :] * solution.qd.reshape(solution.qd.shape[0], -1) ** 2, axis=1)
+    gravity = -jnp.sum(model.mass[None, :] * jnp.einsum("sbi,i->sb", solution.q[:, :, :2], model.gravity), axis=1)
     if model.forces:
         elastic = jax.vmap(lambda q: sum(f.potential(augment(q)) for f in model.forces))(solution.q)
     else:

@@ -57,11 +57,11 @@ def accelerations(model: Model, q, qd, t, constants: MassTerms | None = None) ->
         # Products as broadcast-and-reduce rather than `dot`: for these small matrices XLA then
         # fuses them with their neighbours instead of calling a matrix kernel per product.
         jac = system.jac
-        jqd = jnp.sum(jac * qd_flat, axis=1)
+        jqd = jnp.sum(jac * qd_flat[None, :], axis=1)
         gamma_b = system.gamma - 2.0 * model.alpha * (jqd + system.phi_t) - model.beta**2 * system.phi
-        jm = jac * minv
+        jm = jac * minv[None, :]
         schur = jnp.sum(jm[:, None, :] * jac[None, :, :], axis=-1)
-        lam, ratios = solve_spd_rows(schur, jnp.sum(jm * force, axis=1) - gamma_b)
+        lam, ratios = solve_spd_rows(schur, jnp.sum(jm * force[None, :], axis=1) - gamma_b)
         qdd = minv * (force - jnp.sum(jac * lam[:, None], axis=0))
         constraint_power = -jnp.dot(lam, jqd)
     power = constraint_power + nonconservative_power(model, q, qd, t)

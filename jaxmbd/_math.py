@@ -29,8 +29,8 @@ def rotate(phi, s):
     """A(phi) s: vectors (..., 2) (any unit; the result has the same) rotated by angles (...,) in rad."""
     xp = _namespace(phi, s)
     s = xp.asarray(s)
-    c, sn = xp.cos(phi), xp.sin(phi)
-    return xp.stack([c * s[..., 0] - sn * s[..., 1], sn * s[..., 0] + c * s[..., 1]], -1)
+    c, sn, sx, sy = xp.broadcast_arrays(xp.cos(phi), xp.sin(phi), s[..., 0], s[..., 1])
+    return xp.stack([c * sx - sn * sy, sn * sx + c * sy], -1)
 
 
 def perp(v):

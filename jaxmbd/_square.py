@@ -25,12 +25,12 @@ def _eliminate(a, b):
         p = jnp.argmax(jnp.where(rows >= k, column, -1.0))
         row_k = jax.lax.dynamic_index_in_dim(aug, k, axis=0, keepdims=False)
         row_p = jax.lax.dynamic_index_in_dim(aug, p, axis=0, keepdims=False)
-        aug = jnp.where((rows == k)[:, None], row_p, jnp.where((rows == p)[:, None], row_k, aug))
+        aug = jnp.where((rows == k)[:, None], row_p[None, :], jnp.where((rows == p)[:, None], row_k[None, :], aug))
         pivot = jax.lax.dynamic_index_in_dim(row_p, k, keepdims=False)
         # A zero pivot (singular a) zeroes the row instead of dividing by zero.
         row = row_p / jnp.where(pivot == 0, jnp.inf, pivot)
         factor = jax.lax.dynamic_index_in_dim(aug, k, axis=1, keepdims=True)
-        aug = jnp.where((rows == k)[:, None], row, aug - factor * row)
+        aug = jnp.where((rows == k)[:, None], row[None, :], aug - factor * row[None, :])
         return aug
 
     if n <= UNROLL_MAX:

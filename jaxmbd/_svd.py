@@ -27,6 +27,7 @@ def _rotate_pairs(top, bottom, vtop, vbottom, tol):
     c = 1.0 / jnp.sqrt(1.0 + t * t)
     s = c * t
     ratio = jnp.max(jnp.abs(gamma) / jnp.where(scale > 0, scale, 1.0))
+    c, s = c[None, :], s[None, :]  # one rotation per column pair
     return c * top - s * bottom, s * top + c * bottom, c * vtop - s * vbottom, s * vtop + c * vbottom, ratio
 
 

@@ -35,7 +35,7 @@ def test_never_negative_and_zero_outside(law):
     assert bool(jnp.all(f >= 0))
     assert bool(jnp.all(f[:, depth <= 0] == 0))
     if law != "hertz":
-        assert bool(jnp.any((f == 0) & (depth > 0)))  # the clamp is exercised
+        assert bool(jnp.any((f == 0) & (depth > 0)[None, :]))  # the clamp is exercised
 
 
 @pytest.mark.parametrize("law", LAWS)
