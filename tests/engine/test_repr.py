@@ -9,17 +9,16 @@ import numpy as np
 import pytest
 
 import jaxmbd
-from jaxmbd.models import ZOO
 
 
 @pytest.fixture(scope="module")
-def four_bar():
-    model = ZOO["four-bar"]()
+def four_bar(zoo):
+    model = zoo("four-bar")
     return model, jaxmbd.kinematics(model, 0.05, 0.01)
 
 
-def test_model_repr_lists_every_body_joint_driver_and_force():
-    model = ZOO["slider-crank"]()
+def test_model_repr_lists_every_body_joint_driver_and_force(zoo):
+    model = zoo("slider-crank")
     text = repr(model)
     lines = text.splitlines()
     assert lines[0] == "Model: 3 bodies, 9 constraint equations, 0 dof"
@@ -27,22 +26,22 @@ def test_model_repr_lists_every_body_joint_driver_and_force():
         assert any(line.split()[:1] == [name] for line in lines)
     for name, family in (("crank-pivot", "revolute"), ("slide", "translational"), ("motor", "angle-driver")):
         assert any(line.split()[:2] == [name, family] for line in lines)
-    spring = repr(ZOO["spring-pendulum"]())
+    spring = repr(zoo("spring-pendulum"))
     assert any(line.split()[:4] == ["spring", "SpringDamper", "ground", "-"] for line in spring.splitlines())
 
 
-def test_model_repr_merges_multi_entry_joints():
+def test_model_repr_merges_multi_entry_joints(zoo):
     """An absolute joint fixing x, y and phi is one row with 3 equations."""
-    lines = repr(ZOO["knee-link"]()).splitlines()
+    lines = repr(zoo("knee-link")).splitlines()
     fix = [line.split() for line in lines if line.split()[:1] == ["fix-L1"]]
     assert fix == [["fix-L1", "absolute", "L1", "-", "ground", "3"]]
 
 
-def test_solution_repr_has_time_range_samples_and_status(four_bar):
+def test_solution_repr_has_time_range_samples_and_status(four_bar, zoo):
     _, kin = four_bar
     text = repr(kin)
     assert "t = 0 .. 0.05 s" in text and "6 samples" in text and "status: successful" in text
-    locked = jaxmbd.kinematics(ZOO["knee-link"](), 1.0, 0.01, throw=False)
+    locked = jaxmbd.kinematics(zoo("knee-link"), 1.0, 0.01, throw=False)
     t_fail = float(locked.t_fail)
     assert repr(locked).endswith(f"status: {jaxmbd.RESULTS.messages[int(locked.status)]} at t = {t_fail:.6g} s (see raise_for_status())")
     assert 0 < t_fail < 1
