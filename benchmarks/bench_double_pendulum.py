@@ -41,6 +41,7 @@ from numpy_baseline import simulate_numpy  # noqa: E402
 from timing import best_time, machine_info  # noqa: E402
 
 DT = 1e-3
+SOLVER = jaxmbd.RK4(unroll=ARGS.unroll)
 
 
 def with_mass(model, m1):
@@ -67,13 +68,13 @@ def main():
     }
 
     def trajectory(model):
-        return jaxmbd.simulate(model, t1, DT, unroll=args.unroll).q
+        return jaxmbd.simulate(model, t1, DT, solver=SOLVER).q
 
     # One trajectory: the first call includes compilation. `trajectory` keeps q only; the full
     # Solution also evaluates accelerations, multipliers and reactions at every saved step.
     compile_s, run_s = best_time(jax.jit(trajectory), model, repeats=repeats)
     out["single"] = {"compile_s": compile_s, "run_s": run_s, "steps_per_s": nsteps / run_s}
-    full_c, full_r = best_time(lambda m: jaxmbd.simulate(m, t1, DT, unroll=args.unroll), model, repeats=repeats)
+    full_c, full_r = best_time(lambda m: jaxmbd.simulate(m, t1, DT, solver=SOLVER), model, repeats=repeats)
     out["single_full_solution"] = {"compile_s": full_c, "run_s": full_r, "steps_per_s": nsteps / full_r}
 
     # Vmapped batches over the first mass.
@@ -87,13 +88,13 @@ def main():
 
     # 256-mass sweep, 1000 steps each.
     masses = batch_of(jnp.linspace(0.5, 1.5, 256))
-    sweep = jax.jit(jax.vmap(lambda m1: jaxmbd.simulate(with_mass(model, m1), 1.0, DT, unroll=args.unroll).q))
+    sweep = jax.jit(jax.vmap(lambda m1: jaxmbd.simulate(with_mass(model, m1), 1.0, DT, solver=SOLVER).q))
     c, r = best_time(sweep, masses, repeats=repeats)
     out["sweep_256_masses_1000_steps"] = {"compile_s": c, "run_s": r, "trajectory_steps_per_s": 256 * 1000 / r}
 
     # Reverse-mode gradient of a trajectory loss with respect to the masses, over forward time.
     def loss(mass):
-        q = jaxmbd.simulate(eqx.tree_at(lambda m: m.mass, model, mass), t1, DT, unroll=args.unroll).q
+        q = jaxmbd.simulate(eqx.tree_at(lambda m: m.mass, model, mass), t1, DT, solver=SOLVER).q
         return jnp.sum(q[:, :, 2] ** 2)
 
     fwd_c, fwd_r = best_time(jax.jit(loss), model.mass, repeats=repeats)

@@ -45,6 +45,7 @@ class Case:
 
 def api_cases() -> list[Case]:
     """Bad arguments and model values through `simulate` and `kinematics`, stiff numerics."""
+    import diffrax
     import equinox as eqx
     import jax
     import jax.numpy as jnp
@@ -60,16 +61,28 @@ def api_cases() -> list[Case]:
         ("whole number", dict(dt=3e-3)), ("t1", dict(t1=INF)), ("t1", dict(t1=NAN)), ("t1", dict(t1=-1.0)),
         ("t1", dict(t1=0.0)), ("t0", dict(t0=NAN)), ("save_every", dict(save_every=0)),
         ("save_every", dict(save_every=-1)), ("save_every", dict(save_every=3)), ("save_every", dict(save_every=2.5)),
-        ("rtol", dict(rtol=0.0, integrator="tsit5")), ("rtol", dict(rtol=NAN, integrator="tsit5")),
-        ("atol", dict(atol=-1.0, integrator="dopri5")), ("max_steps", dict(max_steps=0, integrator="tsit5")),
-        ("max_violation", dict(max_violation=0.0)), ("max_violation", dict(max_violation=NAN)),
-        ("energy_tolerance", dict(energy_tolerance=0.0)), ("energy_tolerance", dict(energy_tolerance=NAN)),
-        ("integrator", dict(integrator="euler")), ("integrator", dict(integrator="")), ("unroll", dict(unroll=0)),
-        ("saved samples", dict(t1=1e5, dt=1e-6)), ("memory_ramp", dict(memory_ramp=-1.0)),
+        ("saved samples", dict(t1=1e5, dt=1e-6)), ("solver", dict(solver="rk4")), ("checks", dict(checks=1e-3)),
     ]  # fmt: skip
     for word, kwargs in bad_args:
         options = dict(t1=0.1, dt=1e-3) | kwargs
         cases.append(Case(f"simulate {kwargs}", lambda o=options: jaxmbd.simulate(pendulum, **o), word))
+    # option objects refuse bad values when made, before any run
+    bad_options = [
+        ("rtol", "Adaptive(Tsit5, rtol=0)", lambda: jaxmbd.Adaptive(diffrax.Tsit5(), rtol=0.0)),
+        ("rtol", "Adaptive(Tsit5, rtol=nan)", lambda: jaxmbd.Adaptive(diffrax.Tsit5(), rtol=NAN)),
+        ("atol", "Adaptive(Dopri5, atol=-1)", lambda: jaxmbd.Adaptive(diffrax.Dopri5(), atol=-1.0)),
+        ("max_steps", "Adaptive(Tsit5, max_steps=0)", lambda: jaxmbd.Adaptive(diffrax.Tsit5(), max_steps=0)),
+        ("max_violation", "Checks(max_violation=0)", lambda: jaxmbd.Checks(max_violation=0.0)),
+        ("max_violation", "Checks(max_violation=nan)", lambda: jaxmbd.Checks(max_violation=NAN)),
+        ("energy_tolerance", "Checks(energy_tolerance=0)", lambda: jaxmbd.Checks(energy_tolerance=0.0)),
+        ("energy_tolerance", "Checks(energy_tolerance=nan)", lambda: jaxmbd.Checks(energy_tolerance=NAN)),
+        ("integrator", "solver_named('euler')", lambda: jaxmbd.solver_named("euler")),
+        ("integrator", "solver_named('')", lambda: jaxmbd.solver_named("")),
+        ("unroll", "RK4(unroll=0)", lambda: jaxmbd.RK4(unroll=0)),
+        ("ramp", "ContactMemory(ramp=-1)", lambda: jaxmbd.ContactMemory(ramp=-1.0)),
+    ]  # fmt: skip
+    for word, label, make in bad_options:
+        cases.append(Case(f"simulate with {label}", lambda m=make: jaxmbd.simulate(pendulum, 0.1, 1e-3, solver=m()), word))
     for word, kwargs in [("dt", dict(dt=0.0)), ("t1", dict(t1=INF)), ("dt", dict(dt=NAN)), ("whole number", dict(dt=0.03)),
                          ("tol", dict(tol=0.0)), ("max_iter", dict(max_iter=0)), ("t1", dict(t1=-1.0))]:  # fmt: skip
         options = dict(t1=0.1, dt=0.01) | kwargs
@@ -102,11 +115,12 @@ def api_cases() -> list[Case]:
         q, qd, _ = jaxmbd.assemble(stiff)
         stiff = stiff.replace(q0=q, qd0=qd)
         every = 1 if integrator == "tsit5" else round(1e-2 / dt) if dt < 1e-2 else 1
-        run = lambda m=stiff, i=integrator, h=dt: jaxmbd.simulate(m, 0.5, h, integrator=i, save_every=every, throw=False)
+        run = lambda m=stiff, i=integrator, h=dt: jaxmbd.simulate(m, 0.5, h, solver=jaxmbd.SOLVERS[i], save_every=every, throw=False)
         cases.append(Case(f"spring pendulum k={k:g} {integrator} dt={dt:g}", run, status=code))
     few = eqx.tree_at(lambda m: m.forces[0].k, spring, jnp.asarray(1e4))
     for integrator in ("tsit5", "dopri5", "kvaerno5"):
-        cases.append(Case(f"{integrator} out of steps", lambda i=integrator: jaxmbd.simulate(few, 0.5, 1e-3, integrator=i, max_steps=40, throw=False),
+        solver = dataclasses.replace(jaxmbd.SOLVERS[integrator], max_steps=40)
+        cases.append(Case(f"{integrator} out of steps", lambda s=solver: jaxmbd.simulate(few, 0.5, 1e-3, solver=s, throw=False),
                           status=RESULTS.max_steps_reached))  # fmt: skip
     return cases
 

@@ -91,7 +91,7 @@ def main(argv=None):
 
     params = {k: v.default for k, v in inspect.signature(sk.slider_knee_builder).parameters.items()}
     model = sk.slider_knee()  # the defaults: see jaxmbd/models/slider_knee.py
-    sol = jaxmbd.simulate(model, args.t1, args.dt, integrator="gill")
+    sol = jaxmbd.simulate(model, args.t1, args.dt, solver=jaxmbd.Gill())
     t, q, qd = (np.asarray(x) for x in (sol.t, sol.q, sol.qd))
     knee = np.degrees(sk.knee_angle(q))
     stroke = sk.slider_displacement(q)

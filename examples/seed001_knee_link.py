@@ -153,7 +153,7 @@ def kinetic_study():
     out, numbers = {}, {}
     for name, kw in (("unsupported", {"k": 0.0, "c": 0.0, "fa": 0.0}), ("spring", {})):
         model = kl.knee_link_kinetic(spring=True, **kw)
-        sol = jaxmbd.simulate(model, 2.5, 0.0025, integrator="gill")
+        sol = jaxmbd.simulate(model, 2.5, 0.0025, solver=jaxmbd.Gill())
         e = jaxmbd.energy(model, sol)
         q = np.asarray(sol.q)
         out[name] = np.asarray(sol.t), q, np.linalg.norm(d_point(q) - r1, axis=1), e

@@ -85,7 +85,7 @@ def simulate_stance(data, stance, contacts, *, duration=None, free_tilt=False, m
     _, knots, coords, segments, _ = gait7_trial.trial_model(*files, cutoff=grf.CUTOFF, window=(t0, t1), moving_knee=False)
     model = stance_model(segments, knots, coords, contacts, free_tilt=free_tilt, mu=mu, smoothing=smoothing)
     q0, qd0 = initial_state(segments, knots, coords, t0, stance.belt_velocity)
-    sol = jaxmbd.simulate(model, t1, DT, t0=t0, q0=q0, qd0=qd0, save_every=SAVE_EVERY, throw=False)
+    sol = jaxmbd.simulate(model, t1, DT, t0=t0, state0=jaxmbd.State(q0, qd0), save_every=SAVE_EVERY, throw=False)
     t = np.asarray(sol.t)
     force, cop = (np.asarray(v) for v in ground_reaction(model, sol, bodies=["foot_r"]))
     hat = np.asarray(sol.q)[:, 0]

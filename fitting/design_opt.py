@@ -27,8 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from jaxmbd import RESULTS, ModelError
-from jaxmbd._system import constraint_system, prepare
+from jaxmbd import RESULTS, ModelError, constraint_system
 
 from . import sweep_store as store
 from .sweep import (
@@ -68,7 +67,7 @@ def smooth_metric(model, sol, name, p=100.0):
     joints = list(sol.reaction_names)
     stem, _, kind = name.rpartition("_")
     if name == "singularity_margin":
-        m = prepare(model)
+        m = model.prepared()
         jac = jax.vmap(lambda t, q: constraint_system(m, q, jnp.zeros_like(q), t).jac)(sol.t, sol.q)
         return jnp.min(jnp.linalg.svd(jac, compute_uv=False)[:, -1])
     if kind == "range":
@@ -79,7 +78,7 @@ def smooth_metric(model, sol, name, p=100.0):
         x = sol.driver_reactions[:, drivers.index(stem[: -len("_reaction")])]
     elif stem.endswith("_power") or (kind == "work" and stem in drivers):
         k = drivers.index(stem.removesuffix("_power"))
-        d = prepare(model).drivers
+        d = model.prepared().drivers
         rate = jax.vmap(lambda t: jnp.concatenate([jnp.reshape(g.function(t)[1], -1) for g in d]))(sol.t)[:, k]
         x = sol.driver_reactions[:, k] * rate
         if kind == "work":

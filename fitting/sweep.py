@@ -23,9 +23,9 @@ coordinate, trapezoid rule; P > 0 when the driver feeds energy in), `<driver>_po
 `<joint>_force_peak`, `<joint>_force_rms` (N: |(Fx, Fy)| of each joint's reaction on its first
 body), `<coordinate>_range` (m or rad: max - min of a chosen body coordinate), `max_violation`
 (m or rad: max |Phi|) and `singularity_margin` (min over the saved times of the smallest singular
-value of the constraint Jacobian Phi_q, exact by `jaxmbd._svd.svd_jacobi`; the cheaper inverse-
-iteration `smallest_singular_estimate` overestimated it by 45-85 % on the slider-crank, so it is
-not used) and `<name>_tracking_rms` (m or rad: RMS of a coordinate minus data interpolated
+value of the constraint Jacobian Phi_q, exact by `jaxmbd.jacobian_singular_values`; the cheaper
+inverse-iteration estimate of the kinematic solve overestimated it by 45-85 % on the slider-crank,
+so it is not used) and `<name>_tracking_rms` (m or rad: RMS of a coordinate minus data interpolated
 linearly at the saved times, over the samples inside the data's time span). Metrics use only
 the samples before `t_fail_s`; a design failing at t0 has nan ones.
 """
@@ -43,14 +43,11 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxmbd import (
-    PHYSICAL_BOUNDS, RESULTS, AbstractContact, AngleDriver, ConfigurationError, Distance, ModelBuilder, ModelError,
-    RelativeAngleDriver, RotationalSpringDamper, SpringDamper, Spline,
+    PHYSICAL_BOUNDS, RESULTS, AbstractContact, AbstractFixedStep, AngleDriver, Checks, ConfigurationError, Distance,
+    ModelBuilder, ModelError, RelativeAngleDriver, RotationalSpringDamper, SpringDamper, Spline, State, assemble,
+    check_constraint_rank, check_fully_driven, check_time_grid, jacobian_singular_values, kinematics, simulate,
+    solver_named,
 )
-from jaxmbd._checks import check_constraint_rank, check_time_grid
-from jaxmbd._integrate import _simulate
-from jaxmbd._kinematics import _assemble, _check_square, _kinematics
-from jaxmbd._svd import svd_jacobi
-from jaxmbd._system import constraint_system, prepare
 
 from . import sweep_store as store
 from .params import _PATH, Parameter, ParameterSet
@@ -231,7 +228,8 @@ class Motion:
 @dataclasses.dataclass(frozen=True)
 class Analysis:
     """What to run on each design: "kinematics" (zero-dof models), "simulate" (dynamics with
-    `integrator` "rk4" or "gill", from `model.q0`, `qd0` assembled onto the design's constraints)
+    `integrator` a name of `jaxmbd.SOLVERS`, "rk4" or "gill" for fixed steps, from `model.q0`,
+    `qd0` assembled onto the design's constraints)
     or "inverse_dynamics" (the kinematics and multipliers of the model with its drivers replaced
     by `motion`: the driver "motion" then carries the moment the measured motion needs), on
     t0, t0 + dt, ..., t1 (s). `max_violation` (m or rad) fails a simulation that loses its
@@ -254,6 +252,10 @@ class Analysis:
             raise ConfigurationError(f"unknown analysis {self.type!r}; use one of {ANALYSES}")
         if (self.type == "inverse_dynamics") != (self.motion is not None):
             raise ConfigurationError('analysis "inverse_dynamics" needs a motion, and only it takes one')
+        try:
+            solver_named(self.integrator)
+        except ValueError as error:
+            raise ConfigurationError(f"analysis: {error}") from None
 
 
 def analysis_model(model, analysis: Analysis):
@@ -361,10 +363,10 @@ def _masked(x, valid, how):
 
 def _margins(model, sol):
     """Smallest singular value of Phi_q at every saved time, (ns,)."""
-    prepared = prepare(model)
+    prepared = model.prepared()
 
     def smin(t, q):
-        return svd_jacobi(constraint_system(prepared, q, jnp.zeros_like(q), t).jac.T)[0][-1]
+        return jacobian_singular_values(prepared, q, t)[-1]
 
     return jax.vmap(smin)(sol.t, sol.q)
 
@@ -401,7 +403,7 @@ def _design_metrics(model, sol, analysis, metrics):
     out = []
     driver_names = list(sol.driver_names)
     if metrics.drivers and driver_names:
-        drivers = prepare(model).drivers
+        drivers = model.prepared().drivers
         rates = jax.vmap(lambda t: jnp.concatenate([jnp.reshape(g.function(t)[1], -1) for g in drivers]))(sol.t)
         for k in range(len(driver_names)):
             out += [_masked(sol.driver_reactions[:, k], valid, "peak"), _masked(sol.driver_reactions[:, k], valid, "rms")]
@@ -433,15 +435,19 @@ def solve_design(model, pset, analysis, z):
     t0, t1, dt = float(analysis.t0), float(analysis.t1), float(analysis.dt)
     m = pset.apply(None, z)
     if analysis.type == "simulate":
-        q0, qd0, _ = _assemble(m, t0, None, None, tol=1e-12, max_iter=50)
-        sol = _simulate(
-            m, q0, qd0, t0=t0, t1=t1, dt=dt, nsteps=check_time_grid(t0, t1, dt, "simulate"), integrator=analysis.integrator, save_every=1,
-            project_steps=False, checkpoint=False, unroll=1, rtol=1e-8, atol=1e-8, max_steps=100_000,
-            max_violation=float(analysis.max_violation),
-        )
+        q0, qd0, _ = assemble(m, t0)
+        checks = Checks(max_violation=float(analysis.max_violation))
+        sol = simulate(m, t1, dt, t0=t0, state0=State(q0, qd0), solver=_solver(analysis), checks=checks, throw=False)
     else:
-        sol = _kinematics(m, m.q0, t0=t0, dt=dt, nsteps=_kinematic_steps(analysis), tol=1e-12, max_iter=50)
+        sol = kinematics(m, t1, dt, t0=t0, throw=False)
     return m, sol
+
+
+def _solver(analysis):
+    """The solver named by `analysis.integrator`, fixed-step ones without backward-pass
+    checkpoints (a sweep runs forward; design optimisation keeps every step's stages)."""
+    solver = solver_named(analysis.integrator)
+    return dataclasses.replace(solver, checkpoint=False) if isinstance(solver, AbstractFixedStep) else solver
 
 
 def _kinematic_steps(analysis):
@@ -522,7 +528,7 @@ def sweep(model, design: Design, values, analysis: Analysis, metrics: Metrics = 
     model = analysis_model(model, analysis)
     check_physical(model, design, values)
     if analysis.type != "simulate":
-        _check_square(model, "a kinematics sweep")
+        check_fully_driven(model, "a kinematics sweep")
     check_constraint_rank(model, model.q0, analysis.t0, "sweep")
     units = metric_units(model, metrics)
     columns = ["index", *design.names, *units, "status", "status_message", "t_fail_s"]

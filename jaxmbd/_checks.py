@@ -11,7 +11,7 @@ import numpy as np
 from ._errors import ModelError
 from ._model import Model
 from ._validate import PHYSICAL_BOUNDS, check_quantity
-from ._system import constraint_system, prepare
+from ._system import constraint_system
 
 # Relative singular-value level below which a constraint row counts as redundant.
 RANK_TOL = 1e-9
@@ -19,7 +19,7 @@ RANK_TOL = 1e-9
 
 @jax.jit
 def _jacobian(model, q, t):
-    return constraint_system(prepare(model), q, jax.numpy.zeros_like(q), t).jac
+    return constraint_system(model.prepared(), q, jax.numpy.zeros_like(q), t).jac
 
 
 def _concrete(tree) -> bool:
@@ -48,6 +48,19 @@ def check_constraint_rank(model: Model, q, t: float, analysis: str):
             f"{analysis}: the constraint Jacobian at t = {t:g} s has rank {len(kept)} for {jac.shape[0]} "
             f"equations; equations of {listed} repeat what earlier constraints already impose "
             "(remove them, or check the initial configuration for a singular posture)"
+        )
+
+
+def check_fully_driven(model: Model, analysis: str):
+    """Raise `ModelError` unless the model has zero degrees of freedom (as many independent
+    constraint equations as coordinates), as a kinematic analysis needs. A structure check: it
+    runs on traced models too."""
+    if model.ndof != 0:
+        raise ModelError(
+            f"{analysis} needs a kinematically driven system with zero degrees of freedom; this model has "
+            f"{3 * model.nbody} coordinates and {model.nconstraints} constraint equations "
+            f"({model.ndof} degrees of freedom): "
+            + ("add drivers" if model.ndof > 0 else "remove redundant constraints")
         )
 
 

@@ -15,7 +15,6 @@ import jax.numpy as jnp
 
 from ._forces import AbstractForce, point_load
 from ._math import perp, rotate, safe_norm
-from ._solution import Solution
 from ._system import augment
 
 NORMAL_LAWS = ("hertz", "hunt-crossley", "lankarani-nikravesh", "flores")
@@ -266,13 +265,6 @@ def memory_rate(model, q, qd, qdd, memory, relaxation, ramp):
     return (1.0 - closed) * (rate_dot + (rate - memory) / relaxation)
 
 
-class ContactSolution(Solution):
-    """A `Solution` of a model with LN or Flores contacts: adds `contact_memory` (ns, ncontact)
-    m/s, the approach velocity each such contact used at each saved time."""
-
-    contact_memory: jax.Array = None
-
-
 # post-processing -------------------------------------------------------------------------------
 def _contacts(model):
     return [f for f in model.forces if isinstance(f, AbstractContact)]
@@ -281,7 +273,7 @@ def _contacts(model):
 def contact_forces(model, solution) -> dict:
     """Per contact name: (force (ns, 2) N on the contacting body, contact point (ns, 2) m), both
     in the global frame, at the saved times of an (unbatched) `Solution` from `simulate`."""
-    memory = getattr(solution, "contact_memory", None)
+    memory = solution.contact_memory
     if memory_indices(model) and memory is None:
         raise ValueError("this model has LN/Flores contacts: pass the Solution that simulate returned")
 

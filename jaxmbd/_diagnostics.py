@@ -9,7 +9,7 @@ import numpy as np
 from ._model import Model
 from ._solution import Solution
 from ._svd import svd_jacobi
-from ._system import augment, constraint_system, prepare
+from ._system import augment, constraint_system
 
 
 @jax.jit
@@ -17,7 +17,8 @@ def energy(model: Model, solution: Solution):
     """Energies along a solution, each (ns,) J.
 
     `kinetic` 1/2 (m v^2 + J phid^2); `gravity` -m g . r; `elastic` the springs' potential;
-    `total` their sum; `work` of non-conservative forces since t0 (dynamics only);
+    `total` their sum; `work` of non-conservative forces since the first saved time (dynamics
+    only; a run continued from a `State` starts its `Solution.work` at that state's work);
     `balance` = total - total[0] - work, zero for an exact integration.
     """
     kinetic = 0.5 * jnp.sum(model.mass_diagonal() * solution.qd.reshape(solution.qd.shape[0], -1) ** 2, axis=1)
@@ -27,13 +28,14 @@ def energy(model: Model, solution: Solution):
     else:
         elastic = jnp.zeros_like(kinetic)
     total = kinetic + gravity + elastic
+    work = solution.work - solution.work[0]
     return {
         "kinetic": kinetic,
         "gravity": gravity,
         "elastic": elastic,
         "total": total,
-        "work": solution.work,
-        "balance": total - total[0] - solution.work,
+        "work": work,
+        "balance": total - total[0] - work,
     }
 
 
@@ -46,16 +48,23 @@ def singularity(model: Model, solution: Solution, threshold: float = 1e-3):
     `condition` (ns,), and `first_below` the first saved time (s) with sigma_min < threshold
     (nan if none).
     """
-    model = prepare(model)
+    model = model.prepared()
 
     def at(t, q):
-        s = svd_jacobi(constraint_system(model, q, jnp.zeros_like(q), t).jac.T)[0]
+        s = jacobian_singular_values(model, q, t)
         return s[-1], s[0] / s[-1]
 
     smin, cond = jax.vmap(at)(solution.t, solution.q)
     below = smin < threshold
     first = jnp.where(jnp.any(below), solution.t[jnp.argmax(below)], jnp.nan)
     return {"sigma_min": smin, "condition": cond, "first_below": first}
+
+
+def jacobian_singular_values(model: Model, q, t):
+    """Singular values (m,) of Phi_q (m, 3 nbody), m <= 3 nbody, at q (nbody, 3) and time t
+    (s), largest first; differentiable (ds_i = u_i^T dPhi_q v_i). Traceable and vmappable. A
+    model with splines is best passed as `model.prepared()`."""
+    return svd_jacobi(constraint_system(model, q, jnp.zeros_like(q), t).jac.T)[0]
 
 
 def max_constraint_violation(solution: Solution) -> float:

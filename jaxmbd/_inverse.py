@@ -7,7 +7,7 @@ from ._linalg import solve_spd
 from ._model import Model
 from ._reactions import driver_reactions, split_reactions
 from ._square import solve_square
-from ._system import constraint_system, generalized_forces, prepare
+from ._system import constraint_system, generalized_forces
 
 
 def multipliers(model: Model, q, qd, qdd, t, system=None):
@@ -30,7 +30,7 @@ def inverse_dynamics(model: Model, t, q, qd, qdd):
     (see `Solution`), `driver_reactions` (ns, ndriver) N or N m, and `residual` (ns,): the
     largest |Phi_q^T lambda - (Q - M qdd)|, zero when the motion is consistent with the model.
     """
-    model = prepare(model)
+    model = model.prepared()
 
     def at(ti, qi, qdi, qddi):
         sys = constraint_system(model, qi, qdi, ti)

@@ -6,28 +6,17 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from ._checks import check_constraint_rank, check_history_size, check_model_values, check_positive, check_time_grid
-from ._errors import ModelError
+from ._checks import check_constraint_rank, check_fully_driven, check_history_size, check_model_values, check_positive, check_time_grid
 from ._linalg import min_norm_correction
 from ._model import Model
 from ._reactions import instant_outputs, make_solution
 from ._solution import RESULTS, finish, first_failure
 from ._square import smallest_singular_estimate, solve_square
 from ._inverse import multipliers
-from ._system import constraint_system, prepare
+from ._system import constraint_system
 
 # Relative reciprocal condition number below which a square Jacobian counts as singular.
 SINGULAR_RCOND = 1e-12
-
-
-def _check_square(model: Model, what: str):
-    if model.ndof != 0:
-        raise ModelError(
-            f"{what} needs a kinematically driven system with zero degrees of freedom; this model has "
-            f"{3 * model.nbody} coordinates and {model.nconstraints} constraint equations "
-            f"({model.ndof} degrees of freedom): "
-            + ("add drivers" if model.ndof > 0 else "remove redundant constraints")
-        )
 
 
 def _newton(residual_and_jac, q0, tol, max_iter, least_norm):
@@ -103,7 +92,7 @@ def assemble(model: Model, t=0.0, *, q=None, qd=None, tol=1e-12, max_iter=50):
 
 @functools.partial(jax.jit, static_argnames=("tol", "max_iter"))
 def _assemble(model, t, q, qd, *, tol, max_iter):
-    model = prepare(model)
+    model = model.prepared()
     q = model.q0 if q is None else jnp.asarray(q, dtype=float)
     qd = model.qd0 if qd is None else jnp.asarray(qd, dtype=float)
     if model.nconstraints == 0:
@@ -131,7 +120,7 @@ def kinematics(model: Model, t1: float, dt: float, *, t0: float = 0.0, q_guess=N
     with `throw`, `SimulationError` naming the time where Newton failed, Phi_q became singular
     or a result became non-finite (later samples then hold the last good one).
     """
-    _check_square(model, "kinematics")
+    check_fully_driven(model, "kinematics")
     t0, t1, dt = float(t0), float(t1), float(dt)
     nsteps = check_time_grid(t0, t1, dt, "kinematics", allow_empty=True)
     check_positive("kinematics", tol=tol, max_iter=max_iter)
@@ -146,7 +135,7 @@ def kinematics(model: Model, t1: float, dt: float, *, t0: float = 0.0, q_guess=N
 @functools.partial(jax.jit, static_argnames=("t0", "dt", "nsteps", "tol", "max_iter"))
 def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
     ts = t0 + dt * jnp.arange(nsteps + 1)
-    model = prepare(model)
+    model = model.prepared()
     def at(carry, t):
         q_prev, status, t_fail, row = carry
         q, converged = solve_position(model, t, q_prev, tol=tol, max_iter=max_iter)

@@ -8,6 +8,7 @@ import numpy as np
 from ._constraints import AbstractConstraint, AbstractDriver
 from ._errors import ModelError
 from ._forces import AbstractForce
+from ._functions import prepare_functions
 
 
 class Model(eqx.Module):
@@ -81,6 +82,13 @@ class Model(eqx.Module):
             return self.body_names.index(name) + 1
         except ValueError:
             raise ModelError(f"unknown body {name!r}; bodies are {list(self.body_names)} and 'ground'") from None
+
+    def prepared(self) -> "Model":
+        """The model with its derived data computed: each `Spline`'s coefficients from its samples.
+        Analyses prepare the model they are given themselves; prepare it once yourself before
+        evaluating `constraint_system`, `jacobian_singular_values` or driver functions at many
+        times (an unprepared spline solves for its coefficients at every evaluation)."""
+        return prepare_functions(self)
 
     def replace(self, **changes) -> "Model":
         """A copy with the given fields replaced."""

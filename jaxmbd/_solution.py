@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._errors import SimulationError, SimulationWarning
+from ._state import State
 
 
 class RESULTS:
@@ -43,11 +44,11 @@ class RESULTS:
         "change the drivers' range or the geometry, or remove dependent constraints",
         2: "the driven motion leaves the reachable range or passes a dead point: check the driver functions and q_guess, "
         "or look at jaxmbd.singularity(model, solution) with throw=False",
-        3: "try a smaller dt or an adaptive integrator (integrator='tsit5', or 'kvaerno5' for stiff, well-damped "
+        3: "try a smaller dt or an adaptive solver (solver=jaxmbd.SOLVERS['tsit5'], or 'kvaerno5' for stiff, well-damped "
         "springs and contacts), or check the parameters and forces for non-finite or huge values",
-        4: "raise max_steps or loosen rtol/atol; 'kvaerno5' helps a stiff, well-damped model, while a stiff, lightly "
+        4: "raise max_steps or loosen rtol/atol of jaxmbd.Adaptive; 'kvaerno5' helps a stiff, well-damped model, while a stiff, lightly "
         "damped spring needs steps that resolve its oscillation with any solver",
-        5: "try a smaller dt, project_steps=True or larger alpha/beta; if a driver forces a locking posture, change its range",
+        5: "try a smaller dt, solver=jaxmbd.RK4(project=True) or larger alpha/beta; if a driver forces a locking posture, change its range",
         6: "use a smaller dt (fixed steps) or tighter rtol/atol (adaptive) until the balance error is below the "
         "tolerance; jaxmbd.energy(model, solution)['balance'] shows it along the run",
         7: "loosen rtol/atol or change the solver; check the model for a discontinuity at t_fail",
@@ -68,6 +69,10 @@ class Solution(eqx.Module):
     - `position_violation`, `velocity_violation` (ns,): max |Phi| and max |Phi_q qd + Phi_t|.
     - `work` (ns,) J: work of non-conservative forces (dampers, actuators, loads, constraint
       forces of drivers and stabilisation) since t0; dynamics only (zeros for kinematics).
+    - `contact_memory` (ns, nmemory) m/s: the approach velocity each Lankarani-Nikravesh or
+      Flores contact used at each saved time (dynamics of models with such contacts; else None).
+    - `state`: the saved states as one `State` of (ns, ...) histories; `final_state` the last
+      one, to continue the run from (`simulate(..., state0=solution.final_state)`).
     - `status` (): a `RESULTS` code; `t_fail` (): time of the first failure (nan if none);
       `fail_row` (): constraint row that failed (-1 if unknown). After a failure the state is
       held: at the last state within `max_violation` when the constraints were lost (the sample
@@ -92,6 +97,18 @@ class Solution(eqx.Module):
     row_names: tuple[str, ...] = eqx.field(static=True)
     reaction_names: tuple[str, ...] = eqx.field(static=True)
     driver_names: tuple[str, ...] = eqx.field(static=True)
+    contact_memory: jax.Array | None = None
+
+    @property
+    def state(self) -> State:
+        """The saved states (q, qd, work, contact memory), each with the leading (ns,) axis."""
+        return State(self.q, self.qd, self.work, self.contact_memory)
+
+    @property
+    def final_state(self) -> State:
+        """The state at the last saved time (per element under vmap)."""
+        last = (slice(None),) * (self.t.ndim - 1) + (-1,)
+        return jax.tree.map(lambda x: x[last], self.state)
 
     @property
     def ok(self):

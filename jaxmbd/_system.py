@@ -6,7 +6,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._functions import prepare_functions
 from ._model import Model
 
 
@@ -20,11 +19,6 @@ class ConstraintSystem(NamedTuple):
     gamma: jax.Array
     jac_i: jax.Array
     jac_j: jax.Array
-
-
-def prepare(model: Model) -> Model:
-    """Derived data computed once per analysis (spline coefficients from their samples)."""
-    return prepare_functions(model)
 
 
 def augment(q):

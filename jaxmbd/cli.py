@@ -23,9 +23,11 @@ from . import __version__
 from ._checks import check_model_values
 from ._diagnostics import energy, max_constraint_violation
 from ._errors import ConfigurationError, ModelError, SimulationError
-from ._integrate import ENERGY_TOLERANCE, INTEGRATORS, energy_scale, simulate
+from ._integrate import energy_scale, simulate
 from ._kinematics import assemble, kinematics
+from ._options import ENERGY_TOLERANCE, Checks
 from ._solution import RESULTS
+from ._solvers import SOLVERS
 from .io import load_model, zoo_names, zoo_path
 
 USAGE_MODEL = "model file (TOML) or the name of a shipped zoo model, e.g. double-pendulum"
@@ -45,7 +47,7 @@ def _parser():
                          help="time step (s); t1/dt must be a whole number")
         sub.add_argument("--out", required=True, metavar="FILE.csv", help="CSV output, one row per time step")
         sub.add_argument("--report", metavar="FILE.json", help="JSON report: timings, violation, sizes")
-    sim.add_argument("--integrator", default="rk4", choices=INTEGRATORS, help="integrator (default rk4)")
+    sim.add_argument("--integrator", default="rk4", choices=tuple(SOLVERS), help="integrator (default rk4)")
     sim.add_argument("--alpha", type=float, metavar="A", help="Baumgarte alpha (1/s), overrides the model's")
     sim.add_argument("--beta", type=float, metavar="B", help="Baumgarte beta (1/s), overrides the model's")
     sim.add_argument("--energy-tolerance", type=float, default=ENERGY_TOLERANCE, metavar="TOL",
@@ -133,7 +135,8 @@ def _simulate(args):
     if not bool(converged):
         raise SimulationError(f"{args.model}: assembly of the initial conditions did not converge")
     model = model.replace(q0=q, qd0=qd)
-    run = lambda m: simulate(m, args.t1, args.dt, integrator=args.integrator, energy_tolerance=args.energy_tolerance, throw=False)
+    checks = Checks(energy_tolerance=args.energy_tolerance)
+    run = lambda m: simulate(m, args.t1, args.dt, solver=SOLVERS[args.integrator], checks=checks, throw=False)
     sol, compile_s, run_s = _timed(run, model)
     sol.raise_for_status()
     _write_csv(args.out, sol, reactions=False)

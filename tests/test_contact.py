@@ -5,6 +5,7 @@ central finite differences, model-file round trip and builder validation."""
 
 import math
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -110,6 +111,28 @@ def test_circle_contact_collision(impacts):
     mu = M_DISC[0] * M_DISC[1] / sum(M_DISC)
     for k, e in enumerate(E_VALUES):
         assert (vb[k] - va[k]) / V0 == pytest.approx(impact_restitution("flores", e, V0, mu), abs=RESTITUTION_TOL)
+
+
+def test_run_continues_from_its_final_state(impacts):
+    """Split during the e = 0.9 impacts and continued from `final_state`, the run repeats the
+    unsplit one (contact memory and work carried in the `State`); restarted from q and qd alone,
+    the contacts forget their approach velocity and the rebound differs."""
+    model, sols = impacts
+    model = with_damping(model, E_VALUES[2], CHI_VALUES[2])
+    whole = jax.tree_util.tree_map(lambda x: x[2], sols)
+    force = np.asarray(contact_forces(model, whole)["flores_floor"][0][:, 1])
+    k = int(np.flatnonzero(force > 0)[0]) + 1  # a saved time inside the impact
+    assert force[k] > 0 and k < len(force) - 1
+    t_split = float(whole.t[k])
+    first = jaxmbd.simulate(model, t_split, DT_IMPACT, save_every=SAVE_IMPACT)
+    state = first.final_state
+    assert state.memory.shape == (3,) and float(state.work) != 0.0
+    rest = jaxmbd.simulate(model, T_IMPACT, DT_IMPACT, t0=t_split, state0=state, save_every=SAVE_IMPACT)
+    for field in ("q", "qd", "work", "contact_memory"):
+        np.testing.assert_allclose(getattr(rest, field), getattr(whole, field)[k:], rtol=1e-9, atol=1e-12, err_msg=field)
+    forgetful = jaxmbd.simulate(model, T_IMPACT, DT_IMPACT, t0=t_split, state0=jaxmbd.State(state.q, state.qd),
+                                save_every=SAVE_IMPACT, throw=False)  # fmt: skip
+    assert np.max(np.abs(np.asarray(forgetful.qd[-1] - whole.qd[-1]))) > 1e-3
 
 
 def test_memory_and_contact_forces(impacts):
@@ -270,7 +293,7 @@ def test_gradient_fixed_step_rk4():
 def test_gradient_stiff_adaptive_kvaerno5():
     """kvaerno5 at rtol = atol = 1e-10: autodiff against central differences, measured relative
     errors 3.8e-4 (K), 1.9e-7 (e), 6.5e-4 (h)."""
-    ad, fd = gradients(dt=0.1, integrator="kvaerno5", rtol=1e-10, atol=1e-10, max_steps=20000)
+    ad, fd = gradients(dt=0.1, solver=jaxmbd.Adaptive(diffrax.Kvaerno5(), rtol=1e-10, atol=1e-10, max_steps=20000))
     np.testing.assert_allclose(ad, fd, rtol=2e-3)
     np.testing.assert_allclose(ad, TRUE_GRADIENT, rtol=2e-3)
 

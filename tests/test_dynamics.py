@@ -4,6 +4,7 @@ the exact compound-pendulum period and Newton-Euler joint forces."""
 
 import math
 
+import diffrax
 import numpy as np
 import pytest
 from scipy.integrate import simpson
@@ -34,7 +35,7 @@ def model():
 @pytest.fixture(scope="module")
 def runs(model):
     """The 3 s release from rest, horizontal, with both fixed-step integrators (saved every 10 ms)."""
-    return {name: jaxmbd.simulate(model, T_END, DT, integrator=name, save_every=10) for name in ("rk4", "gill")}
+    return {name: jaxmbd.simulate(model, T_END, DT, solver=jaxmbd.SOLVERS[name], save_every=10) for name in ("rk4", "gill")}
 
 
 def reference(t):
@@ -64,21 +65,21 @@ def test_double_pendulum_matches_reference(runs, integrator):
 @pytest.mark.parametrize("integrator", ["rk4", "gill"])
 def test_convergence_order(model, integrator):
     """Halving dt divides the error by ~2^4 = 16 (a short run in the asymptotic regime)."""
-    errors = [angle_error(jaxmbd.simulate(model, 0.6, dt, integrator=integrator, save_every=round(0.2 / dt)))
+    errors = [angle_error(jaxmbd.simulate(model, 0.6, dt, solver=jaxmbd.SOLVERS[integrator], save_every=round(0.2 / dt)))
               for dt in (0.01, 0.005)]
     order = math.log2(errors[0] / errors[1])
     assert 3.8 < order < 4.2, (errors, order)
 
 
 def test_diffrax_dopri8_matches_reference(model):
-    sol = jaxmbd.simulate(model, 1.0, 1e-2, integrator="dopri8", rtol=1e-11, atol=1e-11)
+    sol = jaxmbd.simulate(model, 1.0, 1e-2, solver=jaxmbd.Adaptive(diffrax.Dopri8(), rtol=1e-11, atol=1e-11))
     assert bool(sol.ok) and sol.t.shape == (101,)
     assert angle_error(sol) <= DIFFRAX_TOL
 
 
 @pytest.mark.slow  # the implicit solver compiles for about 10 s
 def test_diffrax_stiff_kvaerno5_matches_reference(model):
-    sol = jaxmbd.simulate(model, 1.0, 1e-2, integrator="kvaerno5", rtol=1e-11, atol=1e-11)
+    sol = jaxmbd.simulate(model, 1.0, 1e-2, solver=jaxmbd.Adaptive(diffrax.Kvaerno5(), rtol=1e-11, atol=1e-11))
     assert bool(sol.ok)
     assert angle_error(sol) <= DIFFRAX_TOL
 
@@ -137,7 +138,7 @@ def test_coordinate_projection():
     keeps them at rounding level."""
     model = jaxmbd.models.double_pendulum(alpha=0.0, beta=0.0)
     drifting = jaxmbd.simulate(model, 2.0, 1e-2)
-    projected = jaxmbd.simulate(model, 2.0, 1e-2, project_steps=True)
+    projected = jaxmbd.simulate(model, 2.0, 1e-2, solver=jaxmbd.RK4(project=True))
     assert np.max(drifting.position_violation) > 1e-7  # the check has something to correct
     assert np.max(projected.position_violation) < 1e-12
     assert np.max(projected.velocity_violation) < 1e-12

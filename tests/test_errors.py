@@ -106,7 +106,7 @@ def locked_dynamics():
     model = locking_four_bar()
     q0, qd0, ok = jaxmbd.assemble(model)
     assert bool(ok)
-    return jaxmbd.simulate(model, 0.3, 1e-3, q0=q0, qd0=qd0, throw=False)
+    return jaxmbd.simulate(model, 0.3, 1e-3, state0=jaxmbd.State(q0, qd0), throw=False)
 
 
 def test_forward_dynamics_past_dead_point_fails_with_time(locked_dynamics):
@@ -215,7 +215,7 @@ def test_vmap_status_per_element_dynamics():
 
     def run(phi0):
         q0 = jnp.stack([0.5 * jnp.cos(phi0), 0.5 * jnp.sin(phi0), phi0])[None]
-        return jaxmbd.simulate(base, 0.5, dt, q0=q0, qd0=jnp.zeros((1, 3)), save_every=10, throw=False)
+        return jaxmbd.simulate(base, 0.5, dt, state0=jaxmbd.State(q0, jnp.zeros((1, 3))), save_every=10, throw=False)
 
     sols = jax.vmap(run)(jnp.asarray([1.0, 0.0, -1.2]))
     np.testing.assert_array_equal(sols.status, [RESULTS.successful, RESULTS.nonfinite, RESULTS.nonfinite])

@@ -5,6 +5,9 @@ status (not 0) when the energy balance says the run cannot be trusted.
 References are independent of the run under test: a converged RK4 run at a 20-50x smaller step
 (its own convergence checked), and the energy balance of the exact solution (zero)."""
 
+import dataclasses
+
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -29,7 +32,7 @@ def _spring_pendulum(k):
 def _reference_angle(model, dt):
     """Rod angle (rad) at 0.5 s by RK4 at dt/2, checked against dt: they must agree to 1e-7 rad
     (RK4's error at dt/2 is then about 1e-7 / 15, far below the 1e-6 rad asked of the run)."""
-    angles = [float(jaxmbd.simulate(model, 0.5, h, save_every=round(0.05 / h), checkpoint=False).q[-1, 0, 2])
+    angles = [float(jaxmbd.simulate(model, 0.5, h, save_every=round(0.05 / h), solver=jaxmbd.RK4(checkpoint=False)).q[-1, 0, 2])
               for h in (dt, dt / 2)]  # fmt: skip
     assert abs(angles[0] - angles[1]) < 1e-7, angles
     return angles[1]
@@ -40,14 +43,14 @@ def _reference_angle(model, dt):
 def test_too_coarse_step_on_stiff_spring_is_a_warning_not_success(integrator):
     """k = 1e6 N/m at dt = 5e-5 s: the run finishes with a 1e-2 rad error; it must say so."""
     model = _spring_pendulum(1e6)
-    sol = jaxmbd.simulate(model, 0.5, 5e-5, integrator=integrator, save_every=20, throw=False)
+    sol = jaxmbd.simulate(model, 0.5, 5e-5, solver=jaxmbd.SOLVERS[integrator], save_every=20, throw=False)
     assert int(sol.status) == RESULTS.energy_drift
     assert 0 < float(sol.t_fail) <= 0.5
     assert not bool(sol.ok) and not bool(sol.failed)
     balance = np.abs(np.asarray(jaxmbd.energy(model, sol)["balance"]))
     assert balance.max() > 0.1  # J: the drift the status reports
     with pytest.warns(SimulationWarning, match="energy balance"):
-        jaxmbd.simulate(model, 0.5, 5e-5, integrator=integrator, save_every=20)
+        jaxmbd.simulate(model, 0.5, 5e-5, solver=jaxmbd.SOLVERS[integrator], save_every=20)
 
 
 def test_fine_step_on_stiff_spring_is_successful():
@@ -56,7 +59,7 @@ def test_fine_step_on_stiff_spring_is_successful():
 
 
 def test_energy_check_can_be_switched_off():
-    sol = jaxmbd.simulate(_spring_pendulum(1e6), 0.5, 5e-5, save_every=20, energy_tolerance=None, throw=False)
+    sol = jaxmbd.simulate(_spring_pendulum(1e6), 0.5, 5e-5, save_every=20, checks=jaxmbd.Checks(energy_tolerance=None), throw=False)
     assert int(sol.status) == RESULTS.successful
 
 
@@ -66,7 +69,7 @@ def test_kvaerno5_solves_the_stiff_spring_pendulum(k, rtol, reference_dt):
     """Within its default step budget and 1e-6 rad of a converged RK4 reference, status 0."""
     model = _spring_pendulum(k)
     reference = _reference_angle(model, reference_dt)
-    sol = jaxmbd.simulate(model, 0.5, 1e-3, integrator="kvaerno5", rtol=rtol, atol=rtol)
+    sol = jaxmbd.simulate(model, 0.5, 1e-3, solver=jaxmbd.Adaptive(diffrax.Kvaerno5(), rtol=rtol, atol=rtol))
     assert int(sol.status) == RESULTS.successful
     assert abs(float(sol.q[-1, 0, 2]) - reference) < 1e-6
 
@@ -77,7 +80,8 @@ def test_adaptive_failure_is_dated_and_holds_the_last_good_state(integrator):
     """Out of steps part-way: the time is the first saved time not reached, every later sample
     repeats the last one reached, nothing is NaN or inf."""
     model = _spring_pendulum(1e4)
-    sol = jaxmbd.simulate(model, 0.5, 1e-3, integrator=integrator, max_steps=60, throw=False)
+    solver = dataclasses.replace(jaxmbd.SOLVERS[integrator], max_steps=60)
+    sol = jaxmbd.simulate(model, 0.5, 1e-3, solver=solver, throw=False)
     assert int(sol.status) == RESULTS.max_steps_reached
     t_fail = float(sol.t_fail)
     assert 0 < t_fail < 0.5
@@ -145,15 +149,32 @@ PENDULUM = "double-pendulum"
     (dict(t1=1.0, dt=3e-3), r"whole number of steps"),
     (dict(t1=1.0, dt=1e-3, save_every=3), r"save_every=3"),
     (dict(t1=1e5, dt=1e-6), r"saved samples .* need about .*B, more than half"),
-    (dict(t1=1.0, dt=1e-3, rtol=-1.0, integrator="tsit5"), r"rtol must be a finite positive"),
-    (dict(t1=1.0, dt=1e-3, max_violation=0.0), r"max_violation must be a finite positive"),
-    (dict(t1=1.0, dt=1e-3, energy_tolerance=float("nan")), r"energy_tolerance must be"),
-    (dict(t1=1.0, dt=1e-3, integrator="euler"), r"unknown integrator 'euler'"),
+    (dict(t1=1.0, dt=1e-3, solver="rk4"), r"solver must be a jaxmbd solver"),
+    (dict(t1=1.0, dt=1e-3, checks=1e-3), r"checks must be a jaxmbd.Checks"),
+    (dict(t1=1.0, dt=1e-3, state0=jaxmbd.State(np.zeros((3, 3)), np.zeros((3, 3)))), r"state0.q must be \(nbody, 3\) = \(2, 3\)"),
 ])  # fmt: skip
 def test_simulate_refuses_bad_arguments_before_tracing(kwargs, message):
     model = jaxmbd.load_model(jaxmbd.io.zoo_path(PENDULUM))
     with pytest.raises(ValueError, match=r"^simulate: .*" + message):
         jaxmbd.simulate(model, **kwargs)
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: jaxmbd.Adaptive(diffrax.Tsit5(), rtol=-1.0), r"^Adaptive: rtol must be a finite positive"),
+    (lambda: jaxmbd.Adaptive(diffrax.Dopri5(), atol=float("nan")), r"^Adaptive: atol must be a finite positive"),
+    (lambda: jaxmbd.Adaptive(diffrax.Tsit5(), max_steps=0), r"^Adaptive: max_steps must be a finite positive"),
+    (lambda: jaxmbd.Adaptive("tsit5"), r"^Adaptive: solver must be a diffrax solver"),
+    (lambda: jaxmbd.RK4(unroll=0), r"^RK4: unroll must be a finite positive"),
+    (lambda: jaxmbd.Gill(unroll=2.5), r"^Gill: unroll must be a positive integer"),
+    (lambda: jaxmbd.Checks(max_violation=0.0), r"^Checks: max_violation must be a finite positive"),
+    (lambda: jaxmbd.Checks(energy_tolerance=float("nan")), r"^Checks: energy_tolerance must be"),
+    (lambda: jaxmbd.ContactMemory(ramp=-1.0), r"^ContactMemory: ramp must be a finite positive"),
+    (lambda: jaxmbd.solver_named("euler"), r"^unknown integrator 'euler'; choose one of \('rk4', 'gill'"),
+    (lambda: jaxmbd.State(jnp.zeros((2, 3)), jnp.zeros((2, 2))), r"^State: q and qd must both be \(nbody, 3\)"),
+])  # fmt: skip
+def test_options_refuse_bad_values_when_made(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
 
 
 @pytest.mark.parametrize("kwargs, message", [

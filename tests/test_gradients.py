@@ -72,7 +72,7 @@ def with_params(p):
 
 
 def loss(p, checkpoint=True):
-    sol = jaxmbd.simulate(with_params(p), T_END, DT, save_every=10, checkpoint=checkpoint)
+    sol = jaxmbd.simulate(with_params(p), T_END, DT, save_every=10, solver=jaxmbd.RK4(checkpoint=checkpoint))
     return jnp.sum(sol.q[-1] * W) + 0.1 * jnp.mean(sol.qd**2) + 1e-3 * jnp.mean(sol.driver_reactions**2)
 
 

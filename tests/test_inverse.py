@@ -76,7 +76,7 @@ def test_driven_pendulum_forward_dynamics_torque(pendulum):
     q0, qd0, ok = jaxmbd.assemble(model)  # the builder's qd0 = 0 is not the driver's rate
     assert bool(ok)
     np.testing.assert_allclose(qd0[0, 2], AMP * OMEGA, atol=1e-12)
-    sol = jaxmbd.simulate(model, 1.0, 1e-3, q0=q0, qd0=qd0, save_every=20)
+    sol = jaxmbd.simulate(model, 1.0, 1e-3, state0=jaxmbd.State(q0, qd0), save_every=20)
     tau, _, _ = analytic(np.asarray(sol.t), d, inertia)
     np.testing.assert_allclose(sol.q[:, 0, 2], motion(np.asarray(sol.t))[0], atol=FWD_TOL)
     np.testing.assert_allclose(sol.driver_reactions[:, 0], tau, rtol=0, atol=FWD_TOL * 10)

@@ -79,7 +79,7 @@ def forward(runs):
         .applied_load("housing", fx=spline(-1, 0), fy=spline(-1, 1), name="actuator-reaction")
         .build()
     )
-    return free, jaxmbd.simulate(free, T1, DT, integrator="gill", save_every=10), axis
+    return free, jaxmbd.simulate(free, T1, DT, solver=jaxmbd.Gill(), save_every=10), axis
 
 
 @jax.jit

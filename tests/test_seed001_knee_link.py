@@ -159,7 +159,7 @@ def kinetic_runs():
     out = {}
     for name, kw in (("unsupported", {"k": 0.0, "c": 0.0, "fa": 0.0}), ("spring", {})):
         model = kl.knee_link_kinetic(spring=True, **kw)
-        sol = jaxmbd.simulate(model, 2.5, 0.0025, integrator="gill")
+        sol = jaxmbd.simulate(model, 2.5, 0.0025, solver=jaxmbd.Gill())
         l = np.linalg.norm(d_point(np.asarray(sol.q)) - [0.0, 1.5 * L1], axis=1)
         out[name] = model, sol, jaxmbd.energy(model, sol), l
     return out
@@ -208,7 +208,7 @@ def test_inverse_dynamics_torque_reproduces_the_bending(theta4_lock):
     n = int(np.sum(t < (TH4_0 - predicted - math.radians(5.0)) / OMEGA))
     torque = jaxmbd.Spline(t[:n], np.asarray(sol.driver_reactions)[:n, 0])
     model = kl.knee_link_kinetic(theta4_0=TH4_0, torque=torque)
-    free = jaxmbd.simulate(model, (n - 1) * DT, DT, q0=sol.q[0], qd0=sol.qd[0])
+    free = jaxmbd.simulate(model, (n - 1) * DT, DT, state0=jaxmbd.State(sol.q[0], sol.qd[0]))
     np.testing.assert_allclose(np.asarray(free.q[:, 3, 2]), TH4_0 - OMEGA * t[:n], rtol=0, atol=1e-7)
     np.testing.assert_allclose(np.asarray(free.q), np.asarray(sol.q)[:n], rtol=0, atol=1e-7)
 

@@ -1,0 +1,145 @@
+"""Time integrators for `simulate`: fixed-step RK4 and Runge-Kutta-Gill, and `Adaptive`, the
+adaptor for diffrax's adaptive and stiff solvers; `SOLVERS` maps the names that the command line
+and the sweep configurations use to solver objects.
+
+A solver is a small frozen module of Python numbers: `simulate` compiles once per distinct
+solver value (they are static under `jax.jit`), and two equal solvers share the compiled run.
+"""
+
+import abc
+import math
+
+import diffrax
+import equinox as eqx
+import jax
+import optimistix
+
+from ._checks import check_positive
+
+_S2 = math.sqrt(0.5)
+# Newton tolerance of implicit (stiff) solvers, relative to the step's rtol and atol.
+ROOT_TOLERANCE = 1e-3
+
+
+def _tree(f, *trees):
+    return jax.tree.map(f, *trees)
+
+
+class AbstractSolver(eqx.Module):
+    """A time integrator that `jaxmbd.simulate` accepts as `solver=`."""
+
+
+class AbstractFixedStep(AbstractSolver):
+    """A fixed-step explicit Runge-Kutta method run in a `lax.scan`, one step of `dt` per
+    iteration. Options of the loop (fields of every fixed-step solver):
+
+    - `project`: project q and qd back onto the constraints after each step (least-norm
+      corrections; default False: Baumgarte stabilisation alone).
+    - `checkpoint`: recompute each save interval in the backward pass (`jax.checkpoint`), so
+      reverse-mode memory grows with the number of saves, not of steps (default True).
+    - `unroll`: steps unrolled per loop iteration (speed only, default 1).
+    """
+
+    project: eqx.AbstractVar[bool]
+    checkpoint: eqx.AbstractVar[bool]
+    unroll: eqx.AbstractVar[int]
+
+    def __check_init__(self):
+        check_positive(type(self).__name__, unroll=self.unroll)
+        if not isinstance(self.unroll, int):
+            raise ValueError(f"{type(self).__name__}: unroll must be a positive integer, got {self.unroll!r}")
+
+    @abc.abstractmethod
+    def step(self, rhs, t, y, h):
+        """(y after one step of h s from (t, y), the diagnostics of `rhs` at (t, y)), with
+        rhs(t, y) -> (dy/dt, diagnostics) over pytree states y."""
+
+
+class RK4(AbstractFixedStep):
+    """The classical fourth-order Runge-Kutta method, fixed step."""
+
+    project: bool = False
+    checkpoint: bool = True
+    unroll: int = 1
+
+    def step(self, rhs, t, y, h):
+        k1, diagnostics = rhs(t, y)
+        k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
+        k3, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k2))
+        k4, _ = rhs(t + h, _tree(lambda a, b: a + h * b, y, k3))
+        return _tree(lambda a, b1, b2, b3, b4: a + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4), y, k1, k2, k3, k4), diagnostics
+
+
+class Gill(AbstractFixedStep):
+    """The Runge-Kutta-Gill method (Gill 1951, as in seed 000): fourth order, fixed step."""
+
+    project: bool = False
+    checkpoint: bool = True
+    unroll: int = 1
+
+    def step(self, rhs, t, y, h):
+        k1, diagnostics = rhs(t, y)
+        k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
+        k3, _ = rhs(t + h / 2, _tree(lambda a, b1, b2: a + h * ((-0.5 + _S2) * b1 + (1 - _S2) * b2), y, k1, k2))
+        k4, _ = rhs(t + h, _tree(lambda a, b2, b3: a + h * (-_S2 * b2 + (1 + _S2) * b3), y, k2, k3))
+        step = lambda a, b1, b2, b3, b4: a + (h / 6) * (b1 + (2 - 2 * _S2) * b2 + (2 + 2 * _S2) * b3 + b4)
+        return _tree(step, y, k1, k2, k3, k4), diagnostics
+
+
+class Adaptive(AbstractSolver):
+    """Any diffrax solver with a PID step-size controller: `Adaptive(diffrax.Tsit5())`,
+    `Adaptive(diffrax.Kvaerno5(), rtol=1e-10, atol=1e-10)` for stiff, well-damped springs and
+    contacts.
+
+    One adaptor rather than a jaxmbd class per diffrax solver: every diffrax solver (explicit or
+    implicit, of any order) works without a wrapper to keep in step with diffrax, and the options
+    that only adaptive stepping has live on the object that uses them.
+
+    **Arguments:**
+    - `solver`: a `diffrax.AbstractSolver`. An implicit one runs full Newton with tolerances
+      1e-3 `rtol`, 1e-3 `atol` in place of its own root finder (diffrax's default chord
+      iteration, one Jacobian per step, rejects most steps on stiff springs, so that the step
+      size collapses).
+    - `rtol`, `atol`: tolerances of the step-size controller.
+    - `max_steps`: the run fails with status `max_steps_reached` after this many steps.
+
+    `dt` of `simulate` is the first step and, with `save_every`, sets the saved times.
+    """
+
+    solver: diffrax.AbstractSolver
+    rtol: float = 1e-8
+    atol: float = 1e-8
+    max_steps: int = 100_000
+
+    def __check_init__(self):
+        if not isinstance(self.solver, diffrax.AbstractSolver):
+            raise ValueError(f"Adaptive: solver must be a diffrax solver such as diffrax.Tsit5(), got {self.solver!r}")
+        check_positive("Adaptive", rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
+        if not isinstance(self.max_steps, int):
+            raise ValueError(f"Adaptive: max_steps must be a positive integer, got {self.max_steps!r}")
+
+    def diffrax_solver(self) -> diffrax.AbstractSolver:
+        """The diffrax solver to run: `solver`, with the Newton root finder if implicit."""
+        if not isinstance(self.solver, diffrax.AbstractImplicitSolver):
+            return self.solver
+        newton = optimistix.Newton(rtol=ROOT_TOLERANCE * self.rtol, atol=ROOT_TOLERANCE * self.atol)
+        return eqx.tree_at(lambda s: s.root_finder, self.solver, newton)
+
+
+#: Name -> solver with its default options, for the command line (`--integrator`), the sweep
+#: configurations (`integrator = "rk4"`) and the fits.
+SOLVERS = {
+    "rk4": RK4(),
+    "gill": Gill(),
+    "tsit5": Adaptive(diffrax.Tsit5()),
+    "dopri5": Adaptive(diffrax.Dopri5()),
+    "dopri8": Adaptive(diffrax.Dopri8()),
+    "kvaerno5": Adaptive(diffrax.Kvaerno5()),
+}
+
+
+def solver_named(name: str) -> AbstractSolver:
+    """`SOLVERS[name]`; `ValueError` listing the names for an unknown one."""
+    if name not in SOLVERS:
+        raise ValueError(f"unknown integrator {name!r}; choose one of {tuple(SOLVERS)}")
+    return SOLVERS[name]
