@@ -16,8 +16,6 @@ import sys
 import textwrap
 import tomllib
 
-import pytest
-
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 LAYERS = ("engine", "datasets", "biomech", "fitting", "cli")
@@ -89,7 +87,12 @@ def _statements(module: str):
     ("a.b", []), `from a import b, c` gives ("a", ["b", "c"])."""
     path = MODULES[module]
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
-    for node, parents in _walk(ast.parse(path.read_text(), str(path))):
+    return _statements_in(ast.parse(path.read_text(), str(path)), package)
+
+
+def _statements_in(tree, package: str):
+    """`_statements` of a parsed module of `package`."""
+    for node, parents in _walk(tree):
         if not isinstance(node, (ast.Import, ast.ImportFrom)) or _type_checking_only(node, parents):
             continue
         if isinstance(node, ast.Import):
@@ -216,38 +219,60 @@ def test_circle_detection_sees_function_level_imports():
     assert "jaxmbd.fitting.design_opt" in {t for t, _, _ in GRAPH["jaxmbd.fitting.sweep_cli"]}  # inside run()
 
 
+def _is_private_engine_name(name: str) -> bool:
+    """Whether a dotted name is a private engine module or name: `jaxmbd._<anything>` at any
+    depth (such as `jaxmbd._constraints.distance`), not the data, biomechanics or fitting layers."""
+    parts = name.split(".")
+    engine = parts[0] == "jaxmbd" and (len(parts) == 1 or parts[1] not in ("datasets", "biomech", "fitting"))
+    return engine and any(p.startswith("_") and not p.startswith("__") for p in parts[1:])
+
+
+def _private_engine_uses(tree, package: str) -> list[tuple[int, str]]:
+    """(line, code) of every import of a private engine module or name in a parsed module of
+    `package`, and of every attribute path `jaxmbd._x...` it spells out."""
+    found = {}
+    for node, source, names in _statements_in(tree, package):
+        if any(_is_private_engine_name(n) for n in [source, *(f"{source}.{n}" for n in names)]):
+            found.setdefault(node.lineno, ast.unparse(node))
+    for node, _ in _walk(tree):
+        if isinstance(node, ast.Attribute) and _is_private_engine_name(ast.unparse(node)):
+            found.setdefault(node.lineno, ast.unparse(node))
+    return sorted(found.items())
+
+
 def _private_engine_imports():
-    """Imports by `jaxmbd.fitting` of an engine module `jaxmbd._<anything>` (at any depth, such
-    as `jaxmbd._constraints.distance`) or of a `_name` from an engine module."""
+    """`_private_engine_uses` of every module of `jaxmbd.fitting`, as "file:line: code"."""
     found = []
-    for module in MODULES:
-        if not module.startswith("jaxmbd.fitting"):
-            continue
-        for node, source, names in _statements(module):
-            for name in [source, *(f"{source}.{n}" for n in names)]:
-                parts = name.split(".")
-                engine = parts[0] == "jaxmbd" and (len(parts) == 1 or parts[1] not in ("datasets", "biomech", "fitting"))
-                if engine and any(p.startswith("_") and not p.startswith("__") for p in parts[1:]):
-                    found.append(_where(module, node.lineno, ast.unparse(node)))
-                    break
+    for module, path in MODULES.items():
+        if module.startswith("jaxmbd.fitting"):
+            package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+            tree = ast.parse(path.read_text(), str(path))
+            found += [_where(module, line, code) for line, code in _private_engine_uses(tree, package)]
     return found
 
 
-# Sweeps and design optimisation reach into the engine's private modules; issue 15 moves what
-# they need behind public names, and this then passes (strict: it must be turned on then).
-PRIVATE_OFFENDERS = "fitting/sweep.py (_checks, _integrate._simulate, _kinematics._assemble/_check_square/_kinematics, _svd, _system), fitting/design_opt.py (_system)"
-
-
-@pytest.mark.xfail(strict=True, reason=f"private engine imports, issue 15: {PRIVATE_OFFENDERS}")
 def test_fitting_uses_public_engine_names_only():
+    """Sweeps, fits and design optimisation reach the engine through its public names only."""
     found = _private_engine_imports()
     assert not found, "fitting imports private engine names:\n" + "\n".join(found)
 
 
-def test_private_engine_offenders_are_the_known_ones():
-    """The xfail above lists what fails now; a new private import is not hidden by it."""
-    files = {line.split(":")[0] for line in _private_engine_imports()}
-    assert files <= {"fitting/sweep.py", "fitting/design_opt.py"}, files
+def test_private_engine_import_detection():
+    """The check above flags private engine imports at any depth, relative ones and spelled-out
+    attribute paths, and passes public engine names and the fitting layer's own modules."""
+    code = textwrap.dedent("""
+        from jaxmbd._svd import svd_jacobi
+        import jaxmbd._constraints.distance
+        from ... import _system
+        x = jaxmbd._integrate._simulate
+        from jaxmbd import simulate, State
+        from jaxmbd.fitting._private import helper
+        from ._own import thing
+        y = jaxmbd.models.pendulum
+        v = jaxmbd.__version__
+    """)
+    flagged = [line for line, _ in _private_engine_uses(ast.parse(code), "jaxmbd.fitting.problems")]
+    assert flagged == [2, 3, 4, 5]
 
 
 def _run_clean(code: str) -> dict:
