@@ -2,6 +2,7 @@
 acceleration solves, assembly of consistent initial conditions."""
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -12,12 +13,13 @@ from ._linalg import min_norm_correction
 from ._model import Model
 from ._reactions import instant_outputs, make_solution
 from ._solution import RESULTS, finish, first_failure
-from ._square import smallest_singular_estimate, solve_square
-from ._inverse import multipliers
-from ._system import constraint_system, prepare
+from ._square import inverse, singular_start, smallest_singular_estimate, solve_square, solve_with_inverse
+from ._system import constraint_system, generalized_forces, gravity_forces, prepare
 
 # Relative reciprocal condition number below which a square Jacobian counts as singular.
 SINGULAR_RCOND = 1e-12
+# Inverse-iteration steps per instant for that estimate, each from the previous instant's vector.
+SINGULAR_ITERATIONS = 1
 
 
 def _check_square(model: Model, what: str):
@@ -83,14 +85,6 @@ def solve_acceleration(model: Model, q, qd, t):
     return solve_square(sys.jac, sys.gamma).reshape(q.shape)
 
 
-def _rcond(jac):
-    """Estimated reciprocal condition number of a square jac (s_min / Frobenius norm, never
-    above the true s_min / s_max) and the row that most takes part in its near-null direction
-    (the constraint to blame when it is singular)."""
-    smin, u = smallest_singular_estimate(jac)
-    return smin / jnp.maximum(jnp.linalg.norm(jac), 1e-300), jnp.argmax(jnp.abs(u))
-
-
 def assemble(model: Model, t=0.0, *, q=None, qd=None, tol=1e-12, max_iter=50):
     """Consistent initial conditions near a rough guess, for any number of degrees of freedom.
 
@@ -147,28 +141,83 @@ def kinematics(model: Model, t1: float, dt: float, *, t0: float = 0.0, q_guess=N
 def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
     ts = t0 + dt * jnp.arange(nsteps + 1)
     model = prepare(model)
+    static = jax.lax.stop_gradient(model)
+    weight = gravity_forces(model)
+    q_guess = jax.lax.stop_gradient(q_guess)
+
     def at(carry, t):
-        q_prev, status, t_fail, row = carry
-        q, converged = solve_position(model, t, q_prev, tol=tol, max_iter=max_iter)
-        sys = constraint_system(model, q, jnp.zeros_like(q), t)
-        rcond, culprit = _rcond(sys.jac)
-        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.singular_jacobian, rcond < SINGULAR_RCOND, t, culprit)
+        held, u, status, t_fail, row = carry
+        active = status == RESULTS.successful
+        q_star, phi, jac, converged = _position(static, t, _predict(held, dt), active, tol, max_iter)
+        jac_inv = inverse(jac, floored=True)
+        smin, u = smallest_singular_estimate(jac_inv, u, SINGULAR_ITERATIONS)
+        rcond = smin / jnp.maximum(jnp.linalg.norm(jac), 1e-300)
         status, t_fail, row = first_failure(
-            status, t_fail, row, RESULTS.newton_failed, ~converged, t, jnp.argmax(jnp.abs(sys.phi))
+            status, t_fail, row, RESULTS.singular_jacobian, rcond < SINGULAR_RCOND, t, jnp.argmax(jnp.abs(u))
         )
-        ok = status == RESULTS.successful
-        q = jnp.where(ok, q, q_prev)
-        return (q, status, t_fail, row), q
+        status, t_fail, row = first_failure(status, t_fail, row, RESULTS.newton_failed, ~converged, t, jnp.argmax(jnp.abs(phi)))
+        new = _derived(model, t, q_star, jac, jac_inv, weight)
+        held = jax.tree.map(lambda a, b: jnp.where(status == RESULTS.successful, a, b), new, held)
+        return (held, u, status, t_fail, row), held
 
-    carry0 = (q_guess, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
-    (_, status, t_fail, row), qs = jax.lax.scan(at, carry0, ts)
+    shapes = jax.eval_shape(lambda q: _derived(model, t0, q, *(jnp.eye(q.size, dtype=q.dtype),) * 2, weight), q_guess)
+    held0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)._replace(q=q_guess)
+    u0 = singular_start(model.nconstraints, q_guess.dtype)
+    carry0 = (held0, u0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
+    (_, _, status, t_fail, row), out = jax.lax.scan(at, carry0, ts)
+    return make_solution(model, ts, out.q, out.qd, out.qdd, out.lam, out.outputs, jnp.zeros_like(ts), status, t_fail, row)
 
-    def derived(t, q):
-        qd = solve_velocity(model, q, t)
-        qdd = solve_acceleration(model, q, qd, t)
-        sys = constraint_system(model, q, qd, t)
-        lam = multipliers(model, q, qd, qdd, t, sys)
-        return qd, qdd, lam, instant_outputs(model, sys, q, qd, t, lam)
 
-    qds, qdds, lam, outputs = jax.vmap(derived)(ts, qs)
-    return make_solution(model, ts, qs, qds, qdds, lam, outputs, jnp.zeros_like(ts), status, t_fail, row)
+class _Instant(NamedTuple):
+    """What the kinematic analysis keeps of one instant."""
+
+    q: jax.Array
+    qd: jax.Array
+    qdd: jax.Array
+    lam: jax.Array
+    outputs: tuple
+
+
+def _predict(held: _Instant, dt):
+    """Start of the next position solve: q + dt qd + dt^2/2 qdd from the last solved instant."""
+    return jax.lax.stop_gradient(held.q + dt * held.qd + 0.5 * dt * dt * held.qdd)
+
+
+def _position(static, t, q, active, tol, max_iter):
+    """Newton-Raphson on Phi(q, t) = 0 from q (nbody, 3): at least one step, then more while
+    max|Phi| >= tol (only for `active` runs, up to `max_iter` steps). Returns (q, Phi, Phi_q at
+    q, converged); no derivatives."""
+
+    def residual_and_jac(q):
+        sys = constraint_system(static, q, jnp.zeros_like(q), t)
+        return sys.phi, sys.jac
+
+    def unconverged(state):
+        _, phi, _, it = state
+        err = jnp.max(jnp.abs(phi), initial=0.0)
+        return active & ((err >= tol) | (it == 0)) & (it < max_iter) & jnp.isfinite(err)
+
+    def step(state):
+        q, phi, jac, it = state
+        q = q - solve_square(jac, phi).reshape(q.shape)
+        return (q, *residual_and_jac(q), it + 1)
+
+    q, phi, jac, _ = jax.lax.while_loop(unconverged, step, (q, *residual_and_jac(q), 0))
+    return q, phi, jac, jnp.max(jnp.abs(phi), initial=0.0) < tol
+
+
+def _derived(model, t, q_star, jac, jac_inv, weight) -> _Instant:
+    """Velocity, acceleration, multipliers and reactions at the solved posture q_star, all from
+    the one inverse jac_inv of Phi_q = `jac` there. One more Newton correction with it, through
+    which derivatives with respect to the model and t follow the implicit function theorem
+    (dq = -Phi_q^-1 dPhi; the iterations themselves are not differentiated); the solves carry
+    their own derivatives (`solve_with_inverse`)."""
+    phi = constraint_system(model, q_star, jnp.zeros_like(q_star), t).phi
+    q = q_star - solve_with_inverse(jax.lax.stop_gradient(jac), jac_inv, phi).reshape(q_star.shape)
+    sys = constraint_system(model, q, jnp.zeros_like(q), t)
+    qd = solve_with_inverse(sys.jac, jac_inv, -sys.phi_t).reshape(q.shape)
+    sys = constraint_system(model, q, qd, t)
+    qdd = solve_with_inverse(sys.jac, jac_inv, sys.gamma).reshape(q.shape)
+    rhs = generalized_forces(model, q, qd, t, weight).reshape(-1) - model.mass_diagonal() * qdd.reshape(-1)
+    lam = solve_with_inverse(sys.jac, jac_inv, rhs, True)
+    return _Instant(q, qd, qdd, lam, instant_outputs(model, sys, q, qd, t, lam))

@@ -1,85 +1,115 @@
-"""Dense square solves a x = b without LAPACK: Gauss-Jordan elimination with partial pivoting.
+"""Dense square inverses and solves without LAPACK: Gauss-Jordan elimination with partial
+pivoting, computed once per matrix and reused for every right-hand side (also transposed).
 
 XLA's CPU backend runs LAPACK solves as custom calls, and batched ones (a solve inside `vmap`)
 as parallel batch kernels; two of those scheduled at once on a small thread pool can deadlock
 (jaxlib 0.10 on 2 cores). The kinematic and inverse-dynamic analyses are the ones that users vmap
-over designs, so their solves are plain array operations instead: unrolled in Python up to
-`UNROLL_MAX` rows, a `fori_loop` above (which compiles in a fraction of the time of an unrolled
-elimination and runs as fast from about 10 rows on).
+over designs, so their solves are plain array operations instead. The elimination is one
+`fori_loop` (compiled once whatever the size) whose pivot row is picked by one-hot masks, never
+gathered. Under `vmap` (at any depth: an outer vmap batches as usual) the innermost batch runs
+as one elimination whose arrays hold the batch as their last axis, so that every step is a
+vector operation over the whole batch.
 """
+
+import functools
 
 import jax
 import jax.numpy as jnp
 
-UNROLL_MAX = 8
+
+def _first_max(score):
+    """Index (B,) of the first largest entry of score (n, B) along axis 0, as floats, by two
+    plain reductions (a vmapped argmax is a slow variadic reduction on a CPU)."""
+    rows = jnp.arange(score.shape[0], dtype=score.dtype)[:, None]
+    return jnp.min(jnp.where(score == jnp.max(score, axis=0), rows, score.shape[0]), axis=0)
 
 
-def _eliminate(a, b):
-    """x, shaped as b (n,) or (n, k), of a (n, n) x = b."""
-    n = a.shape[-1]
-    aug = jnp.concatenate([a, b.reshape(n, -1)], axis=1)
-    rows = jnp.arange(n)
+def _inverse_batch(a, floored):
+    """a^-1 (n, n, B) of a batch a (n, n, B) (batch last). A zero pivot zeroes its row of the
+    result or, `floored`, every pivot below eps^2 max|a| is raised to it (a singular a then has a
+    huge but finite inverse)."""
+    n = a.shape[0]
+    floor = jnp.finfo(a.dtype).eps ** 2 * jnp.maximum(jnp.max(jnp.abs(a), axis=(0, 1)), jnp.finfo(a.dtype).tiny)
+    aug = jnp.concatenate([a, jnp.broadcast_to(jnp.eye(n, dtype=a.dtype)[..., None], a.shape)], axis=1)
+    rows = jnp.arange(n, dtype=a.dtype)[:, None]
 
     def step(k, aug):
-        column = jnp.abs(jax.lax.dynamic_index_in_dim(aug, k, axis=1, keepdims=False))
-        p = jnp.argmax(jnp.where(rows >= k, column, -1.0))
+        column = jax.lax.dynamic_index_in_dim(aug, k, axis=1, keepdims=False)  # (n, B)
+        p = _first_max(jnp.where(rows >= k, jnp.abs(column), -1.0))
+        chosen, at_k = rows == p, rows == k
+        pivot = jnp.sum(jnp.where(chosen, column, 0.0), axis=0)
+        if floored:
+            pivot = jnp.where(jnp.abs(pivot) < floor, jnp.where(pivot < 0, -floor, floor), pivot)
+        row = jnp.sum(jnp.where(chosen[:, None], aug, 0.0), axis=0) / jnp.where(pivot == 0, jnp.inf, pivot)
         row_k = jax.lax.dynamic_index_in_dim(aug, k, axis=0, keepdims=False)
-        row_p = jax.lax.dynamic_index_in_dim(aug, p, axis=0, keepdims=False)
-        aug = jnp.where((rows == k)[:, None], row_p, jnp.where((rows == p)[:, None], row_k, aug))
-        pivot = jax.lax.dynamic_index_in_dim(row_p, k, keepdims=False)
-        # A zero pivot (singular a) zeroes the row instead of dividing by zero.
-        row = row_p / jnp.where(pivot == 0, jnp.inf, pivot)
-        factor = jax.lax.dynamic_index_in_dim(aug, k, axis=1, keepdims=True)
-        aug = jnp.where((rows == k)[:, None], row, aug - factor * row)
-        return aug
+        factor = jnp.where(chosen, jax.lax.dynamic_index_in_dim(column, k, keepdims=True), column)  # rows p, k swap
+        swapped = jnp.where(chosen[:, None], row_k[None], aug)
+        return jnp.where(at_k[:, None], row[None], swapped - factor[:, None] * row[None])
 
-    if n <= UNROLL_MAX:
-        for k in range(n):
-            aug = step(k, aug)
-    else:
-        aug = jax.lax.fori_loop(0, n, step, aug)
-    return aug[:, n:].reshape(b.shape)
+    return jax.lax.fori_loop(0, n, step, aug)[:, n:]
 
 
-@jax.custom_jvp
+@functools.cache
+def _inverse_kernel(floored):
+    @jax.custom_batching.custom_vmap
+    def invert(a):
+        return _inverse_batch(a[..., None], floored)[..., 0]
+
+    @invert.def_vmap
+    def _(axis_size, in_batched, a):
+        a = a if in_batched[0] else jnp.broadcast_to(a, (axis_size, *a.shape))
+        return jnp.moveaxis(_inverse_batch(jnp.moveaxis(a, 0, -1), floored), -1, 0), True
+
+    return invert
+
+
+def inverse(a, floored=False):
+    """a^-1 of a square a (n, n), without derivatives (see `solve_with_inverse`).
+
+    A zero pivot (a singular a) zeroes its row of the result; with `floored`, pivots below
+    eps^2 max|a| are raised to it instead, so a singular a gives a huge, finite inverse (and a
+    smallest singular value estimate near eps^2 max|a|) instead of zeros, inf or nan."""
+    return _inverse_kernel(bool(floored))(jax.lax.stop_gradient(a))
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(3,))
+def solve_with_inverse(a, a_inv, b, transpose=False):
+    """x (n,) of a x = b (a^T x = b with `transpose`) for a (n, n) whose inverse a_inv was
+    computed once (`inverse(a)`), differentiable in a and b: dx = a^-1 (db - da x) (a^-T and
+    da^T when transposed); a_inv's own derivatives are ignored."""
+    return (a_inv.T if transpose else a_inv) @ b
+
+
+@solve_with_inverse.defjvp
+def _solve_with_inverse_jvp(transpose, primals, tangents):
+    a, a_inv, b = primals
+    da, _, db = tangents
+    solve, dmatrix = (a_inv.T, da.T) if transpose else (a_inv, da)
+    x = solve @ b
+    return x, solve @ (db - dmatrix @ x)
+
+
 def solve_square(a, b):
-    """Solve a x = b for a nonsingular a (n, n) and b (n,); returns x (n,).
-
-    Derivatives solve the same system again (dx = a^-1 (db - da x), transposed with a^T by
-    `lax.custom_linear_solve`) instead of differentiating through the elimination.
-    """
-    return _eliminate(a, b)
+    """Solve a x = b for a nonsingular a (n, n) and b (n,); returns x (n,). Derivatives as
+    `solve_with_inverse`, never through the elimination."""
+    return solve_with_inverse(a, inverse(a), b)
 
 
-@solve_square.defjvp
-def _solve_square_jvp(primals, tangents):
-    a, b = primals
-    da, db = tangents
-    x = solve_square(a, b)
-    dx = jax.lax.custom_linear_solve(
-        lambda v: a @ v,
-        db - da @ x,
-        lambda _, rhs: _eliminate(a, rhs),
-        lambda _, rhs: _eliminate(a.T, rhs),
-    )
-    return x, dx
+def smallest_singular_estimate(a_inv, u, iterations):
+    """Smallest singular value s of a square a and its left singular vector (n,), from a^-1
+    (n, n) by `iterations` steps of inverse iteration on (a a^T)^-1 = a^-T a^-1 from the unit
+    vector u (n,) (e.g. the previous instant's vector along a smooth motion); returns (s, u).
+
+    Each step costs two products with a^-1. The estimate 1 / |a^-1 u| is never below the true
+    value and converges at the rate (s_min / s_next)^2 per step, fastest as a approaches
+    singularity; use `svd_jacobi` where all singular values are needed."""
+    for _ in range(iterations):
+        z = a_inv.T @ (a_inv @ u)
+        u = z / jnp.linalg.norm(z)
+    return 1.0 / jnp.linalg.norm(a_inv @ u), u
 
 
-def smallest_singular_estimate(a, iterations=3):
-    """Estimate of the smallest singular value of a square a (n, n) and of its left singular
-    vector u (n,), by inverse iteration on (a a^T)^-1 = a^-T a^-1 from a fixed start.
-
-    Each iteration costs two solves instead of a full SVD. The estimate is never below the true
-    value and converges fastest where it matters, as a approaches singularity (at the rate
-    (s_min / s_next)^2 per iteration); use `svd_jacobi` where all singular values are needed.
-    """
-    n = a.shape[-1]
-    x = jnp.cos(1.0 + jnp.arange(n, dtype=a.dtype))  # a fixed start, unlikely to be orthogonal to u
-    x = x / jnp.linalg.norm(x)
-
-    def iterate(_, x):
-        z = _eliminate(a.T, _eliminate(a, x))
-        return z / jnp.linalg.norm(z)
-
-    u = jax.lax.fori_loop(0, iterations, iterate, x)
-    return 1.0 / jnp.linalg.norm(_eliminate(a.T, u)), u
+def singular_start(n, dtype):
+    """A fixed unit start vector (n,) for inverse iteration, unlikely to be orthogonal to u."""
+    x = jnp.cos(1.0 + jnp.arange(n, dtype=dtype))
+    return x / jnp.linalg.norm(x)

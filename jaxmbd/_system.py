@@ -37,11 +37,11 @@ def _onehot(indices, n):
 
 
 def take_rows(x, indices):
-    """x[indices] for static indices: a slice when they are consecutive (fuses better than a gather)."""
+    """x[indices] for static indices, by static slices (a vmapped gather is slow on a CPU)."""
     idx = np.asarray(indices, dtype=int)
     if idx.size and np.all(np.diff(idx) == 1):
         return x[int(idx[0]) : int(idx[-1]) + 1]
-    return x[idx]
+    return jnp.concatenate([x[int(i) : int(i) + 1] for i in idx]) if idx.size else x[:0]
 
 
 def constraint_system(model: Model, q, qd, t) -> ConstraintSystem:
