@@ -23,9 +23,8 @@ coordinate, trapezoid rule; P > 0 when the driver feeds energy in), `<driver>_po
 `<joint>_force_peak`, `<joint>_force_rms` (N: |(Fx, Fy)| of each joint's reaction on its first
 body), `<coordinate>_range` (m or rad: max - min of a chosen body coordinate), `max_violation`
 (m or rad: max |Phi|) and `singularity_margin` (min over the saved times of the smallest singular
-value of the constraint Jacobian Phi_q, exact by `jaxmbd._svd.svd_jacobi`; the cheaper inverse-
-iteration `smallest_singular_estimate` overestimated it by 45-85 % on the slider-crank, so it is
-not used) and `<name>_tracking_rms` (m or rad: RMS of a coordinate minus data interpolated
+value of the constraint Jacobian Phi_q, by `jaxmbd.smallest_singular_values`: inverse iteration
+warm-started along the motion, its minimum recomputed by the exact Jacobi SVD) and `<name>_tracking_rms` (m or rad: RMS of a coordinate minus data interpolated
 linearly at the saved times, over the samples inside the data's time span). Metrics use only
 the samples before `t_fail_s`; a design failing at t0 has nan ones.
 """
@@ -44,13 +43,12 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxmbd import (
     PHYSICAL_BOUNDS, RESULTS, AbstractContact, AngleDriver, ConfigurationError, Distance, ModelBuilder, ModelError,
-    RelativeAngleDriver, RotationalSpringDamper, SpringDamper, Spline,
+    RelativeAngleDriver, RotationalSpringDamper, SpringDamper, Spline, smallest_singular_values,
 )
 from jaxmbd._checks import check_constraint_rank, check_time_grid
 from jaxmbd._integrate import _simulate
 from jaxmbd._kinematics import _assemble, _check_square, _kinematics
-from jaxmbd._svd import svd_jacobi
-from jaxmbd._system import constraint_system, prepare
+from jaxmbd._system import prepare
 
 from . import sweep_store as store
 from .params import _PATH, Parameter, ParameterSet
@@ -361,12 +359,7 @@ def _masked(x, valid, how):
 
 def _margins(model, sol):
     """Smallest singular value of Phi_q at every saved time, (ns,)."""
-    prepared = prepare(model)
-
-    def smin(t, q):
-        return svd_jacobi(constraint_system(prepared, q, jnp.zeros_like(q), t).jac.T)[0][-1]
-
-    return jax.vmap(smin)(sol.t, sol.q)
+    return smallest_singular_values(model, sol.t, sol.q)
 
 
 def _checked_status(sol, analysis, margins):

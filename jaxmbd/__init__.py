@@ -32,6 +32,7 @@ from ._contact import normal_force as normal_force
 from ._diagnostics import energy as energy
 from ._diagnostics import max_constraint_violation as max_constraint_violation
 from ._diagnostics import singularity as singularity
+from ._diagnostics import smallest_singular_values as smallest_singular_values
 from ._dynamics import accelerations as accelerations
 from ._errors import ConfigurationError as ConfigurationError
 from ._errors import ModelError as ModelError

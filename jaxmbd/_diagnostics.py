@@ -8,8 +8,13 @@ import numpy as np
 
 from ._model import Model
 from ._solution import Solution
+from ._square import inverse, singular_start
 from ._svd import svd_jacobi
 from ._system import augment, constraint_system, prepare
+
+# Inverse-iteration steps at the first saved time (from a fixed start) and at each later one
+# (from the previous time's singular vector).
+START_ITERATIONS, STEP_ITERATIONS = 30, 6
 
 
 @jax.jit
@@ -56,6 +61,42 @@ def singularity(model: Model, solution: Solution, threshold: float = 1e-3):
     below = smin < threshold
     first = jnp.where(jnp.any(below), solution.t[jnp.argmax(below)], jnp.nan)
     return {"sigma_min": smin, "condition": cond, "first_below": first}
+
+
+@jax.jit
+def smallest_singular_values(model: Model, t, q):
+    """Smallest singular value of Phi_q (m, n), m <= n, at each of the times t (ns,) s and
+    postures q (ns, nbody, 3): the singularity margin of a run (Phi_q entries are 1 or m).
+
+    Cheaper than `singularity` (no full SVD at every time): the left singular vector u comes from
+    inverse iteration with (Phi_q Phi_q^T)^-1, started at each time from the previous time's
+    vector along the motion, and sigma_min = |Phi_q^T u| (never below the true value, with an
+    error quadratic in the error of u). The smallest of them is then recomputed exactly by the
+    Jacobi SVD at its time. Returns (ns,).
+    """
+    model = prepare(model)
+    m = model.nconstraints
+    if m == 0:
+        return jnp.full(t.shape, jnp.inf, q.dtype)
+
+    def jacobian(ti, qi):
+        return constraint_system(model, qi, jnp.zeros_like(qi), ti).jac
+
+    def estimate(u, jac, iterations):
+        gram_inv = inverse(jac @ jac.T, floored=True)
+        for _ in range(iterations):
+            z = gram_inv @ u
+            u = z / jnp.linalg.norm(z)
+        return u, jnp.linalg.norm(jac.T @ u)
+
+    def at(u, x):
+        u, s = estimate(u, jacobian(*x), STEP_ITERATIONS)
+        return u, s
+
+    u0, _ = estimate(singular_start(m, q.dtype), jacobian(t[0], q[0]), START_ITERATIONS)
+    _, sigma = jax.lax.scan(at, u0, (t, q))
+    k = jnp.argmin(sigma)
+    return sigma.at[k].set(svd_jacobi(jacobian(t[k], q[k]).T)[0][-1])
 
 
 def max_constraint_violation(solution: Solution) -> float:

@@ -235,7 +235,7 @@ def _private_engine_imports():
 
 # Sweeps and design optimisation reach into the engine's private modules; issue 15 moves what
 # they need behind public names, and this then passes (strict: it must be turned on then).
-PRIVATE_OFFENDERS = "fitting/sweep.py (_checks, _integrate._simulate, _kinematics._assemble/_check_square/_kinematics, _svd, _system), fitting/design_opt.py (_system)"
+PRIVATE_OFFENDERS = "fitting/sweep.py (_checks, _integrate._simulate, _kinematics._assemble/_check_square/_kinematics, _system), fitting/design_opt.py (_system)"
 
 
 @pytest.mark.xfail(strict=True, reason=f"private engine imports, issue 15: {PRIVATE_OFFENDERS}")

@@ -1,11 +1,15 @@
-"""Singular values by one-sided Jacobi (jaxmbd._svd) against LAPACK's (numpy), and their derivative."""
+"""Singular values by one-sided Jacobi (jaxmbd._svd) against LAPACK's (numpy), and their derivative;
+the singularity margin along a run (jaxmbd.smallest_singular_values) against LAPACK's too."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxmbd
 from jaxmbd._svd import svd_jacobi
+from jaxmbd._system import constraint_system, prepare
+from jaxmbd.fitting.sweep import Design, Variable
 
 
 @pytest.mark.parametrize("shape", [(2, 2), (3, 3), (5, 4), (7, 7), (15, 15), (16, 9)])
@@ -40,3 +44,42 @@ def test_smallest_singular_value_derivative_against_central_differences():
     h = 1e-6
     fd = (f(h) - f(-h)) / (2 * h)
     assert float(jax.grad(f)(0.0)) == pytest.approx(float(fd), rel=1e-6)
+
+
+# ---- singularity margin along a run --------------------------------------------------------------
+def _numpy_sigma_min(model, sol):
+    """Smallest singular value of Phi_q at every saved time by numpy.linalg.svd (LAPACK)."""
+    prepared = prepare(model)
+    jacs = [np.asarray(constraint_system(prepared, q, jnp.zeros_like(q), t).jac) for t, q in zip(sol.t, sol.q)]
+    return np.array([np.linalg.svd(j, compute_uv=False)[-1] for j in jacs])
+
+
+KNEE_DESIGNS = {  # (lever, guide offset) m, as examples/slider-knee-sweep.toml; (0.03, 0.03) nearly locks
+    "default": (0.04, 0.04), "near-locking": (0.03, 0.03), "far corner": (0.05, 0.06),
+}
+
+
+@pytest.mark.parametrize("design", sorted(KNEE_DESIGNS))
+def test_smallest_singular_values_match_numpy_svd_on_the_slider_knee(design):
+    """At the example sweep's sampling: every time within 1e-5 relative of LAPACK's SVD, the
+    minimum (the sweep's singularity margin) within 1e-12 relative, or 1e-6 where it is ~1e-8
+    (where the two SVDs themselves agree to about that)."""
+    lever, guide = KNEE_DESIGNS[design]
+    model = jaxmbd.models.slider_knee.slider_knee()
+    pset = Design([Variable("joints.lever-pin.points_j[1]", 0, 1), Variable("joints.mount.points_i[1]", 0, 1)]).parameter_set(model)
+    model = pset.apply(None, jnp.asarray([lever, guide]))
+    sol = jaxmbd.kinematics(model, 6.0, 0.05, throw=False)
+    reference = _numpy_sigma_min(model, sol)
+    sigma = np.asarray(jaxmbd.smallest_singular_values(model, sol.t, sol.q))
+    np.testing.assert_allclose(sigma, reference, rtol=1e-5, err_msg="sigma_min at every saved time")
+    assert np.all(sigma >= reference * (1 - 1e-9) - 1e-15), "the estimate is an upper bound (to round-off)"
+    tight = 1e-6 if reference.min() < 1e-6 else 1e-12
+    np.testing.assert_allclose(sigma.min(), reference.min(), rtol=tight, err_msg="smallest sigma_min")
+
+
+def test_smallest_singular_values_of_a_rectangular_jacobian():
+    """Forward dynamics of the double pendulum: Phi_q (4, 6); within 1e-6 of LAPACK's SVD (9e-8 measured)."""
+    model = jaxmbd.models.double_pendulum()
+    sol = jaxmbd.simulate(model, 1.0, 1e-2)
+    sigma = np.asarray(jaxmbd.smallest_singular_values(model, sol.t, sol.q))
+    np.testing.assert_allclose(sigma, _numpy_sigma_min(model, sol), rtol=1e-6, err_msg="sigma_min")
