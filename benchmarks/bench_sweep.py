@@ -1,9 +1,17 @@
 """Design-sweep benchmark (float64, CPU): prints one JSON object.
 
+Four-bar kinematic sweep: the zoo four-bar with its rocker's ground pivot moved within +-3 cm
+(x and y), one crank revolution at dt = 1e-3 s (1001 samples), positions by Newton-Raphson,
+velocities, accelerations and the motor torque by inverse dynamics at every sample:
+`jax.jit(jax.vmap(...))` of `jaxmbd.kinematics` against the vectorised NumPy baseline
+(`numpy_four_bar.py`, `np.linalg.solve` on stacked (B, 9, 9) arrays) at the same batch sizes,
+run back to back, their torques checked against each other.
+
 Designs per second of the sweep evaluator (`jaxmbd.fitting.sweep.evaluator`: jit once, vmap over
 a batch) against batch size, for the seed 000 slider knee (kinematics + inverse dynamics over
-its 12 s motion, two cycles of the eq. 2 drive, with the sweep's metrics: reactions, work and
-power, knee range, singularity margin) and for the double pendulum (forward dynamics, RK4),
+one 6 s flexion cycle of the eq. 2 drive at the example's sampling, dt = 0.05 s, with the
+sweep's metrics: reactions, work and power, knee range, singularity margin) and for the double
+pendulum (forward dynamics, RK4),
 against a Python loop of single jitted runs of the same evaluator (batch 1) and, for the double
 pendulum, the NumPy baseline (`numpy_baseline.py`; no NumPy port of the knee exists). Scaling
 over 1, 2, 4 forced CPU devices runs this script in subprocesses with
@@ -44,10 +52,14 @@ import jaxmbd
 
 sys.path.insert(0, os.path.dirname(__file__))
 from numpy_baseline import simulate_numpy
+from numpy_four_bar import four_bar_torques
 from timing import best_time
 
 REPEATS = 1 if ARGS.quick else 3
-KNEE_DT = 0.1 if ARGS.quick else 0.01  # s; the 12 s motion: 120 or 1200 samples per design
+KNEE_T1, KNEE_DT = 6.0, 0.05  # s; examples/slider-knee-sweep.toml: 121 samples per design
+FOUR_BAR_DT = 1e-2 if ARGS.quick else 1e-3  # s; one crank revolution (1 s): 101 or 1001 samples
+FOUR_BAR_BATCHES = (1, 64, 256) if ARGS.quick else (1, 64, 256, 4096)
+FOUR_BAR_TORQUE_RTOL = 1e-11  # relative to the largest torque: both converge Newton to |Phi| < 1e-12
 PENDULUM_T1, PENDULUM_DT = 1.0, 1e-3  # s; 1000 RK4 steps per design
 BATCHES = (1, 8, 64, 256) if ARGS.quick else (1, 8, 64, 256, 1024)
 LOOP_DESIGNS = 4 if ARGS.quick else 16
@@ -57,7 +69,7 @@ def knee_case():
     """Slider knee: lever and guide offset in [0.035, 0.045] m (away from the locking corner)."""
     model = jaxmbd.models.slider_knee.slider_knee()
     design = Design([Variable("joints.lever-pin.points_j[1]", 0.035, 0.045), Variable("joints.mount.points_i[1]", 0.035, 0.045)])
-    return model, design, Analysis("kinematics", t1=12.0, dt=KNEE_DT), Metrics(coordinate="shank.phi", joints=False)
+    return model, design, Analysis("kinematics", t1=KNEE_T1, dt=KNEE_DT), Metrics(coordinate="shank.phi", joints=False)
 
 
 def pendulum_case():
@@ -68,6 +80,38 @@ def pendulum_case():
 
 
 CASES = {"knee": knee_case, "pendulum": pendulum_case}
+
+
+def four_bar_scan(bar):
+    """Compile time and designs/s of the vmapped kinematic analysis of the four-bar and of the
+    NumPy baseline at each batch size, run back to back; their largest torque difference."""
+    model = jaxmbd.models.four_bar()
+    design = Design([Variable("joints.O4.points_i[0]", 0.37, 0.43), Variable("joints.O4.points_i[1]", -0.03, 0.03)])
+    pset = design.parameter_set(model)
+
+    def torque(z):
+        sol = jaxmbd.kinematics(pset.apply(None, z), 1.0, FOUR_BAR_DT, throw=False)
+        return sol.driver_reactions[:, 0], sol.status
+
+    nsteps = round(1.0 / FOUR_BAR_DT)
+    rows = []
+    for b in FOUR_BAR_BATCHES:
+        values = design.lhs(b, seed=3)
+        f = jax.jit(jax.vmap(torque))
+        compile_s, run_s = best_time(f, jnp.asarray(values), repeats=REPEATS)
+        torques, status = jax.device_get(f(jnp.asarray(values)))
+        start = time.perf_counter()
+        reference = four_bar_torques(values, np.asarray(model.q0), FOUR_BAR_DT, nsteps)
+        numpy_s = time.perf_counter() - start
+        difference = float(np.max(np.abs(torques - reference)) / np.max(np.abs(reference)))
+        if np.any(status != 0) or not difference < FOUR_BAR_TORQUE_RTOL:
+            raise RuntimeError(f"four-bar batch {b}: status {np.unique(status)}, torque difference {difference:.3g} relative")
+        rows.append({"batch": b, "compile_s": round(compile_s - run_s, 3), "run_s": round(run_s, 5),
+                     "designs_per_s": round(b / run_s, 2), "numpy_run_s": round(numpy_s, 5),
+                     "numpy_designs_per_s": round(b / numpy_s, 2), "ratio_over_numpy": round(numpy_s / run_s, 2),
+                     "torque_difference_relative": difference})  # fmt: skip
+        bar.update(1)
+    return rows
 
 
 def _sharded(values):
@@ -135,13 +179,15 @@ def child():
 
 def main():
     scale_batch = 64 if ARGS.quick else 256
-    steps = 2 * len(BATCHES) + 3  # batch scans, two loops, device scaling
+    steps = 2 * len(BATCHES) + len(FOUR_BAR_BATCHES) + 3  # batch scans, two loops, device scaling
     report = {
         "benchmark": "bench_sweep", "quick": ARGS.quick, "machine": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(), "jax": jax.__version__, "backend": jax.default_backend(),
-        "knee": {"t1_s": 12.0, "dt_s": KNEE_DT}, "pendulum": {"t1_s": PENDULUM_T1, "dt_s": PENDULUM_DT, "integrator": "rk4"},
+        "four_bar": {"t1_s": 1.0, "dt_s": FOUR_BAR_DT, "pivot_range_m": 0.03},
+        "knee": {"t1_s": KNEE_T1, "dt_s": KNEE_DT}, "pendulum": {"t1_s": PENDULUM_T1, "dt_s": PENDULUM_DT, "integrator": "rk4"},
     }
     with tqdm(total=steps, desc="bench_sweep", unit="run") as bar:
+        report["four_bar"]["batches"] = four_bar_scan(bar)
         for case in ("knee", "pendulum"):
             report[case]["batches"] = batch_scan(case, BATCHES, bar)
             report[case]["loop_of_single_jitted_runs"] = loop_baseline(case, LOOP_DESIGNS)
