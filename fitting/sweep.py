@@ -23,9 +23,8 @@ coordinate, trapezoid rule; P > 0 when the driver feeds energy in), `<driver>_po
 `<joint>_force_peak`, `<joint>_force_rms` (N: |(Fx, Fy)| of each joint's reaction on its first
 body), `<coordinate>_range` (m or rad: max - min of a chosen body coordinate), `max_violation`
 (m or rad: max |Phi|) and `singularity_margin` (min over the saved times of the smallest singular
-value of the constraint Jacobian Phi_q, exact by `jaxmbd.jacobian_singular_values`; the cheaper
-inverse-iteration estimate of the kinematic solve overestimated it by 45-85 % on the slider-crank,
-so it is not used) and `<name>_tracking_rms` (m or rad: RMS of a coordinate minus data interpolated
+value of the constraint Jacobian Phi_q, by `jaxmbd.smallest_singular_values`: inverse iteration
+warm-started along the motion, its minimum recomputed by the exact Jacobi SVD) and `<name>_tracking_rms` (m or rad: RMS of a coordinate minus data interpolated
 linearly at the saved times, over the samples inside the data's time span). Metrics use only
 the samples before `t_fail_s`; a design failing at t0 has nan ones.
 """
@@ -46,7 +45,7 @@ from jaxmbd import (
     PHYSICAL_BOUNDS, RESULTS, AbstractContact, AbstractFixedStep, AngleDriver, Checks, ConfigurationError, Distance,
     ModelBuilder, ModelError, RelativeAngleDriver, RotationalSpringDamper, SpringDamper, Spline, State, assemble,
     check_constraint_rank, check_fully_driven, check_time_grid, jacobian_singular_values, kinematics, simulate,
-    solver_named,
+    smallest_singular_values, solver_named,
 )
 
 from . import sweep_store as store
@@ -363,12 +362,7 @@ def _masked(x, valid, how):
 
 def _margins(model, sol):
     """Smallest singular value of Phi_q at every saved time, (ns,)."""
-    prepared = model.prepared()
-
-    def smin(t, q):
-        return jacobian_singular_values(prepared, q, t)[-1]
-
-    return jax.vmap(smin)(sol.t, sol.q)
+    return smallest_singular_values(model, sol.t, sol.q)
 
 
 def _checked_status(sol, analysis, margins):
