@@ -44,7 +44,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxmbd import (
     PHYSICAL_BOUNDS, RESULTS, AbstractContact, AbstractFixedStep, AngleDriver, Checks, ConfigurationError, Distance,
     ModelBuilder, ModelError, RelativeAngleDriver, RotationalSpringDamper, SpringDamper, Spline, State, assemble,
-    check_constraint_rank, check_fully_driven, check_time_grid, jacobian_singular_values, kinematics, simulate,
+    check_constraint_rank, check_fully_driven, check_time_grid, kinematics, simulate,
     smallest_singular_values, solver_named,
 )
 
