@@ -8,13 +8,19 @@ along a leading axis by the model builder, and a stacked function returns arrays
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 
 class AbstractFunction(eqx.Module):
     """A scalar function of time with exact derivatives."""
 
-    def __call__(self, t):
+    def __call__(self, t) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """(f, df/dt, d2f/dt2) at time t (s); each (k,) for a stacked batch of k functions."""
         raise NotImplementedError
+
+    def prepared(self) -> "AbstractFunction":
+        """The function ready for repeated evaluation; only a `Spline` has anything to compute."""
+        return self
 
 
 class Constant(AbstractFunction):
@@ -22,7 +28,7 @@ class Constant(AbstractFunction):
 
     value: jax.Array
 
-    def __init__(self, value=0.0):
+    def __init__(self, value: ArrayLike = 0.0):
         self.value = jnp.asarray(value, dtype=float)
 
     def __call__(self, t):
@@ -36,7 +42,7 @@ class Linear(AbstractFunction):
     value: jax.Array
     rate: jax.Array
 
-    def __init__(self, value=0.0, rate=0.0):
+    def __init__(self, value: ArrayLike = 0.0, rate: ArrayLike = 0.0):
         self.value = jnp.asarray(value, dtype=float)
         self.rate = jnp.asarray(rate, dtype=float)
 
@@ -52,7 +58,7 @@ class Sine(AbstractFunction):
     phase: jax.Array
     offset: jax.Array
 
-    def __init__(self, amplitude=1.0, omega=1.0, phase=0.0, offset=0.0):
+    def __init__(self, amplitude: ArrayLike = 1.0, omega: ArrayLike = 1.0, phase: ArrayLike = 0.0, offset: ArrayLike = 0.0):
         self.amplitude = jnp.asarray(amplitude, dtype=float)
         self.omega = jnp.asarray(omega, dtype=float)
         self.phase = jnp.asarray(phase, dtype=float)
@@ -129,12 +135,12 @@ class Spline(AbstractFunction):
     values: jax.Array
     m2: jax.Array | None = None
 
-    def __init__(self, t, values, m2=None):
+    def __init__(self, t: ArrayLike, values: ArrayLike, m2: jax.Array | None = None):
         self.t = jnp.asarray(t, dtype=float)
         self.values = jnp.asarray(values, dtype=float)
         self.m2 = m2
 
-    def prepared(self):
+    def prepared(self) -> "Spline":
         """The same spline with its knot second derivatives computed from `t` and `values`."""
         if self.values.ndim == 2:
             m2 = jax.vmap(_not_a_knot_second_derivatives)(self.t, self.values)
@@ -172,7 +178,7 @@ class PiecewiseLinear(AbstractFunction):
     t: jax.Array
     values: jax.Array
 
-    def __init__(self, t, values):
+    def __init__(self, t: ArrayLike, values: ArrayLike):
         self.t = jnp.asarray(t, dtype=float)
         self.values = jnp.asarray(values, dtype=float)
 

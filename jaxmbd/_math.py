@@ -8,9 +8,13 @@ NumPy arrays (float64), so host-side code (model builders, readers, plots) neith
 dispatch cost nor depends on `jax_enable_x64`.
 """
 
+from typing import overload
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.typing import ArrayLike
 
 
 def _namespace(*xs):
@@ -18,6 +22,10 @@ def _namespace(*xs):
     return jnp if any(isinstance(x, jax.Array) for x in xs) else np
 
 
+@overload
+def rotation(phi: jax.Array) -> jax.Array: ...
+@overload
+def rotation(phi: npt.ArrayLike) -> np.ndarray: ...
 def rotation(phi):
     """Rotation matrices A(phi) = [[cos, -sin], [sin, cos]], shape (..., 2, 2), from angles (...,) in rad."""
     xp = _namespace(phi)
@@ -25,6 +33,12 @@ def rotation(phi):
     return xp.stack([xp.stack([c, -s], -1), xp.stack([s, c], -1)], -2)
 
 
+@overload
+def rotate(phi: jax.Array, s: ArrayLike) -> jax.Array: ...
+@overload
+def rotate(phi: ArrayLike, s: jax.Array) -> jax.Array: ...
+@overload
+def rotate(phi: npt.ArrayLike, s: npt.ArrayLike) -> np.ndarray: ...
 def rotate(phi, s):
     """A(phi) s: vectors (..., 2) (any unit; the result has the same) rotated by angles (...,) in rad."""
     xp = _namespace(phi, s)
@@ -33,6 +47,10 @@ def rotate(phi, s):
     return xp.stack([c * s[..., 0] - sn * s[..., 1], sn * s[..., 0] + c * s[..., 1]], -1)
 
 
+@overload
+def perp(v: jax.Array) -> jax.Array: ...
+@overload
+def perp(v: npt.ArrayLike) -> np.ndarray: ...
 def perp(v):
     """Rotate vectors (..., 2) by +90 degrees: [-v_y, v_x]. B(phi) s = perp(A(phi) s)."""
     xp = _namespace(v)
@@ -40,6 +58,12 @@ def perp(v):
     return xp.stack([-v[..., 1], v[..., 0]], -1)
 
 
+@overload
+def cross(a: jax.Array, b: ArrayLike) -> jax.Array: ...
+@overload
+def cross(a: ArrayLike, b: jax.Array) -> jax.Array: ...
+@overload
+def cross(a: npt.ArrayLike, b: npt.ArrayLike) -> np.ndarray: ...
 def cross(a, b):
     """Planar cross product a_x b_y - a_y b_x (...,) of vectors (..., 2)."""
     xp = _namespace(a, b)
@@ -47,7 +71,7 @@ def cross(a, b):
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def safe_norm(v, eps=1e-300):
+def safe_norm(v: jax.Array, eps: float = 1e-300) -> jax.Array:
     """Euclidean norm over the last axis with a finite gradient at zero."""
     sq = jnp.sum(v * v, axis=-1)
     safe = jnp.where(sq > eps, sq, 1.0)

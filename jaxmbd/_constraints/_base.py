@@ -11,6 +11,7 @@ from typing import ClassVar, NamedTuple
 import equinox as eqx
 import jax
 
+from .._functions import AbstractFunction
 from .._math import perp, rotate
 
 
@@ -37,7 +38,7 @@ class BodyPoint(NamedTuple):
     velocity: jax.Array  # (k, 2) rd + B s phid
 
 
-def body_point(q, qd, s):
+def body_point(q: jax.Array, qd: jax.Array, s: jax.Array) -> BodyPoint:
     """Global position, arm and velocity of body-fixed points s (k, 2) on bodies q, qd (k, 3)."""
     arm = rotate(q[:, 2], s)
     return BodyPoint(q[:, :2] + arm, arm, qd[:, :2] + perp(arm) * qd[:, 2:3])
@@ -69,9 +70,15 @@ class AbstractConstraint(eqx.Module):
     def __len__(self):
         return len(self.names)
 
+    def points(self) -> tuple[jax.Array, ...]:
+        """The body-fixed points of the sides in `point_sides`, each (k, 2) m."""
+        return tuple(getattr(self, f"points_{side}") for side in self.point_sides)
+
 
 class AbstractDriver(AbstractConstraint):
     """A constraint that prescribes a coordinate with a function of time f(t)."""
+
+    function: eqx.AbstractVar[AbstractFunction]
 
     def force_direction(self, qi, qj, t):
         """d phi / d f, shape (k, nc): the driver's reaction is lambda . (d phi / d f)."""

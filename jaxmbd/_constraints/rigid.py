@@ -1,5 +1,7 @@
 """Rigid (weld) joint: coincident points and a fixed relative angle (3 equations)."""
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 
@@ -19,7 +21,7 @@ class Rigid(AbstractConstraint):
     point_sides = ("i", "j")
 
     def terms(self, qi, qdi, qj, qdj, t):
-        ids = dict(names=self.names, body_i=self.body_i, body_j=self.body_j)
+        ids: dict[str, Any] = dict(names=self.names, body_i=self.body_i, body_j=self.body_j)
         pin = Revolute(points_i=self.points_i, points_j=self.points_j, **ids).terms(qi, qdi, qj, qdj, t)
         rot = RelativeAngle(angle=self.angle, **ids).terms(qi, qdi, qj, qdj, t)
         return ConstraintTerms(*(jnp.concatenate([a, b], axis=1) for a, b in zip(pin, rot)))

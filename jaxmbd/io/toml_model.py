@@ -12,6 +12,7 @@ import os
 import pathlib
 import re
 import tomllib
+from typing import Any, NoReturn
 
 import jax
 import numpy as np
@@ -124,7 +125,7 @@ class _Reader:
     def __init__(self, source):
         self.source = source
 
-    def fail(self, where, message):
+    def fail(self, where, message) -> NoReturn:
         raise ModelError(f"{self.source}: {where}: {message}" if where else f"{self.source}: {message}")
 
     def keys(self, where, table, required, optional):
@@ -195,7 +196,7 @@ class _Reader:
             if name in self.names:
                 self.fail(where, f"name: duplicate name {name!r}")
             self.names.add(name)
-        kwargs = {"name": name}
+        kwargs: dict[str, Any] = {"name": name}
         for key, kind_of in {**required, **optional}.items():
             if key in table:
                 kwargs[key] = self.value(f"{where}: {key}", kind_of, table[key], kwargs, key)
@@ -260,12 +261,12 @@ class _Reader:
             self.fail(where, f"must be at least {minimum!r}, got {x!r}")
         return x
 
-    def array(self, where, value, shape):
+    def array(self, where, value, shape) -> list[Any]:
         """Nested lists of finite numbers of the given shape, as nested lists of floats."""
         n = "x".join(map(str, shape))
         expected = f"a list of {n} numbers" if len(shape) == 1 else f"a {n} array of numbers"
 
-        def check(v, shape):
+        def check(v, shape) -> Any:
             if not shape:
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     self.fail(where, f"expected {expected}, got {_show(value)}")
@@ -360,10 +361,11 @@ def _entries(families, types, bodies):
                 entry["body"] = bodies[bi]
             else:
                 entry["bodies"] = [bodies[bi], bodies[bj]]
-            if g.point_sides == ("i", "j"):
-                entry["points"] = [g.points_i[k], g.points_j[k]]
-            elif g.point_sides == ("i",):
-                entry["point"] = g.points_i[k]
+            points = [p[k] for p in g.points()]
+            if len(points) == 2:
+                entry["points"] = points
+            elif len(points) == 1:
+                entry["point"] = points[0]
             if isinstance(g, (C.CoordinateDriver, C.RelativeCoordinateDriver)):
                 entry["axis"] = ("x", "y")[g.coordinate[k]]
             for field in ("axis", "direction", "angle", "length"):

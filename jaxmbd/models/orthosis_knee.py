@@ -21,7 +21,7 @@ import numpy as np
 
 from .._builder import ModelBuilder
 from ..geometry import cross, perpendicular, rotate, rotation_matrix
-from .._functions import Constant, Linear, Sine, Spline
+from .._functions import AbstractFunction, Constant, Linear, Sine, Spline
 
 Point = tuple[float, float]
 
@@ -226,7 +226,7 @@ def _local(q, p):
     return rotation_matrix(-q[2]) @ (np.asarray(p, float) - q[:2])
 
 
-def flexion_to_tibia_angle(function):
+def flexion_to_tibia_angle(function: AbstractFunction | float) -> AbstractFunction:
     """The jaxmbd function of phi_tibia = -pi/2 - theta(t) for a flexion function theta(t) of
     kind Constant, Linear, Sine or Spline (kept the same kind, so that the model has a file form)."""
     if isinstance(function, (int, float)):
