@@ -1,6 +1,7 @@
 """`ModelBuilder`: build a `Model` by body and joint names, with validation before tracing."""
 
 from collections import OrderedDict
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -345,7 +346,7 @@ def _group(entries):
         groups.setdefault(key, []).append((name, bi, bj, fields))
     families = []
     for (cls, _), members in groups.items():
-        kwargs = dict(
+        kwargs: dict[str, Any] = dict(
             names=tuple(m[0] for m in members), body_i=tuple(m[1] for m in members), body_j=tuple(m[2] for m in members)
         )
         for field in members[0][3]:

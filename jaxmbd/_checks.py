@@ -6,6 +6,7 @@ import numbers
 import os
 
 import jax
+import jax.core
 import numpy as np
 
 from ._errors import ModelError
@@ -113,7 +114,7 @@ def check_history_size(model: Model, nsamples: int, analysis: str, state_size: i
 def check_positive(analysis: str, **values):
     """`ValueError` naming the first option that is not a finite positive number."""
     for name, value in values.items():
-        if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+        if not (isinstance(value, numbers.Real) and math.isfinite(value) and float(value) > 0):
             raise ValueError(f"{analysis}: {name} must be a finite positive number, got {value!r}")
 
 
@@ -125,7 +126,8 @@ def _memory_bytes() -> float:
 
 
 def _bytes(n: float) -> str:
-    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
-        if n < 1000 or unit == "PB":
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000:
             return f"{n:.3g} {unit}"
         n /= 1000
+    return f"{n:.3g} PB"

@@ -7,6 +7,8 @@ opposes the slip velocity v (m/s) of the body's contact point relative to the ot
 See docs/contact.md.
 """
 
+import functools
+import operator
 from typing import NamedTuple
 
 import equinox as eqx
@@ -270,7 +272,7 @@ class ContactSolution(Solution):
     """A `Solution` of a model with LN or Flores contacts: adds `contact_memory` (ns, ncontact)
     m/s, the approach velocity each such contact used at each saved time."""
 
-    contact_memory: jax.Array = None
+    contact_memory: jax.Array | None = None
 
 
 # post-processing -------------------------------------------------------------------------------
@@ -306,7 +308,7 @@ def ground_reaction(model, solution, bodies=None):
     ]
     if not chosen:
         raise ValueError("no ground contacts on the chosen bodies")
-    total = sum(f for f, _ in chosen)
-    moment = sum(f[:, 1] * p[:, 0] for f, p in chosen)
+    total = functools.reduce(operator.add, [f for f, _ in chosen])
+    moment = functools.reduce(operator.add, [f[:, 1] * p[:, 0] for f, p in chosen])
     loaded = total[:, 1] > 0
     return total, jnp.where(loaded, moment / jnp.where(loaded, total[:, 1], 1.0), jnp.nan)

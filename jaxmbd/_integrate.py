@@ -170,7 +170,7 @@ def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt, max_
     if issubclass(solver_class, diffrax.AbstractImplicitSolver):
         # Full Newton: the default chord iteration (one Jacobian per step) rejects most steps on
         # stiff springs, so the step size collapses.
-        solver = solver_class(root_finder=optimistix.Newton(rtol=ROOT_TOLERANCE * rtol, atol=ROOT_TOLERANCE * atol))
+        solver = solver_class(root_finder=optimistix.Newton(rtol=ROOT_TOLERANCE * rtol, atol=ROOT_TOLERANCE * atol))  # pyright: ignore[reportCallIssue]  # narrowed to the abstract class; every concrete implicit solver takes root_finder
     else:
         solver = solver_class()
     term = diffrax.ODETerm(lambda t, y, args: _rhs(model, t, y, memory_params=memory_params)[0])
@@ -187,7 +187,7 @@ def _diffrax(model, y0, t0, t1, ts, solver_name, rtol, atol, max_steps, dt, max_
         adjoint=diffrax.RecursiveCheckpointAdjoint(),
         throw=False,
     )
-    ys = sol.ys
+    ys = jnp.asarray(sol.ys)
     reached = jnp.all(jnp.isfinite(ys), axis=1)
     pivot, pivot_row, violation, worst = jax.vmap(lambda t, y: _rhs(model, t, y, memory_params=memory_params)[1])(ts, ys)
     solver_code = jnp.where(sol.result == diffrax.RESULTS.max_steps_reached, RESULTS.max_steps_reached, RESULTS.solver_failed)

@@ -3,9 +3,12 @@
 import csv
 import pathlib
 import warnings
+from collections.abc import Callable
+from typing import Any, ClassVar
 
 import equinox as eqx
 import jax
+import jax.core
 import jax.numpy as jnp
 import numpy as np
 
@@ -28,6 +31,7 @@ class RESULTS:
     energy_drift = 6
     solver_failed = 7
     warnings = (energy_drift,)
+    is_failure: ClassVar[Callable[[Any], Any]]  # the module function is_failure, assigned below
     messages = {
         0: "successful",
         1: "the constraint Jacobian became singular (dependent constraints or a locking posture)",
@@ -221,7 +225,7 @@ def is_failure(status):
 RESULTS.is_failure = staticmethod(is_failure)
 
 
-def first_failure(status, t_fail, fail_row, code, failed, t, row=-1):
+def first_failure(status, t_fail, fail_row, code, failed, t, row: Any = -1):
     """Record the first failure: returns the updated (status, t_fail, fail_row)."""
     new = (status == RESULTS.successful) & failed
     return (

@@ -1,5 +1,7 @@
 """Evaluate all constraints and forces of a model at one state: Phi, Phi_q, Phi_t, gamma, Q."""
 
+import functools
+import operator
 from typing import NamedTuple
 
 import jax
@@ -89,5 +91,5 @@ def generalized_forces(model: Model, q, qd, t, weight=None):
     total = gravity_forces(model) if weight is None else weight
     if model.forces:
         qa, qda = augment(q), augment(qd)
-        total = total + sum(f.generalized(qa, qda, t) for f in model.forces)[1:]
+        total = total + functools.reduce(operator.add, [f.generalized(qa, qda, t) for f in model.forces])[1:]
     return total

@@ -54,8 +54,8 @@ def _parser():
     sim.set_defaults(run=_simulate)
     kin.set_defaults(run=_kinematics)
     from .biomech.cli import add_parser as add_inverse_dynamics_parser
-    from .fitting.cli import add_parser as add_fit_parser
-    from .fitting.sweep_cli import add_parser as add_sweep_parser
+    from jaxmbd.fitting.cli import add_parser as add_fit_parser
+    from jaxmbd.fitting.sweep_cli import add_parser as add_sweep_parser
 
     add_inverse_dynamics_parser(commands)
     add_fit_parser(commands)

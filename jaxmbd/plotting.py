@@ -160,7 +160,7 @@ def draw_model(model, q=None, ax=None, *, forces=None, force_scale=None, joint_r
         outline = _body_outline(globals_[b], q[b - 1, :2])
         (links[name],) = ax.plot(outline[:, 0], outline[:, 1], "-", color=color, lw=2.5, solid_capstyle="round", zorder=2)
         if labels:
-            ax.annotate(name, q[b - 1, :2], fontsize=8, color=color, xytext=(3, 3), textcoords="offset points")
+            ax.annotate(name, tuple(q[b - 1, :2]), fontsize=8, color=color, xytext=(3, 3), textcoords="offset points")
     _ground_hatch(ax, _unique(globals_[0]), size)
     joints = _draw_joints(ax, model, q_aug, radius, color)
     springs, contacts = _draw_forces(ax, model, q_aug, size)
@@ -187,7 +187,7 @@ def _draw_joints(ax, model, q_aug, radius, color):
     for g in model.joints:
         if g.family in ("revolute", "rigid"):
             for name, bj, s in zip(g.names, g.body_j, np.asarray(g.points_j)):
-                circle = Circle(_global(q_aug, bj, s), radius, facecolor="white", edgecolor="k", lw=1.2, zorder=4)
+                circle = Circle(tuple(_global(q_aug, bj, s)), radius, facecolor="white", edgecolor="k", lw=1.2, zorder=4)
                 joints[name] = [ax.add_patch(circle)]
         elif g.family == "translational":
             for name, bi, s, axis in zip(g.names, g.body_i, np.asarray(g.points_i), np.asarray(g.axis)):
@@ -213,7 +213,7 @@ def _draw_forces(ax, model, q_aug, size):
             (springs[force.name],) = ax.plot(*_zigzag(a, b, width=0.02 * size).T, color="C2", lw=1.2, zorder=3)
         for body, s, radius in _attachments(force):
             if radius is not None:
-                circle = Circle(_global(q_aug, body, s), radius, fill=False, edgecolor="C1", lw=1.5, zorder=3)
+                circle = Circle(tuple(_global(q_aug, body, s)), radius, fill=False, edgecolor="C1", lw=1.5, zorder=3)
                 contacts.setdefault(force.name, []).append(ax.add_patch(circle))
         if getattr(force, "ground_height", None) is not None:
             _ground_line(ax, force, q_aug, size)

@@ -20,6 +20,7 @@ uniform slender rods of linear density `density` (kg/m, J = m l^2 / 12).
 """
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -50,7 +51,7 @@ def _ground_points(lengths, phi12):
     return o, r1, r1 + l2 * _unit(math.pi / 2 - phi12)
 
 
-def posture(theta4, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54):
+def posture(theta4: float, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54) -> dict[str, Any] | None:
     """Closed-form posture at coupler angle theta4 (rad) on assembly `branch` (+1 or -1).
 
     Returns a dict of the joint points "O", "r1".."r4", "d" (2,) m and the link angles
@@ -74,6 +75,14 @@ def posture(theta4, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=
     return points | angles
 
 
+def _assembled(theta4, lengths, branch, phi12, phi54) -> dict[str, Any]:
+    """`posture`, with a ValueError where theta4 (rad) cannot be assembled."""
+    p = posture(theta4, lengths, branch, phi12, phi54)
+    if p is None:
+        raise ValueError(f"the linkage cannot be assembled at theta4 = {theta4!r} rad on branch {branch}")
+    return p
+
+
 def dead_point(input, start=THETA4_EXTENDED, direction=-1, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54):
     """Input angle (rad) of the first dead point met when `input` moves from the posture at
     theta4 = `start` on `branch` in `direction` (+1 increasing, -1 decreasing).
@@ -87,7 +96,7 @@ def dead_point(input, start=THETA4_EXTENDED, direction=-1, lengths=LENGTHS, bran
     if input == "theta4":  # |l2 e(gamma) - l5 e(theta4 + phi54)| = diagonal
         x0, diagonals, a, b, shift = start, (l6 - l3, l6 + l3), l2, l5, gamma - phi54
     elif input == "theta6":  # r3 = r1 - l6 e(theta6): |l2 e(gamma) + l6 e(theta6)| = diagonal
-        x0, diagonals, a, b, shift = posture(start, lengths, branch, phi12, phi54)["theta6"], (l3 + l5, l3 - l5), l2, l6, gamma + math.pi
+        x0, diagonals, a, b, shift = _assembled(start, lengths, branch, phi12, phi54)["theta6"], (l3 + l5, l3 - l5), l2, l6, gamma + math.pi
     else:
         raise ValueError(f"input must be 'theta4' or 'theta6', got {input!r}")
     candidates = []
@@ -144,7 +153,7 @@ def knee_link(
     if driver == "theta4":
         b.angle_driver("L4", Linear(theta4_0, -omega), name="theta4-driver")
     elif driver == "theta6":
-        b.angle_driver("L6", Linear(posture(theta4_0, lengths, branch, phi12, phi54)["theta6"], -omega), name="theta6-driver")
+        b.angle_driver("L6", Linear(_assembled(theta4_0, lengths, branch, phi12, phi54)["theta6"], -omega), name="theta6-driver")
     elif driver == "d":
         amplitude, offset = 0.5 * (p_max - p_min) * CM, -p_min * CM
         fn = Sine(amplitude=amplitude, omega=2 * math.pi / period, phase=1.0, offset=offset)
@@ -159,7 +168,7 @@ def theta4_for_height(d_y, lo=None, hi=None, lengths=LENGTHS, branch=EXTENDED_BR
     d_y (m), by bisection of the closed-form posture (d_y rises monotonically with theta4 there
     on the default branch)."""
     lo, hi = math.radians(100.0) if lo is None else lo, math.radians(150.0) if hi is None else hi
-    height = lambda th: posture(th, lengths, branch, phi12, phi54)["d"][1] - d_y
+    height = lambda th: _assembled(th, lengths, branch, phi12, phi54)["d"][1] - d_y
     if height(lo) * height(hi) > 0:
         raise ValueError(f"d_y = {d_y} m is not reached for theta4 in [{lo}, {hi}] rad")
     for _ in range(100):
