@@ -17,7 +17,7 @@ MAX_SPREAD = 5.0
 MIN_SPREAD = 0.01
 
 
-def check_marker_scale(source: str, positions, unit: str, line: int | None, field: str) -> None:
+def check_marker_scale(source: str, positions, unit: str, line: int | None, field: str | None) -> None:
     """Check that markers (positions (n, m, d) in m, NaN for missing) fit the declared `unit`.
     With three or more markers, a median spread beyond `MAX_SPREAD` m is a `DataFormatError`
     and one under `MIN_SPREAD` m a `DataWarning`; a median distance from the origin beyond

@@ -18,6 +18,11 @@ _AXES = ("x", "y", "z")
 class _Columns:
     """Named-column access shared by the records."""
 
+    time: np.ndarray
+    columns: tuple[str, ...]
+    data: np.ndarray
+    units: tuple[str, ...]
+
     def column(self, name: str) -> np.ndarray:
         """Column ``name`` as an (n,) array."""
         try:
@@ -111,7 +116,7 @@ class MarkerTrajectory(_Columns):
     @property
     def missing(self) -> np.ndarray:
         """(n, m) bool: marker missing (any coordinate NaN) in that frame."""
-        return np.isnan(self.positions).any(axis=2)
+        return np.asarray(np.isnan(self.positions).any(axis=2))
 
 
 @dataclass(frozen=True, eq=False)

@@ -101,7 +101,7 @@ def readonly(a) -> np.ndarray:
     return out
 
 
-def unique_names(source: str, line: int, names, what: str = "column") -> None:
+def unique_names(source: str, line: int | None, names, what: str = "column") -> None:
     """Refuse empty or duplicated column names."""
     seen: set[str] = set()
     for k, n in enumerate(names):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 
-class _Located:
+class _Located(Exception):
     """A message about a place in a data file: ``path`` (str), ``line`` (1-based int, or None
     where no line applies), ``field`` (column, header key or element, or None), ``reason``."""
 

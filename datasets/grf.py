@@ -95,6 +95,7 @@ def read_grf(path, external_loads=None) -> GroundReactions:
 def _identifier_like(label: str, kind: str) -> str:
     """The identifier of `kind` in the naming of another column of the same group."""
     m = _GROUP.match(label)
+    assert m is not None, f"{label!r} is a column of a ground-reaction group"
     prefix = f"{m['prefix']}_" if m["prefix"] else ""
     infix = (m["finfix"] if m["force"] else m["tinfix"]) or ""
     side = f"{infix}_" if infix else ""

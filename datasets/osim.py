@@ -523,7 +523,7 @@ def read_osim(path) -> OsimModel:
             check_type(j)
             if j.tag not in JOINT_TYPES:
                 raise doc.error(j, f"unknown joint type <{j.tag}>")
-            add(*_joint_v3(doc, j, b.get("name")), j)
+            add(*_joint_v3(doc, j, b.get("name", "")), j)
     children = [j.child.body for j in joints.values()]
     for name in bodies:
         if children.count(name) != 1:

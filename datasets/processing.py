@@ -58,7 +58,7 @@ def lowpass(values, rate: float, cutoff: float = 6.0, order: int = 4, *, nan: st
             i = int(np.flatnonzero(holes[:, k])[0])
             raise ValueError(f"NaN in column {k} at sample {i}: pass nan='interpolate' or 'keep'")
         flat = _interp_nan(flat)
-    sos = butter(order, cutoff / (rate / 2), btype="low", output="sos")
+    sos = np.asarray(butter(order, cutoff / (rate / 2), btype="low", output="sos"))
     padlen = 3 * (2 * len(sos) + 1)
     if flat.shape[0] <= padlen:
         raise ValueError(f"signal of {flat.shape[0]} samples is too short for an order-{order} filter (needs > {padlen})")
@@ -250,7 +250,7 @@ class GaitEvents:
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """[start, stop) index runs where mask is True."""
     d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+    return [(int(a), int(b)) for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1))]
 
 
 def gait_events(time, vertical_force, threshold: float = 20.0, min_duration: float = 0.1, *, interpolate: bool = True) -> GaitEvents:
