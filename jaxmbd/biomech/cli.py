@@ -7,6 +7,7 @@ import argparse
 import json
 import pathlib
 import time
+from typing import Any
 
 import numpy as np
 
@@ -187,7 +188,7 @@ def _csu(args, out):
     cutoff = 6.0 if args.cutoff is None else args.cutoff
     if args.data is not None and not pathlib.Path(args.data).is_file():
         raise OSError(f"--data {args.data}: no such file")
-    settings = dict(cutoff=cutoff)
+    settings: dict[str, Any] = dict(cutoff=cutoff)
     if args.refresults_settings:
         settings = dict(cutoff=csu_leg.REFERENCE_CUTOFF, fractions=csu_leg.REFERENCE_FRACTIONS)
     trial = csu_leg.load_trial(args.data)
@@ -197,7 +198,7 @@ def _csu(args, out):
     run_s = time.perf_counter() - start
     csv_path = out / "inverse_dynamics_csu.csv"
     result.write_csv(csv_path)
-    report = dict(analysis="inverse-dynamics", form="csu", data=args.data or "embedded csu-gait2d-subject7", mass_kg=mass,
+    report: dict[str, Any] = dict(analysis="inverse-dynamics", form="csu", data=args.data or "embedded csu-gait2d-subject7", mass_kg=mass,
                   cutoff_hz=settings["cutoff"], segment_fractions=settings.get("fractions", csu_leg.WINTER), samples=len(result.time),
                   t0=float(result.time[0]), t1=float(result.time[-1]), run_s=run_s, columns=["time_s", *csu_leg.COLUMNS],
                   outputs=[csv_path.name])  # fmt: skip

@@ -286,7 +286,7 @@ class CSUResult:
         """(n, 15) in `COLUMNS` order."""
         return np.column_stack([self.angles, self.velocities, self.moments, self.forces])
 
-    def columns(self):
+    def columns(self) -> dict[str, np.ndarray]:
         """Dict column name -> (n,)."""
         return dict(zip(COLUMNS, self.table().T))
 

@@ -133,7 +133,7 @@ def loads_by_nearest_body(sag: SagittalModel, grf_path, times, c) -> tuple[list[
             notes.append(f"{grf.source}: force group {g.force_identifier!r} never exceeds {STANCE_FORCE:g} N and is not applied")
             continue
         distance = {b: float(np.mean(np.linalg.norm(com[b][inside][stance] - point[stance], axis=1))) for b in bodies}
-        body = min(distance, key=distance.get)
+        body = min(distance, key=distance.__getitem__)
         entries.append(ExternalLoad(
             name=key or "ground_force", applied_to_body=body, force_identifier=g.force_identifier,
             point_identifier=g.point_identifier, torque_identifier=g.torque_identifier if np.any(g.torque) else "",

@@ -59,13 +59,13 @@ class Gait7Segments:
         return self.hat.mass + 2 * (self.thigh.mass + self.shank.mass + self.foot.mass)
 
 
-def lump(parts):
+def lump(parts) -> tuple[float, float, np.ndarray]:
     """Combine rigid parts [(mass, izz, com (2,))] in one frame: (mass, izz about the combined
     centre of mass, com) by the parallel-axis theorem."""
     m = sum(p[0] for p in parts)
     com = sum(p[0] * np.asarray(p[2], float) for p in parts) / m
     izz = sum(p[1] + p[0] * float(np.sum((np.asarray(p[2], float) - com) ** 2)) for p in parts)
-    return m, izz, com
+    return m, izz, np.asarray(com)
 
 
 def segments_from_osim(osim, side="r", lumbar_angle=0.0, knee_angle=0.0):

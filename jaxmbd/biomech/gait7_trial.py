@@ -14,6 +14,7 @@ Files are read with `jaxmbd.datasets`.
 import dataclasses
 import math
 import os
+from typing import Any
 
 import numpy as np
 
@@ -138,7 +139,7 @@ def trial_model(ik_path, grf_path, osim_path, *, cutoff=6.0, order=4, lumbar_ang
     coordinates (n, 9) filtered, SI units, OpenSim signs)."""
     cols, data, in_degrees = read_table(ik_path)
     t = data[:, 0]
-    rate = 1.0 / np.mean(np.diff(t))
+    rate = 1.0 / float(np.mean(np.diff(t)))
     idx = {c: i for i, c in enumerate(cols)}
     raw = {}
     for c in COORDINATES + ("lumbar_extension",):
@@ -173,7 +174,7 @@ def trial_model(ik_path, grf_path, osim_path, *, cutoff=6.0, order=4, lumbar_ang
                 coupling[f"knee_{side}_{tag}"] = (t, np.sum(d * dpath, axis=1) / length)
             knee[side] = tuple(pairs)
     model = gait7(segments, motion, loads, q0=q0, gravity=tuple(osim.gravity[:2]), knee_distances=knee)
-    extra = dict(coupling=coupling, osim=osim, knots=t, filt=filt, lumbar=lumbar)
+    extra: dict[str, Any] = dict(coupling=coupling, osim=osim, knots=t, filt=filt, lumbar=lumbar)
     return model, t, np.column_stack([filt[c] for c in COORDINATES]), segments, extra
 
 

@@ -51,7 +51,7 @@ def leg_chains(sag: SagittalModel) -> list[tuple[str, ...]]:
             body = parent[body]
         return tuple(out[::-1])
 
-    leaves = sorted((b.name for b in sag.bodies if b.name not in parent.values()), key=height.get)
+    leaves = sorted((b.name for b in sag.bodies if b.name not in parent.values()), key=height.__getitem__)
     chains, starts = [], set()
     for leaf in leaves:
         c = chain(leaf)
@@ -103,7 +103,7 @@ def legs(sag: SagittalModel) -> dict[str, Leg]:
         if None in named or len(set(named)) != len(named):
             raise ValueError(f"{sag.osim.source}: the legs ({', '.join(repr(c[0]) for c in chains)}) have their hips at the "
                              "same z and their names do not say which is right")  # fmt: skip
-        sides = named
+        sides = [s for s in named if s is not None]
     out = {}
     for side, chain in zip(sides, chains):
         members = {name: sag.bodies[sag.names.index(name)].members for name in chain}
@@ -116,7 +116,7 @@ def legs(sag: SagittalModel) -> dict[str, Leg]:
             _segment(sag, chain[0], members[chain[0]], ends[0], ends[1]),
             _segment(sag, chain[1], members[chain[1]], ends[1], ends[2]),
             _segment(sag, chain[2], foot_bodies, ends[2], toe_point),
-            heel=foot_bodies[1] if len(foot_bodies) > 1 else foot_bodies[0], toe=toe,
+            heel=foot_bodies[1 if len(foot_bodies) > 1 else 0], toe=toe,
         )  # fmt: skip
     return out
 
