@@ -13,6 +13,7 @@ import io
 import json
 import pathlib
 import time
+from typing import Any
 
 import numpy as np
 
@@ -206,7 +207,7 @@ def _residual(args, out):
     if grf is None or osim is None:
         raise ConfigurationError("the residual problem needs --ik, --grf and --model (or --trial opensim-subject01)")
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
-    kwargs = {} if free is None else {"free": free}
+    kwargs: dict[str, Any] = {} if free is None else {"free": free}
     if args.train or args.t0 is not None or args.t1 is not None:
         window = args.train or (args.t0, args.t1)
         if None in window:

@@ -104,7 +104,7 @@ _PATH = re.compile(r"^(bodies|forces|joints|drivers)\.([^.\[\]]+)\.([A-Za-z_][\w
 class _Leaf:
     """Where a path points: `where(model)` gives the array, `row` the entry in it (or None)."""
 
-    where: Callable
+    where: Callable | None
     row: int | None
     component: int | None
 
@@ -290,7 +290,7 @@ class ParameterSet:
         return model
 
     @staticmethod
-    def _set(model, p, leaf, value):
+    def _set(model, p, leaf, value) -> Model:
         if leaf is None:
             return p.setter(model, value)
         if leaf.where is None:

@@ -186,14 +186,14 @@ def lower_bound(model, path):
         return None
     section, name, field, _ = match.groups()
     if section == "bodies":
-        return PHYSICAL_BOUNDS.get(_BODY_QUANTITIES.get(field))
+        return PHYSICAL_BOUNDS.get(_BODY_QUANTITIES.get(field, ""))
     if section == "forces":
         owners = [f for f in model.forces if f.name == name]
     else:
         owners = [g for g in (model.joints if section == "joints" else model.drivers) if name in g.names]
     for cls, quantities in _LEAF_QUANTITIES:
         if owners and isinstance(owners[0], cls):
-            return PHYSICAL_BOUNDS.get(quantities.get(field))
+            return PHYSICAL_BOUNDS.get(quantities.get(field, ""))
     return None
 
 
@@ -424,7 +424,7 @@ def _design_metrics(model, sol, analysis, metrics):
         out.append(_masked(sol.q[:, body, axis] - jnp.interp(sol.t, td, vd), inside, "rms"))
     out.append(_masked(sol.position_violation, valid, "peak"))
     if metrics.singularity:
-        out.append(jnp.min(jnp.where(valid, margins, jnp.inf)))
+        out.append(jnp.min(jnp.where(valid, jnp.asarray(margins), jnp.inf)))
     return jnp.stack(out), status, t_fail
 
 
@@ -584,8 +584,8 @@ def merge_tables(out) -> dict:
 
 def _write_parquet(table, path):
     try:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+        import pyarrow as pa  # pyright: ignore[reportMissingImports]  # optional: no Parquet copy without it
+        import pyarrow.parquet as pq  # pyright: ignore[reportMissingImports]  # (see above)
     except ImportError:
         return
     with store.replacing(path) as tmp:

@@ -83,7 +83,7 @@ def _series(table, folder, where):
     if "file" in table:
         t, v = read_series(folder / table.pop("file"))
     elif table.pop("source", None) == "csu-stride":  # the embedded CSU stride's knee flexion (rad)
-        from jaxmbd import datasets
+        import jaxmbd.datasets as datasets
 
         t, v = (tuple(np.asarray(a, float).tolist()) for a in datasets.stride_knee_flexion(datasets.load_default()))
     else:
@@ -108,7 +108,7 @@ def load_config(path):
     if "model" not in config or not config.get("design"):
         raise ConfigurationError(f"{path}: a sweep config needs `model` and at least one [[design]] table")
     model = add_forces(_model(config["model"], folder), config.get("force", ()), f"{path}: [[force]]")
-    design = Design([_make(Variable, d, path, "[[design]]") for d in config["design"]])
+    design = Design(tuple(_make(Variable, d, path, "[[design]]") for d in config["design"]))
     sampler = dict(config.get("sampler", {"kind": "grid"}))
     kind = sampler.pop("kind", "grid")
     if "file" in sampler:

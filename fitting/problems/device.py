@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxmbd
-from jaxmbd import datasets
+import jaxmbd.datasets as datasets
 from jaxmbd.geometry import rotate, rotation_matrix
 from jaxmbd.models import orthosis_knee as ok
 

@@ -386,6 +386,8 @@ def fit_grf(train: Stance, heldout: Stance, *, spheres=None, radius=None, law=LA
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:
             best = (cost, result, params)
+    if best is None:
+        raise ValueError("fit_grf: no start values (start=[])")
     _, result, params = best
     fitted = params.apply(None, jnp.asarray(result.z))
     heldout = level(heldout, train, fitted, rotate) if levelled else heldout

@@ -41,7 +41,7 @@ import numpy as np
 from jaxmbd.fitting import Parameter, ParameterSet, least_squares
 from jaxmbd.fitting.result import write_atomic
 
-from jaxmbd import inverse_dynamics, kinematics
+from jaxmbd import Model, inverse_dynamics, kinematics
 from jaxmbd.biomech import gait7_trial
 from jaxmbd.biomech.gait7 import BODIES, COORDINATES, pose
 
@@ -64,7 +64,7 @@ class ResidualProblem:
     `arms` {body: m} distance from the segment's proximal joint (the hip for the HAT) to its
     prior centre of mass, the yardstick of centre-of-mass shifts."""
 
-    model: object
+    model: Model
     time: np.ndarray
     q: np.ndarray
     qd: np.ndarray

@@ -16,6 +16,7 @@ and k / I_knee: the priors hold the scale and the identifiability report names t
 
 import dataclasses
 import itertools
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -28,6 +29,7 @@ from jaxmbd.geometry import perpendicular, rotate
 from ..losses import angle_tracking
 from ..optimize import least_squares, minimize
 from ..params import Parameter, ParameterSet, to_unconstrained
+from ..result import FitResult
 from .swing_data import Swing, replay, rms_deg
 
 # RK4 steps per data sample (2 ms at 100 Hz: the knee's error is below 1e-6 rad).
@@ -126,7 +128,7 @@ class SwingFit:
     knee curves (rad) of the fitted model, the unfitted pendulum and the replay baseline, and
     the error figures (`report`, deg)."""
 
-    result: object
+    result: FitResult
     params: ParameterSet
     train: Swing
     heldout: Swing
@@ -196,7 +198,7 @@ def evaluate(params: ParameterSet, z, train: Swing, heldout: Swing):
     curves["heldout"]["replay"] = replay(train, heldout)
     h = curves["heldout"]
     err = h["fitted"] - h["measured"]
-    report = {
+    report: dict[str, Any] = {
         "train_rmse_deg": rms_deg(curves["train"]["fitted"] - train.knee),
         "heldout_rmse_deg": rms_deg(err),
         "heldout_max_error_deg": float(np.rad2deg(np.max(np.abs(err)))),

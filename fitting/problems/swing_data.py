@@ -15,9 +15,10 @@ import math
 
 import numpy as np
 
-from jaxmbd.biomech import csu_leg
+from jaxmbd.biomech import SagittalModel, csu_leg
 from jaxmbd.datasets import gait_events, lowpass, read_coordinates, read_osim, read_storage
 from jaxmbd.biomech.gait7 import Segment
+from jaxmbd.biomech.legs import Leg
 
 # Spline knots reach this far beyond the swing (s), so that the drivers are smooth at its ends.
 MARGIN = 0.05
@@ -159,8 +160,8 @@ class OpenSimTrial:
     """An OpenSim trial prepared for swing fits: its `SagittalModel`, the side's `Leg`, the
     coordinate samples (`time` (n,) s, `values` (n, ncoord) filtered, SI) and the leg's motion."""
 
-    sagittal: object
-    leg: object
+    sagittal: SagittalModel
+    leg: Leg
     time: np.ndarray
     motion: dict
     source: str
