@@ -64,7 +64,7 @@ def _check_points(source: str, labels, xyz) -> None:
                               f"+-{MAX_MAGNITUDE:g} in the file's unit ({int(mask.sum())} in all)")  # fmt: skip
 
 
-def read_c3d(path) -> MarkerTrajectory:
+def read_c3d(path: str | os.PathLike[str]) -> MarkerTrajectory:
     """Read a C3D file: markers as a :class:`MarkerTrajectory` (m, laboratory axes as stored)
     with ``analog`` channels (:class:`AnalogData`, their own rate and units) when present.
 

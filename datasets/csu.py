@@ -8,6 +8,7 @@ Tab-separated; one header line starting with ``%`` naming ``TimeStamp``, marker 
 from __future__ import annotations
 
 import re
+import os
 from types import MappingProxyType
 
 import numpy as np
@@ -36,7 +37,7 @@ def _unit(name: str) -> str:
     return ""
 
 
-def read_csu(path, *, plate: str | None = None, cop_threshold: float = 20.0) -> PlanarGaitTrial:
+def read_csu(path: str | os.PathLike[str], *, plate: str | None = None, cop_threshold: float = 20.0) -> PlanarGaitTrial:
     """Read a CSU planar ``rawdata.txt``.
 
     Returns a :class:`PlanarGaitTrial`: ``markers`` (n, m, 2) m with NaN where missing (NaN in

@@ -34,7 +34,7 @@ def _group_column(label: str):
     return "_".join(x for x in (m["prefix"], infix) if x), kind, m["axis"]
 
 
-def read_grf(path, external_loads=None) -> GroundReactions:
+def read_grf(path: str | os.PathLike[str], external_loads: str | os.PathLike[str] | None = None) -> GroundReactions:
     """Read a ground reaction ``.mot`` and split it into force groups.
 
     Groups are found from column names ``[<prefix>_]ground_force_v{x,y,z}`` (force, N),
@@ -115,7 +115,7 @@ def _assign_bodies(source, line, groups, loads) -> dict[str, ForceGroup]:
     return out
 
 
-def read_external_loads_file(xml_path) -> ExternalLoadsFile:
+def read_external_loads_file(xml_path: str | os.PathLike[str]) -> ExternalLoadsFile:
     """Read an OpenSim ExternalLoads ``.xml`` with every ``<ExternalForce>`` in file order.
 
     Each `ExternalLoad` carries its column identifiers (``force_identifier`` such as
@@ -157,7 +157,7 @@ def read_external_loads_file(xml_path) -> ExternalLoadsFile:
     return ExternalLoadsFile(tuple(forces), resolved, source)
 
 
-def read_external_loads(xml_path) -> dict[str, ExternalLoad]:
+def read_external_loads(xml_path: str | os.PathLike[str]) -> dict[str, ExternalLoad]:
     """Read an OpenSim ExternalLoads ``.xml``: ``{applied_to_body: ExternalLoad}`` (one force per
     body; `read_external_loads_file` keeps several). **Raises:** `DataFormatError`."""
     parsed = read_external_loads_file(xml_path)

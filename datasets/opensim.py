@@ -8,11 +8,14 @@ says ``inDegrees=yes``) together with the header; convert with
 from __future__ import annotations
 
 import re
+import os
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
+import numpy.typing as npt
 
 from ._records import Storage
 from ._text import check_rows, number, read_lines, readonly, refuse_nan, unique_names
@@ -192,7 +195,7 @@ def parse_storage(path) -> _Parsed:
     return _Parsed(storage, label_line, key_lines)
 
 
-def read_storage(path) -> Storage:
+def read_storage(path: str | os.PathLike[str]) -> Storage:
     """Read an OpenSim ``.mot``/``.sto`` file: raw values as in the file, plus its header.
 
     Returns a :class:`Storage` with ``time`` (n,) s, ``data`` (n, ncol) in the file's units
@@ -204,11 +207,12 @@ def read_storage(path) -> Storage:
     return parse_storage(path).storage
 
 
-def write_storage(path, time, columns, data, *, title: str = "jaxmbd", in_degrees: bool = False) -> None:
+def write_storage(path: str | os.PathLike[str], time: npt.ArrayLike, columns: Sequence[str], data: npt.ArrayLike, *, title: str = "jaxmbd", in_degrees: bool = False) -> None:
     """Write an OpenSim storage (version 1 header, tab-separated, ``time`` first) that OpenSim
     and `read_storage` read back: ``time`` (n,) s, ``columns`` names (time excluded), ``data``
     (n, len(columns)); values with 10 significant digits."""
-    table = np.column_stack([np.asarray(time, dtype=float), np.asarray(data, dtype=float).reshape(len(time), -1)])
+    time = np.asarray(time, dtype=float)
+    table = np.column_stack([time, np.asarray(data, dtype=float).reshape(len(time), -1)])
     with open(path, "w") as fh:
         fh.write(f"{title}\nversion=1\nnRows={table.shape[0]}\nnColumns={table.shape[1]}\n")
         fh.write(f"inDegrees={'yes' if in_degrees else 'no'}\nendheader\n")

@@ -46,7 +46,7 @@ def _resolve(folder: pathlib.Path, name: str) -> str | None:
     return os.fspath(path if path.is_absolute() else folder / path)
 
 
-def read_inverse_dynamics_setup(path) -> InverseDynamicsSetup:
+def read_inverse_dynamics_setup(path: str | os.PathLike[str]) -> InverseDynamicsSetup:
     """Read an OpenSim ``InverseDynamicsTool`` setup file.
 
     **Raises:** `DataFormatError` naming the file, line and element for XML that does not parse,

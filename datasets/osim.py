@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 from types import MappingProxyType
 from collections.abc import Mapping
@@ -466,7 +467,7 @@ def _couplers(doc: _Document, model_el, coordinates) -> tuple[OsimCoupler, ...]:
     return tuple(out)
 
 
-def read_osim(path) -> OsimModel:
+def read_osim(path: str | os.PathLike[str]) -> OsimModel:
     """Read an OpenSim model file of any XML generation (2.x, 3.x, 4.x).
 
     **Returns:** an `OsimModel` whose joints are keyed by name and whose coordinates keep the

@@ -11,9 +11,17 @@ as in the Cleveland State `leg2d.m` (trapezoidal steps on uneven times, derivati
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from scipy.interpolate import BSpline
+
+    from ._records import PlanarGaitTrial
 
 
 def _interp_nan(x: np.ndarray) -> np.ndarray:
@@ -30,7 +38,7 @@ def _interp_nan(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def lowpass(values, rate: float, cutoff: float = 6.0, order: int = 4, *, nan: str = "raise") -> np.ndarray:
+def lowpass(values: npt.ArrayLike, rate: float, cutoff: float = 6.0, order: int = 4, *, nan: str = "raise") -> np.ndarray:
     """Zero-lag low-pass Butterworth along axis 0 (design ``order``, run forward and back).
 
     ``values`` (n, ...) sampled at ``rate`` Hz; ``cutoff`` Hz (OpenSim filters coordinates at
@@ -68,7 +76,7 @@ def lowpass(values, rate: float, cutoff: float = 6.0, order: int = 4, *, nan: st
     return out.reshape(x.shape)
 
 
-def reflect_pad(values, n: int) -> np.ndarray:
+def reflect_pad(values: npt.ArrayLike, n: int) -> np.ndarray:
     """``values`` (m, ...) extended by ``n`` samples at each end by odd reflection about the end
     points (value and slope continue), as OpenSim's ``Storage::pad``; ``n`` < m."""
     x = np.asarray(values, dtype=np.float64)
@@ -79,7 +87,7 @@ def reflect_pad(values, n: int) -> np.ndarray:
     return np.concatenate([2 * x[0] - x[n:0:-1], x, 2 * x[-1] - x[-2 : -n - 2 : -1]])
 
 
-def butterworth3_zero_lag(values, step: float, cutoff: float) -> np.ndarray:
+def butterworth3_zero_lag(values: npt.ArrayLike, step: float, cutoff: float) -> np.ndarray:
     """OpenSim's low-pass IIR (``Signal::LowpassIIR``) along axis 0: a 3rd-order Butterworth
     by the bilinear transform, run forward and then backward, each pass starting from the first
     three samples as they are. ``step`` s; ``cutoff`` Hz is lowered to 0.49 of the sampling rate
@@ -130,7 +138,7 @@ def _butter2_pass(t, x, f0, state=None):
     return y, yd, ydd, state
 
 
-def winter_filtfilt(t, x, cutoff=6.0, correction=WINTER_CORRECTION, carry_state=True):
+def winter_filtfilt(t: npt.ArrayLike, x: npt.ArrayLike, cutoff: float = 6.0, correction: float = WINTER_CORRECTION, carry_state: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Zero-lag low-pass and derivatives of samples x (n,) or (n, k) at times t (n,) s:
     a second-order Butterworth at `cutoff / correction` Hz run backward in time, then forward
     (Winter's dual pass, -3 dB at about `cutoff`). Returns (y, yd, ydd) with x's shape; the
@@ -150,7 +158,7 @@ def winter_filtfilt(t, x, cutoff=6.0, correction=WINTER_CORRECTION, carry_state=
     return y.reshape(x.shape), yd.reshape(x.shape), ydd.reshape(x.shape)
 
 
-def opensim_coordinate_filter(time, values, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
+def opensim_coordinate_filter(time: npt.ArrayLike, values: npt.ArrayLike, cutoff: float) -> tuple[np.ndarray, np.ndarray]:
     """What OpenSim's InverseDynamicsTool does to coordinates before it splines them, for
     ``lowpass_cutoff_frequency_for_coordinates`` = ``cutoff`` Hz >= 0: pad half the samples at
     each end (`reflect_pad`, the time too) and filter (`butterworth3_zero_lag`).
@@ -170,7 +178,7 @@ def opensim_coordinate_filter(time, values, cutoff: float) -> tuple[np.ndarray, 
     return padded_t, butterworth3_zero_lag(reflect_pad(values, n), float(np.min(np.diff(padded_t))), cutoff)
 
 
-def natural_spline(time, values, degree: int = 5):
+def natural_spline(time: npt.ArrayLike, values: npt.ArrayLike, degree: int = 5) -> BSpline:
     """The interpolating natural spline of odd ``degree`` through (time, values) along axis 0
     (derivatives of orders (degree+1)/2 to degree-1 vanish at both ends), as OpenSim's
     ``GCVSpline`` with zero error variance: degree 5 for coordinates, 3 for external loads.
@@ -179,13 +187,13 @@ def natural_spline(time, values, degree: int = 5):
 
     if degree % 2 != 1:
         raise ValueError(f"degree must be odd, got {degree}")
-    y = np.asarray(values, dtype=np.float64)
+    time, y = np.asarray(time, dtype=np.float64), np.asarray(values, dtype=np.float64)
     half = (degree + 1) // 2
     zeros = np.zeros(y.shape[1:])
     ends = [(order, zeros) for order in range(half, degree)]
     if len(time) <= degree:
         raise ValueError(f"a degree-{degree} spline needs more than {degree} samples, got {len(time)}")
-    return make_interp_spline(np.asarray(time, dtype=np.float64), y, k=degree, bc_type=(ends, ends))
+    return make_interp_spline(time, y, k=degree, bc_type=(ends, ends))
 
 
 def time_grid(start: float, stop: float, rate: float) -> np.ndarray:
@@ -205,7 +213,7 @@ def common_time_grid(*times, rate: float) -> np.ndarray:
     return time_grid(start, stop, rate)
 
 
-def resample(time, values, new_time, kind: str = "linear") -> np.ndarray:
+def resample(time: npt.ArrayLike, values: npt.ArrayLike, new_time: npt.ArrayLike, kind: str = "linear") -> np.ndarray:
     """Values (n, ...) at ``time`` (n,) s interpolated onto ``new_time`` (k,) s -> (k, ...).
 
     ``kind`` "linear" (NaN spreads only to the intervals next to it) or "cubic" (not-a-knot
@@ -253,7 +261,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1))]
 
 
-def gait_events(time, vertical_force, threshold: float = 20.0, min_duration: float = 0.1, *, interpolate: bool = True) -> GaitEvents:
+def gait_events(time: npt.ArrayLike, vertical_force: npt.ArrayLike, threshold: float = 20.0, min_duration: float = 0.1, *, interpolate: bool = True) -> GaitEvents:
     """Heel strikes (force rises above ``threshold`` N) and toe-offs (falls below it).
 
     Contact is force > threshold. Gaps in contact shorter than ``min_duration`` s are closed,
@@ -290,13 +298,13 @@ def gait_events(time, vertical_force, threshold: float = 20.0, min_duration: flo
     return GaitEvents(np.array(hs), np.array(to), float(threshold), float(min_duration))
 
 
-def strides(heel_strikes) -> list[tuple[float, float]]:
+def strides(heel_strikes: npt.ArrayLike) -> list[tuple[float, float]]:
     """(start, end) times of the strides between successive heel strikes."""
     hs = np.asarray(heel_strikes, dtype=np.float64)
     return [(float(a), float(b)) for a, b in zip(hs[:-1], hs[1:])]
 
 
-def cut_strides(time, values, heel_strikes) -> list[tuple[np.ndarray, np.ndarray]]:
+def cut_strides(time: npt.ArrayLike, values: npt.ArrayLike, heel_strikes: npt.ArrayLike) -> list[tuple[np.ndarray, np.ndarray]]:
     """The samples of each stride: list of (time (k,), values (k, ...)) with start <= t <= end."""
     t = np.asarray(time, dtype=np.float64)
     y = np.asarray(values)
@@ -307,14 +315,14 @@ def cut_strides(time, values, heel_strikes) -> list[tuple[np.ndarray, np.ndarray
     return out
 
 
-def normalise_stride(time, values, start: float, end: float, n_points: int = 101, kind: str = "linear") -> np.ndarray:
+def normalise_stride(time: npt.ArrayLike, values: npt.ArrayLike, start: float, end: float, n_points: int = 101, kind: str = "linear") -> np.ndarray:
     """Values (n, ...) resampled onto 0..100 % of the stride [start, end]: (n_points, ...)."""
     if not end > start:
         raise ValueError(f"stride end {end} must follow its start {start}")
     return resample(time, values, np.linspace(start, end, n_points), kind=kind)
 
 
-def normalise_strides(time, values, heel_strikes, n_points: int = 101, kind: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+def normalise_strides(time: npt.ArrayLike, values: npt.ArrayLike, heel_strikes: npt.ArrayLike, n_points: int = 101, kind: str = "linear") -> tuple[np.ndarray, np.ndarray]:
     """Every stride on 0..100 %: (percent (n_points,), values (nstrides, n_points, ...))."""
     percent = np.linspace(0.0, 100.0, n_points)
     y = np.asarray(values, dtype=np.float64)
@@ -324,7 +332,7 @@ def normalise_strides(time, values, heel_strikes, n_points: int = 101, kind: str
     return percent, np.stack(cycles)
 
 
-def mask_cop(cop, vertical_force, threshold: float = 20.0) -> np.ndarray:
+def mask_cop(cop: npt.ArrayLike, vertical_force: npt.ArrayLike, threshold: float = 20.0) -> np.ndarray:
     """Centre of pressure (n, ...) with NaN where |vertical force| (n,) < ``threshold`` N."""
     c = np.array(cop, dtype=np.float64)
     f = np.asarray(vertical_force, dtype=np.float64)
@@ -335,7 +343,7 @@ def mask_cop(cop, vertical_force, threshold: float = 20.0) -> np.ndarray:
     return c
 
 
-def stride_knee_flexion(trial, cutoff: float = 6.0, markers=("RGTRO", "RLEK", "RLM")) -> tuple[np.ndarray, np.ndarray]:
+def stride_knee_flexion(trial: PlanarGaitTrial, cutoff: float = 6.0, markers: Sequence[str] = ("RGTRO", "RLEK", "RLM")) -> tuple[np.ndarray, np.ndarray]:
     """Knee flexion over the first full stride of a planar trial (a `PlanarGaitTrial`, e.g. the
     CSU one): (t (n,) s from the first heel strike, flexion (n,) rad), heel strike to heel strike
     from the vertical force, flexion = angle of the thigh marker line (hip -> knee) minus that of

@@ -14,7 +14,9 @@ import os
 import pathlib
 import tempfile
 import urllib.request
+from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib.resources.abc import Traversable
 from types import MappingProxyType
 
 from ._records import PlanarGaitTrial
@@ -111,7 +113,7 @@ def get(name: str) -> DataSet:
         raise KeyError(f"unknown data set {name!r}; known are {sorted(REGISTRY)}") from None
 
 
-def sha256(path) -> str:
+def sha256(path: str | os.PathLike[str]) -> str:
     """Hex sha256 of a file."""
     h = hashlib.sha256()
     with open(path, "rb") as fh:
@@ -120,7 +122,7 @@ def sha256(path) -> str:
     return h.hexdigest()
 
 
-def verify(path, expected: str, url: str | None = None) -> pathlib.Path:
+def verify(path: str | os.PathLike[str], expected: str, url: str | None = None) -> pathlib.Path:
     """``path`` if its sha256 is ``expected``; otherwise :class:`ChecksumError` naming it."""
     actual = sha256(path)
     if actual != expected.lower():
@@ -128,7 +130,7 @@ def verify(path, expected: str, url: str | None = None) -> pathlib.Path:
     return pathlib.Path(path)
 
 
-def mirror_dir(default=None) -> pathlib.Path | None:
+def mirror_dir(default: str | os.PathLike[str] | None = None) -> pathlib.Path | None:
     """The offline mirror: ``$JAXMBD_DATA_MIRROR`` if set, else ``default`` if it is a folder."""
     env = os.environ.get("JAXMBD_DATA_MIRROR")
     if env:
@@ -158,7 +160,7 @@ def _download(url: str, dest: pathlib.Path, timeout: float) -> None:
         raise
 
 
-def fetch(name: str | DataSet, cache_dir: str | os.PathLike | None = None, *, files=None, timeout: float = 60.0) -> pathlib.Path:
+def fetch(name: str | DataSet, cache_dir: str | os.PathLike | None = None, *, files: Sequence[str] | None = None, timeout: float = 60.0) -> pathlib.Path:
     """Folder holding data set ``name``'s files, each verified against its sha256.
 
     With ``$JAXMBD_DATA_MIRROR`` set, the files are read from ``<mirror>/<name>/`` (nothing is
@@ -210,7 +212,7 @@ def _verify_others(folder: pathlib.Path, ds: DataSet, wanted, delete: bool) -> N
         p.unlink()
 
 
-def embedded_path(name: str = DEFAULT_EMBEDDED):
+def embedded_path(name: str = DEFAULT_EMBEDDED) -> Traversable:
     """The folder of a data set shipped inside the package (an importlib.resources Traversable;
     a ``pathlib.Path`` for a normal install): ``rawdata.txt``, ``LICENSE.txt``, ``README.md``."""
     root = importlib.resources.files("jaxmbd.datasets").joinpath("_data").joinpath(name)

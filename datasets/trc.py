@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from types import MappingProxyType
 
 import numpy as np
@@ -30,7 +31,7 @@ def _int(cell: str, source: str, line: int, field: str) -> int:
     return int(v)
 
 
-def read_trc(path) -> MarkerTrajectory:
+def read_trc(path: str | os.PathLike[str]) -> MarkerTrajectory:
     """Read a ``.trc`` marker file.
 
     Returns a :class:`MarkerTrajectory`: ``time`` (n,) s from the Time column, ``positions``
