@@ -1,10 +1,13 @@
 """`ModelBuilder`: build a `Model` by body and joint names, with validation before tracing."""
 
 from collections import OrderedDict
+from collections.abc import Callable, Sequence
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
 
 from . import _constraints as C
 from ._contact import FRICTION_MODELS, NEEDS_APPROACH, NORMAL_LAWS, CircleContact, GroundContact
@@ -24,6 +27,14 @@ def _vector(value, shape, what):
     return arr
 
 
+#: Two body names ("ground" for the fixed frame): the first and second body of a joint or force.
+Bodies = Sequence[str]
+#: Two body-fixed points (x, y) m, one per body of the pair: ((x0, y0), (x1, y1)) or a (2, 2) array.
+Points = Sequence[npt.ArrayLike] | npt.ArrayLike
+#: A function of time (s), or a number for a constant.
+Function = AbstractFunction | float
+
+
 class ModelBuilder:
     """Collects bodies, joints, drivers and forces by name, then `build()`s a `Model`.
 
@@ -34,7 +45,7 @@ class ModelBuilder:
     wrong shapes, non-finite values, non-positive masses or inertias).
     """
 
-    def __init__(self, gravity=(0.0, -9.81), alpha=5.0, beta=5.0):
+    def __init__(self, gravity: npt.ArrayLike = (0.0, -9.81), alpha: float = 5.0, beta: float = 5.0):
         self._gravity = _vector(gravity, (2,), "gravity")
         self._alpha, self._beta = float(alpha), float(beta)
         self._bodies = []  # (name, mass, inertia, q, qd)
@@ -44,7 +55,7 @@ class ModelBuilder:
         self._names = set()
 
     # bodies ----------------------------------------------------------------------------------
-    def body(self, name, mass, inertia, q, qd=(0.0, 0.0, 0.0)):
+    def body(self, name: str, mass: float, inertia: float, q: npt.ArrayLike, qd: npt.ArrayLike = (0.0, 0.0, 0.0)) -> "ModelBuilder":
         """Add a body: mass kg (> 0), inertia kg m^2 about the centre of mass (> 0), q = [x, y, phi]."""
         if not isinstance(name, str) or not name:
             raise ModelError(f"body name must be a non-empty string, got {name!r}")
@@ -96,14 +107,14 @@ class ModelBuilder:
         return self
 
     # joints ----------------------------------------------------------------------------------
-    def revolute(self, bodies, points, name=None):
+    def revolute(self, bodies: Bodies, points: Points, name: str | None = None) -> "ModelBuilder":
         """Point points[0] of bodies[0] coincides with points[1] of bodies[1]."""
         name = self._name(name, "revolute")
         bi, bj = self._pair(bodies, f"joint {name!r}")
         p = self._points(points, f"joint {name!r}")
         return self._add(self._joints, C.Revolute, name, bi, bj, points_i=p[0], points_j=p[1])
 
-    def translational(self, bodies, points, axis, angle=None, name=None):
+    def translational(self, bodies: Bodies, points: Points, axis: npt.ArrayLike, angle: float | None = None, name: str | None = None) -> "ModelBuilder":
         """Point points[1] of bodies[1] slides on the line through points[0] of bodies[0] along
         `axis` (bodies[0]'s frame); phi_0 - phi_1 = angle (default: from the initial q)."""
         name = self._name(name, "translational")
@@ -115,7 +126,7 @@ class ModelBuilder:
         angle = self._initial_relative_angle(bi, bj) if angle is None else float(angle)
         return self._add(self._joints, C.Translational, name, bi, bj, points_i=p[0], points_j=p[1], axis=axis, angle=angle)
 
-    def rigid(self, bodies, points, angle=None, name=None):
+    def rigid(self, bodies: Bodies, points: Points, angle: float | None = None, name: str | None = None) -> "ModelBuilder":
         """Weld: coincident points and phi_0 - phi_1 = angle (default: from the initial q)."""
         name = self._name(name, "rigid")
         bi, bj = self._pair(bodies, f"joint {name!r}")
@@ -123,13 +134,13 @@ class ModelBuilder:
         angle = self._initial_relative_angle(bi, bj) if angle is None else float(angle)
         return self._add(self._joints, C.Rigid, name, bi, bj, points_i=p[0], points_j=p[1], angle=angle)
 
-    def relative_angle(self, bodies, angle, name=None):
+    def relative_angle(self, bodies: Bodies, angle: float, name: str | None = None) -> "ModelBuilder":
         """phi_0 - phi_1 = angle (rad)."""
         name = self._name(name, "relative_angle")
         bi, bj = self._pair(bodies, f"joint {name!r}")
         return self._add(self._joints, C.RelativeAngle, name, bi, bj, angle=float(angle))
 
-    def distance(self, bodies, points, length, name=None):
+    def distance(self, bodies: Bodies, points: Points, length: float, name: str | None = None) -> "ModelBuilder":
         """|P_1 - P_0| = length (m, > 0)."""
         name = self._name(name, "distance")
         bi, bj = self._pair(bodies, f"joint {name!r}")
@@ -137,7 +148,7 @@ class ModelBuilder:
         length = check_length(float(length), f"joint {name!r}")
         return self._add(self._joints, C.Distance, name, bi, bj, points_i=p[0], points_j=p[1], length=float(length))
 
-    def absolute(self, body, fix=("x", "y", "phi"), values=None, name=None):
+    def absolute(self, body: str, fix: Sequence[str] = ("x", "y", "phi"), values: Sequence[float] | None = None, name: str | None = None) -> "ModelBuilder":
         """Hold coordinates `fix` (subset of x, y, phi) of `body` at `values` (default: initial q)."""
         name = self._name(name, "absolute")
         bi = self._index(body, f"joint {name!r}")
@@ -150,8 +161,8 @@ class ModelBuilder:
         comps = [C.absolute.COMPONENTS[c] for c in fix]
         if values is None:
             values = [self._bodies[bi - 1][3][c] for c in comps]
-        values = _vector(values, (len(fix),), f"joint {name!r}: values")
-        for c, v in zip(comps, values):
+        checked = _vector(values, (len(fix),), f"joint {name!r}: values")
+        for c, v in zip(comps, checked):
             self._joints.append((C.Absolute, name, bi, 0, {"value": v, "component": c}))
         return self
 
@@ -160,19 +171,19 @@ class ModelBuilder:
         return phi(bi) - phi(bj)
 
     # drivers ---------------------------------------------------------------------------------
-    def angle_driver(self, body, function, name=None):
+    def angle_driver(self, body: str, function: Function, name: str | None = None) -> "ModelBuilder":
         """phi_body = f(t)."""
         name = self._name(name, "angle_driver")
         bi = self._index(body, f"driver {name!r}")
         return self._add(self._drivers, C.AngleDriver, name, bi, 0, function=self._function(function, f"driver {name!r}"))
 
-    def relative_angle_driver(self, bodies, function, name=None):
+    def relative_angle_driver(self, bodies: Bodies, function: Function, name: str | None = None) -> "ModelBuilder":
         """phi_0 - phi_1 = f(t)."""
         name = self._name(name, "relative_angle_driver")
         bi, bj = self._pair(bodies, f"driver {name!r}")
         return self._add(self._drivers, C.RelativeAngleDriver, name, bi, bj, function=self._function(function, f"driver {name!r}"))
 
-    def coordinate_driver(self, body, axis, function, point=(0.0, 0.0), name=None):
+    def coordinate_driver(self, body: str, axis: str, function: Function, point: npt.ArrayLike = (0.0, 0.0), name: str | None = None) -> "ModelBuilder":
         """Global x or y of a body point = f(t) (seed 001 eq. 16)."""
         name = self._name(name, "coordinate_driver")
         bi = self._index(body, f"driver {name!r}")
@@ -182,7 +193,9 @@ class ModelBuilder:
         fn = self._function(function, f"driver {name!r}")
         return self._add(self._drivers, C.CoordinateDriver, name, bi, 0, points_i=point, function=fn, coordinate=("x", "y").index(axis))
 
-    def relative_coordinate_driver(self, bodies, axis, function, points=((0.0, 0.0), (0.0, 0.0)), name=None):
+    def relative_coordinate_driver(
+        self, bodies: Bodies, axis: str, function: Function, points: Points = ((0.0, 0.0), (0.0, 0.0)), name: str | None = None
+    ) -> "ModelBuilder":
         """x or y (`axis`) of point points[1] of bodies[1] in the frame of bodies[0], measured from
         point points[0] of bodies[0], = f(t): a joint centre moving along a path in its parent."""
         name = self._name(name, "relative_coordinate_driver")
@@ -194,7 +207,7 @@ class ModelBuilder:
         return self._add(self._drivers, C.RelativeCoordinateDriver, name, bi, bj, points_i=p[0], points_j=p[1], function=fn,
                          coordinate=("x", "y").index(axis))  # fmt: skip
 
-    def distance_driver(self, bodies, points, function, name=None):
+    def distance_driver(self, bodies: Bodies, points: Points, function: Function, name: str | None = None) -> "ModelBuilder":
         """|P_1 - P_0| = f(t) (a linear actuator)."""
         name = self._name(name, "distance_driver")
         bi, bj = self._pair(bodies, f"driver {name!r}")
@@ -202,7 +215,7 @@ class ModelBuilder:
         fn = self._function(function, f"driver {name!r}")
         return self._add(self._drivers, C.DistanceDriver, name, bi, bj, points_i=p[0], points_j=p[1], function=fn)
 
-    def point_offset_driver(self, bodies, points, direction, function, name=None):
+    def point_offset_driver(self, bodies: Bodies, points: Points, direction: npt.ArrayLike, function: Function, name: str | None = None) -> "ModelBuilder":
         """P_1 = r_0 + A_0 (points[0] + u f(t)), u = direction / |direction| in bodies[0]'s frame."""
         name = self._name(name, "point_offset_driver")
         bi, bj = self._pair(bodies, f"driver {name!r}")
@@ -214,7 +227,9 @@ class ModelBuilder:
         return self._add(self._drivers, C.PointOffsetDriver, name, bi, bj, points_i=p[0], points_j=p[1], direction=direction, function=fn)
 
     # forces ----------------------------------------------------------------------------------
-    def spring_damper(self, bodies, points, k=0.0, c=0.0, l0=0.0, fa=0.0, name=None):
+    def spring_damper(
+        self, bodies: Bodies, points: Points, k: float = 0.0, c: float = 0.0, l0: float = 0.0, fa: float = 0.0, name: str | None = None
+    ) -> "ModelBuilder":
         """Point-to-point spring-damper-actuator f = -k (l - l0) - c ldot + fa."""
         name = self._name(name, "spring_damper")
         bi, bj = self._pair(bodies, f"force {name!r}")
@@ -222,14 +237,19 @@ class ModelBuilder:
         self._forces.append(SpringDamper(name, bi, bj, *map(jnp.asarray, (p[0], p[1], float(k), float(c), float(l0), float(fa)))))
         return self
 
-    def rotational_spring_damper(self, bodies, k=0.0, c=0.0, theta0=0.0, torque=0.0, name=None):
+    def rotational_spring_damper(
+        self, bodies: Bodies, k: float = 0.0, c: float = 0.0, theta0: float = 0.0, torque: float = 0.0, name: str | None = None
+    ) -> "ModelBuilder":
         """Torque -k (theta - theta0) - c thetadot + torque on bodies[0], theta = phi_0 - phi_1."""
         name = self._name(name, "rotational_spring_damper")
         bi, bj = self._pair(bodies, f"force {name!r}")
         self._forces.append(RotationalSpringDamper(name, bi, bj, *map(jnp.asarray, (float(k), float(c), float(theta0), float(torque)))))
         return self
 
-    def applied_load(self, body, fx=None, fy=None, px=None, py=None, tz=None, point_frame="body", name=None):
+    def applied_load(
+        self, body: str, fx: Function | None = None, fy: Function | None = None, px: Function | None = None,
+        py: Function | None = None, tz: Function | None = None, point_frame: str = "body", name: str | None = None,
+    ) -> "ModelBuilder":
         """Force (fx, fy)(t) N at point (px, py)(t) m and torque tz(t) N m on `body`."""
         name = self._name(name, "load")
         bi = self._index(body, f"force {name!r}")
@@ -239,7 +259,7 @@ class ModelBuilder:
         self._forces.append(AppliedLoad(name, bi, *fns, point_frame=point_frame))
         return self
 
-    def generalized_force(self, fn, name=None):
+    def generalized_force(self, fn: Callable[..., jax.Array], name: str | None = None) -> "ModelBuilder":
         """A user function fn(t, q, qd) -> (nbody, 3) generalized forces."""
         name = self._name(name, "generalized_force")
         self._forces.append(GeneralizedForce(name, fn))
@@ -273,9 +293,10 @@ class ModelBuilder:
         return jnp.asarray(radius)
 
     def ground_contact(
-        self, body, point, radius, stiffness, exponent=1.5, law="hunt-crossley", damping=None, mu=0.0,
-        smoothing=0.01, friction="tanh", ground_height=0.0, ground_angle=0.0, approach_velocity=1.0, name=None,
-    ):
+        self, body: str, point: npt.ArrayLike, radius: float, stiffness: float, exponent: float = 1.5, law: str = "hunt-crossley",
+        damping: float | None = None, mu: float = 0.0, smoothing: float = 0.01, friction: str = "tanh", ground_height: float = 0.0,
+        ground_angle: float = 0.0, approach_velocity: float = 1.0, name: str | None = None,
+    ) -> "ModelBuilder":
         """A circle of `radius` m at body-fixed `point` (2,) m of `body` against the ground line
         through (0, `ground_height`) m at `ground_angle` rad. Normal `law` with `stiffness` K
         (N/m^n), `exponent` n and `damping` (chi s/m for "hunt-crossley", the restitution e for
@@ -295,9 +316,10 @@ class ModelBuilder:
         return self
 
     def circle_contact(
-        self, bodies, points, radii, stiffness, exponent=1.5, law="hunt-crossley", damping=None, mu=0.0,
-        smoothing=0.01, friction="tanh", approach_velocity=1.0, name=None,
-    ):
+        self, bodies: Bodies, points: Points, radii: npt.ArrayLike, stiffness: float, exponent: float = 1.5,
+        law: str = "hunt-crossley", damping: float | None = None, mu: float = 0.0, smoothing: float = 0.01, friction: str = "tanh",
+        approach_velocity: float = 1.0, name: str | None = None,
+    ) -> "ModelBuilder":
         """Circle radii[0] m at points[0] of bodies[0] against circle radii[1] at points[1] of
         bodies[1] (both convex); force-law arguments as `ground_contact`."""
         name = self._name(name, "contact")

@@ -9,6 +9,7 @@ See docs/contact.md.
 
 import functools
 import operator
+from collections.abc import Iterable
 from typing import NamedTuple
 
 import equinox as eqx
@@ -17,8 +18,12 @@ import jax.numpy as jnp
 
 from ._forces import AbstractForce, point_load
 from ._math import perp, rotate, safe_norm
+from ._model import Model
 from ._solution import Solution
 from ._system import augment
+
+#: A contact-law argument: a scalar or a JAX array that broadcasts with the others.
+Scalars = jax.Array | float
 
 NORMAL_LAWS = ("hertz", "hunt-crossley", "lankarani-nikravesh", "flores")
 NEEDS_APPROACH = ("lankarani-nikravesh", "flores")
@@ -35,7 +40,10 @@ def _positive_power(depth, exponent):
     return jnp.where(inside, safe**exponent, 0.0)
 
 
-def normal_force(law, depth, rate, stiffness, exponent, damping, approach_velocity=None):
+def normal_force(
+    law: str, depth: Scalars, rate: Scalars, stiffness: Scalars, exponent: Scalars, damping: Scalars,
+    approach_velocity: Scalars | None = None,
+) -> jax.Array:
     """Normal contact force (N), >= 0, of penetration `depth` d (m) and its `rate` ddot (m/s).
 
     `law` (a Python string) and its `damping` parameter:
@@ -64,7 +72,7 @@ def normal_force(law, depth, rate, stiffness, exponent, damping, approach_veloci
     return jnp.where(force > 0, force, 0.0)
 
 
-def friction_force(slip_velocity, normal, mu, smoothing, model="tanh"):
+def friction_force(slip_velocity: Scalars, normal: Scalars, mu: Scalars, smoothing: Scalars, model: str = "tanh") -> jax.Array:
     """Smooth Coulomb friction (N) opposing `slip_velocity` v (m/s), for a normal force N (N).
 
     - "tanh": F = -mu N tanh(v / v_s).
@@ -280,7 +288,7 @@ def _contacts(model):
     return [f for f in model.forces if isinstance(f, AbstractContact)]
 
 
-def contact_forces(model, solution) -> dict:
+def contact_forces(model: Model, solution: Solution) -> dict[str, tuple[jax.Array, jax.Array]]:
     """Per contact name: (force (ns, 2) N on the contacting body, contact point (ns, 2) m), both
     in the global frame, at the saved times of an (unbatched) `Solution` from `simulate`."""
     memory = getattr(solution, "contact_memory", None)
@@ -296,7 +304,7 @@ def contact_forces(model, solution) -> dict:
     return {f.name: pair for f, pair in zip(_contacts(model), out)}
 
 
-def ground_reaction(model, solution, bodies=None):
+def ground_reaction(model: Model, solution: Solution, bodies: Iterable[str] | None = None) -> tuple[jax.Array, jax.Array]:
     """Total ground reaction on the model: force (ns, 2) N on the bodies and the centre of
     pressure cop_x (ns,) m, the vertical-force-weighted x of the ground contact points (nan where
     the vertical force is zero). `bodies`: names of the bodies to include (default all)."""

@@ -9,6 +9,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from ._linalg import solve_spd_rows
 from ._model import Model
@@ -42,7 +43,7 @@ def mass_terms(model: Model) -> MassTerms:
     return MassTerms(1.0 / model.mass_diagonal(), gravity_forces(model))
 
 
-def accelerations(model: Model, q, qd, t, constants: MassTerms | None = None) -> Accelerations:
+def accelerations(model: Model, q: jax.Array, qd: jax.Array, t: ArrayLike, constants: MassTerms | None = None) -> Accelerations:
     """Solve the stabilised equations of motion at q, qd (nbody, 3), time t (s); `constants`
     may pass `mass_terms(model)` computed once."""
     constants = mass_terms(model) if constants is None else constants

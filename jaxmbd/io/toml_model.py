@@ -94,7 +94,7 @@ MAX_MAGNITUDE = 1e12
 
 
 # reading ---------------------------------------------------------------------------------------
-def load_model(path) -> Model:
+def load_model(path: str | os.PathLike[str]) -> Model:
     """Read a model file (TOML, SI units, radians). **Raises:** `ModelError` naming file, table, key."""
     path = os.fspath(path)
     try:

@@ -25,12 +25,15 @@ from typing import Any
 import numpy as np
 
 from .._builder import ModelBuilder
-from .._functions import Linear, Sine
+from .._functions import AbstractFunction, Linear, Sine
+from .._model import Model
 from ..io import dump_model
 
 LENGTHS = (0.082, 0.047, 0.037, 0.190, 0.014, 0.080)  # table 2: L1..L6, m
 PHI12 = PHI54 = math.pi / 4  # relative angles of eq. 8, rad
 THETA4_EXTENDED = math.pi / 2  # the extended knee the bending starts from (sec. 3.1), rad
+#: The six link lengths L1..L6 (m).
+Lengths = tuple[float, float, float, float, float, float]
 EXTENDED_BRANCH = -1  # the assembly of the four-bar with the longer O-d span at theta4 = pi/2
 DENSITY = 20.0  # kg/m of the links, not in the paper: L4 (the shank side) 3.8 kg, 9 kg in all
 KINETIC = {"p_max": 0.8, "p_min": 0.4388, "period": 1000 * 0.0025}  # eq. 16 in sec. 3.2 (cm, cm, s)
@@ -51,7 +54,9 @@ def _ground_points(lengths, phi12):
     return o, r1, r1 + l2 * _unit(math.pi / 2 - phi12)
 
 
-def posture(theta4: float, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54) -> dict[str, Any] | None:
+def posture(
+    theta4: float, lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH, phi12: float = PHI12, phi54: float = PHI54
+) -> dict[str, Any] | None:
     """Closed-form posture at coupler angle theta4 (rad) on assembly `branch` (+1 or -1).
 
     Returns a dict of the joint points "O", "r1".."r4", "d" (2,) m and the link angles
@@ -83,7 +88,10 @@ def _assembled(theta4, lengths, branch, phi12, phi54) -> dict[str, Any]:
     return p
 
 
-def dead_point(input, start=THETA4_EXTENDED, direction=-1, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54):
+def dead_point(
+    input: str, start: float = THETA4_EXTENDED, direction: int = -1, lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH,
+    phi12: float = PHI12, phi54: float = PHI54,
+) -> float:
     """Input angle (rad) of the first dead point met when `input` moves from the posture at
     theta4 = `start` on `branch` in `direction` (+1 increasing, -1 decreasing).
 
@@ -135,9 +143,11 @@ def _builder(theta4_0, lengths, branch, density, phi12, phi54, gravity, alpha, b
 
 
 def knee_link(
-    driver="theta4", omega=1.0, theta4_0=None, p_max=3.0, p_min=2.0, period=2000 * 0.025,
-    lengths=LENGTHS, branch=EXTENDED_BRANCH, density=DENSITY, phi12=PHI12, phi54=PHI54, gravity=9.81, alpha=5.0, beta=5.0,
-):  # fmt: skip
+    driver: str = "theta4", omega: float = 1.0, theta4_0: float | None = None, p_max: float = 3.0, p_min: float = 2.0,
+    period: float = 2000 * 0.025,
+    lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH, density: float = DENSITY, phi12: float = PHI12, phi54: float = PHI54,
+    gravity: float = 9.81, alpha: float = 5.0, beta: float = 5.0,
+) -> Model:  # fmt: skip
     """The driven (zero-dof) knee link model, assembled at coupler angle theta4_0 (rad).
 
     `driver`: "theta4" (eq. 9: theta4 = theta4_0 - omega t, bending at omega rad/s, a value
@@ -163,7 +173,10 @@ def knee_link(
     return b.build()
 
 
-def theta4_for_height(d_y, lo=None, hi=None, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54):
+def theta4_for_height(
+    d_y: float, lo: float | None = None, hi: float | None = None, lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH,
+    phi12: float = PHI12, phi54: float = PHI54,
+) -> float:
     """Coupler angle theta4 (rad) in [lo, hi] (default 100-150 deg) where point d is at height
     d_y (m), by bisection of the closed-form posture (d_y rises monotonically with theta4 there
     on the default branch)."""
@@ -177,15 +190,17 @@ def theta4_for_height(d_y, lo=None, hi=None, lengths=LENGTHS, branch=EXTENDED_BR
     return 0.5 * (lo + hi)
 
 
-def eq16_height(t, p_max, p_min, period):
+def eq16_height(t: float, p_max: float, p_min: float, period: float) -> float:
     """d_y(t) of eq. 16 (m), p in cm, t and period in s."""
     return (0.5 * (p_max - p_min) * math.sin(2 * math.pi * t / period + 1.0) - p_min) * CM
 
 
 def knee_link_kinetic(
-    spring=False, k=1.0, c=0.5, l0=1.0, fa=-10.0, theta4_0=None, torque=None,
-    lengths=LENGTHS, branch=EXTENDED_BRANCH, density=DENSITY, phi12=PHI12, phi54=PHI54, gravity=9.81, alpha=5.0, beta=5.0,
-):  # fmt: skip
+    spring: bool = False, k: float = 1.0, c: float = 0.5, l0: float = 1.0, fa: float = -10.0, theta4_0: float | None = None,
+    torque: AbstractFunction | None = None,
+    lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH, density: float = DENSITY, phi12: float = PHI12, phi54: float = PHI54,
+    gravity: float = 9.81, alpha: float = 5.0, beta: float = 5.0,
+) -> Model:  # fmt: skip
     """The one-dof knee link under its weight, at rest at coupler angle theta4_0 (rad), by
     default where sec. 3.2's eq. 16 puts d at t = 0 (`KINETIC`: d_y(0) = -2.87 mm, theta4 =
     132.8 deg, the knee nearly straight: |r1 - d| = 243 of at most 270 mm).
@@ -208,7 +223,7 @@ def knee_link_kinetic(
     return b.build()
 
 
-def knee_link_spring(**parameters):
+def knee_link_spring(**parameters) -> Model:
     """`knee_link_kinetic(spring=True, **parameters)`: the shipped knee-link-spring model."""
     return knee_link_kinetic(spring=True, **parameters)
 
@@ -222,7 +237,7 @@ _ZOO = {
 }
 
 
-def zoo_files():
+def zoo_files() -> dict[str, str]:
     """{name: TOML text} of the shipped knee-link model files (jaxmbd/models/<name>.toml)."""
     out = {}
     for name, (build, what) in _ZOO.items():

@@ -18,8 +18,10 @@ import dataclasses
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from .._builder import ModelBuilder
+from .._model import Model
 from ..geometry import cross, perpendicular, rotate, rotation_matrix
 from .._functions import AbstractFunction, Constant, Linear, Sine, Spline
 
@@ -113,7 +115,7 @@ def _circles(c1, r1, c2, r2, side):
     return c1 + (a * e + side * h * np.array([-e[1], e[0]])) / d
 
 
-def line_intersection(p1, p2, p3, p4):
+def line_intersection(p1: npt.ArrayLike, p2: npt.ArrayLike, p3: npt.ArrayLike, p4: npt.ArrayLike) -> np.ndarray:
     """Intersection (..., 2) of the line p1-p2 with the line p3-p4 (points (..., 2))."""
     p1, p2, p3, p4 = map(np.asarray, (p1, p2, p3, p4))
     d1, d2 = p2 - p1, p4 - p3
@@ -128,7 +130,7 @@ def _four_bar_side(g):
     return 1.0 if cross(e, -c1) > 0 else -1.0
 
 
-def healthy_pose(g: KneeGeometry, theta: float):
+def healthy_pose(g: KneeGeometry, theta: float) -> dict[str, np.ndarray]:
     """Closed-form positions at flexion theta (rad): dict of the tibia's rotation `R` (2, 2) and
     translation `d` (2,) (a point p of the tibia at extension goes to R p + d), and the global
     points `acl_tibia`, `pcl_tibia`, `tuberosity`, `patella` (centre), `patella_top` (2,)."""
@@ -149,7 +151,7 @@ def _with_patella(g, rot, d):
     return {"R": rot, "d": d, "tuberosity": tub, "patella": centre, "patella_top": top, **ligaments}
 
 
-def instant_centre(g: KneeGeometry, theta):
+def instant_centre(g: KneeGeometry, theta: npt.ArrayLike) -> np.ndarray:
     """Instant centre L of the tibia relative to the femur at flexion theta (rad, scalar or (n,)):
     the crossing of the ACL and PCL lines, femur frame, (2,) or (n, 2) m."""
     theta = np.asarray(theta, float)
@@ -160,13 +162,13 @@ def instant_centre(g: KneeGeometry, theta):
     return ic.reshape(theta.shape + (2,))
 
 
-def velocity_instant_centre(q, qd):
+def velocity_instant_centre(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """Instant centre of a body from its state q, qd (..., 3): r + perp(v) / omega, (..., 2)."""
     q, qd = np.asarray(q), np.asarray(qd)
     return q[..., :2] + np.stack([-qd[..., 1], qd[..., 0]], -1) / qd[..., 2:3]
 
 
-def tibia_point(q_tibia, g: KneeGeometry, point=None):
+def tibia_point(q_tibia: npt.ArrayLike, g: KneeGeometry, point: npt.ArrayLike | None = None) -> np.ndarray:
     """Global position (..., 2) of a tibia point given at extension (default: the ankle)."""
     point = g.ankle if point is None else np.asarray(point, float)
     q = np.asarray(q_tibia)
@@ -174,12 +176,14 @@ def tibia_point(q_tibia, g: KneeGeometry, point=None):
     return q[..., :2] + rotate(q[..., 2], local)
 
 
-def knee_flexion(q_tibia):
+def knee_flexion(q_tibia: npt.ArrayLike) -> np.ndarray:
     """Flexion theta (...,) rad from the tibia's coordinates (..., 3)."""
     return -np.pi / 2 - np.asarray(q_tibia)[..., 2]
 
 
-def motion_deviation(q_healthy, q_orthosis, g: KneeGeometry, point=None):
+def motion_deviation(
+    q_healthy: npt.ArrayLike, q_orthosis: npt.ArrayLike, g: KneeGeometry, point: npt.ArrayLike | None = None
+) -> tuple[float, np.ndarray]:
     """Deviation of the orthosis knee's motion from the healthy knee's along two motions of the
     tibia (n, 3) at the same flexions: the largest distance between the tibia point (default
     the ankle) in the two, divided by the largest excursion of that point in the healthy motion
@@ -189,7 +193,7 @@ def motion_deviation(q_healthy, q_orthosis, g: KneeGeometry, point=None):
     return float(distance.max() / np.linalg.norm(ph - ph[0], axis=-1).max()), distance
 
 
-def stock_travel(o: OrthosisGeometry, theta):
+def stock_travel(o: OrthosisGeometry, theta: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Closed-form slider-crank: the stock's position s along the rail from `rail_point` at
     flexion theta (rad, scalar or (n,)) and ds/dtheta (m/rad)."""
     theta = np.asarray(theta, float)
@@ -206,7 +210,7 @@ def stock_travel(o: OrthosisGeometry, theta):
     return -b + root, -db + (b * db - 0.5 * dc) / root
 
 
-def screw_length(o: OrthosisGeometry, theta):
+def screw_length(o: OrthosisGeometry, theta: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Ball-screw length motor -> stock (m) and its derivative d/dtheta (m/rad) at flexion theta."""
     s, ds = stock_travel(o, theta)
     return o.motor - s, -ds
@@ -274,7 +278,10 @@ def _tibia(mb, g, pose):
     return q
 
 
-def healthy_knee_builder(g: KneeGeometry = KNEE, *, flexion=0.0, knee_angle=None, quadriceps_length=None, gravity=9.81, alpha=5.0, beta=5.0):
+def healthy_knee_builder(
+    g: KneeGeometry = KNEE, *, flexion: float = 0.0, knee_angle: AbstractFunction | float | None = None,
+    quadriceps_length: AbstractFunction | None = None, gravity: float = 9.81, alpha: float = 5.0, beta: float = 5.0,
+) -> ModelBuilder:
     """`ModelBuilder` of the healthy knee assembled at `flexion` (rad): bodies tibia, patella;
     joints `acl`, `pcl` (distances), `tuberosity` (revolute), `trochlea` (distance). Driven by
     either `quadriceps_length` (a jaxmbd function, m: distance driver `quadriceps`, whose
@@ -295,25 +302,25 @@ def healthy_knee_builder(g: KneeGeometry = KNEE, *, flexion=0.0, knee_angle=None
     return mb
 
 
-def healthy_knee(g: KneeGeometry = KNEE, **kwargs):
+def healthy_knee(g: KneeGeometry = KNEE, **kwargs) -> Model:
     """The healthy-knee `Model` (see `healthy_knee_builder`); zero degrees of freedom."""
     return healthy_knee_builder(g, **kwargs).build()
 
 
-def quadriceps_length(g: KneeGeometry, theta):
+def quadriceps_length(g: KneeGeometry, theta: npt.ArrayLike) -> np.ndarray:
     """Closed-form quadriceps length (m) at flexion theta (rad, scalar or (n,))."""
     theta = np.asarray(theta, float)
     out = [math.dist(g.quadriceps_origin, healthy_pose(g, float(th))["patella_top"]) for th in theta.reshape(-1)]
     return np.asarray(out).reshape(theta.shape)
 
 
-def default_screw(o: OrthosisGeometry = ORTHOSIS, flexion_max=math.pi / 3, period=1.0):
+def default_screw(o: OrthosisGeometry = ORTHOSIS, flexion_max: float = math.pi / 3, period: float = 1.0) -> Sine:
     """Screw length from its extension value to that at `flexion_max` and back in `period` s."""
     l0, l1 = float(screw_length(o, 0.0)[0]), float(screw_length(o, flexion_max)[0])
     return Sine(amplitude=0.5 * (l0 - l1), omega=2 * math.pi / period, phase=math.pi / 2, offset=0.5 * (l0 + l1))
 
 
-def orthosis_knee_builder(g: KneeGeometry = KNEE, o: OrthosisGeometry = ORTHOSIS, *, flexion=0.0, screw=None, gravity=9.81, alpha=5.0, beta=5.0):
+def orthosis_knee_builder(g: KneeGeometry = KNEE, o: OrthosisGeometry = ORTHOSIS, *, flexion: float = 0.0, screw: AbstractFunction | None = None, gravity: float = 9.81, alpha: float = 5.0, beta: float = 5.0) -> ModelBuilder:
     """`ModelBuilder` of the injured knee (no cruciates, no quadriceps actuator) in the orthosis,
     assembled at `flexion` (rad): bodies tibia, patella, shell, stock, lever; joints `strap`
     (tibia welded to the lower shell), `hinge`, `lever_shell`, `lever_stock`, `rail`,
@@ -345,6 +352,6 @@ def orthosis_knee_builder(g: KneeGeometry = KNEE, o: OrthosisGeometry = ORTHOSIS
     return mb
 
 
-def orthosis_knee(g: KneeGeometry = KNEE, o: OrthosisGeometry = ORTHOSIS, **kwargs):
+def orthosis_knee(g: KneeGeometry = KNEE, o: OrthosisGeometry = ORTHOSIS, **kwargs) -> Model:
     """The orthosis-knee `Model` (see `orthosis_knee_builder`); zero degrees of freedom."""
     return orthosis_knee_builder(g, o, **kwargs).build()

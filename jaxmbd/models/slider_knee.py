@@ -27,12 +27,14 @@ alpha = 0.8, beta = 35 and omega = pi/3 rad/s are the paper's table 1.
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from ..geometry import rotate
 
 from .._builder import ModelBuilder
 from .._errors import ModelError
 from .._functions import AbstractFunction, Sine
+from .._model import Model
 
 BODIES = ("thigh", "housing", "stock", "patella", "shank")
 THIGH, HOUSING, STOCK, PATELLA, SHANK = range(len(BODIES))
@@ -42,32 +44,32 @@ def _rod_inertia(mass, length):
     return mass * length**2 / 12.0
 
 
-def stroke_function(housing_length, omega):
+def stroke_function(housing_length: float, omega: float) -> Sine:
     """Eq. 2's offset f(t) = -(l8/4) cos(omega t) (m) as a `Sine`, along the housing's x axis."""
     return Sine(amplitude=-housing_length / 4.0, omega=omega, phase=math.pi / 2.0)
 
 
 def slider_knee_builder(
-    thigh_length=0.40,
-    thigh_mass=1.5,
-    shank_length=0.45,
-    shank_mass=1.5,
-    housing_length=0.08,
-    housing_mass=0.5,
-    stock_length=0.06,
-    stock_mass=0.15,
-    link_length=0.08,
-    link_mass=0.05,
-    guide_offset=0.04,
-    lever=(0.0, 0.04),
-    knee_angle0=0.0,
-    omega=math.pi / 3.0,
-    thigh_angle=-math.pi / 2.0,
-    thigh_motion=None,
-    driven=True,
-    gravity=9.81,
-    alpha=0.8,
-    beta=35.0,
+    thigh_length: float = 0.40,
+    thigh_mass: float = 1.5,
+    shank_length: float = 0.45,
+    shank_mass: float = 1.5,
+    housing_length: float = 0.08,
+    housing_mass: float = 0.5,
+    stock_length: float = 0.06,
+    stock_mass: float = 0.15,
+    link_length: float = 0.08,
+    link_mass: float = 0.05,
+    guide_offset: float = 0.04,
+    lever: tuple[float, float] = (0.0, 0.04),
+    knee_angle0: float = 0.0,
+    omega: float = math.pi / 3.0,
+    thigh_angle: float = -math.pi / 2.0,
+    thigh_motion: AbstractFunction | None = None,
+    driven: bool = True,
+    gravity: float = 9.81,
+    alpha: float = 0.8,
+    beta: float = 35.0,
 ) -> ModelBuilder:
     """The `ModelBuilder` of `slider_knee` (add actuators or loads before `build()`).
 
@@ -145,19 +147,19 @@ def slider_knee_builder(
     return builder
 
 
-def slider_knee(**parameters):
+def slider_knee(**parameters) -> Model:
     """The slider-driven knee `Model` (see the module docstring; parameters of
     `slider_knee_builder`). Default: thigh fixed, eq. 2 drive, zero degrees of freedom."""
     return slider_knee_builder(**parameters).build()
 
 
-def knee_angle(q):
+def knee_angle(q: npt.ArrayLike) -> np.ndarray:
     """Knee flexion phi_thigh - phi_shank (rad) of states q (..., 5, 3) of this model."""
     q = np.asarray(q)
     return q[..., THIGH, 2] - q[..., SHANK, 2]
 
 
-def slider_displacement(q):
+def slider_displacement(q: npt.ArrayLike) -> np.ndarray:
     """Offset of the stock's centre from the housing's along the housing x axis (m), f(t) of
     eq. 2, for states q (..., 5, 3) of this model."""
     q = np.asarray(q)

@@ -4,13 +4,14 @@ import math
 
 from .._builder import ModelBuilder
 from .._functions import Linear
+from .._model import Model
 
 
 def _rod_inertia(mass, length):
     return mass * length**2 / 12.0
 
 
-def pendulum(length=1.0, mass=1.0, angle=0.0, gravity=9.81, alpha=5.0, beta=5.0):
+def pendulum(length: float = 1.0, mass: float = 1.0, angle: float = 0.0, gravity: float = 9.81, alpha: float = 5.0, beta: float = 5.0) -> Model:
     """A uniform rod hinged at one end to the ground at the origin, at `angle` rad from +x."""
     c, s = math.cos(angle), math.sin(angle)
     return (
@@ -21,7 +22,10 @@ def pendulum(length=1.0, mass=1.0, angle=0.0, gravity=9.81, alpha=5.0, beta=5.0)
     )
 
 
-def double_pendulum(l1=1.0, m1=1.0, l2=0.7, m2=0.5, theta1=0.0, theta2=0.0, gravity=9.81, alpha=5.0, beta=5.0):
+def double_pendulum(
+    l1: float = 1.0, m1: float = 1.0, l2: float = 0.7, m2: float = 0.5, theta1: float = 0.0, theta2: float = 0.0,
+    gravity: float = 9.81, alpha: float = 5.0, beta: float = 5.0,
+) -> Model:
     """Two uniform rods hinged end to end, the first to the ground at the origin; absolute angles
     theta1, theta2 rad from +x (0, 0: released horizontal)."""
     c1, s1, c2, s2 = math.cos(theta1), math.sin(theta1), math.cos(theta2), math.sin(theta2)
@@ -35,7 +39,10 @@ def double_pendulum(l1=1.0, m1=1.0, l2=0.7, m2=0.5, theta1=0.0, theta2=0.0, grav
     )
 
 
-def spring_pendulum(length=1.0, mass=1.0, k=50.0, c=2.0, l0=0.2, anchor=(0.5, 0.5), angle=0.0, gravity=9.81):
+def spring_pendulum(
+    length: float = 1.0, mass: float = 1.0, k: float = 50.0, c: float = 2.0, l0: float = 0.2,
+    anchor: tuple[float, float] = (0.5, 0.5), angle: float = 0.0, gravity: float = 9.81,
+) -> Model:
     """A pendulum whose tip is tied to a ground `anchor` by a spring-damper (k N/m, c N s/m, l0 m)."""
     cth, sth = math.cos(angle), math.sin(angle)
     return (
@@ -47,7 +54,10 @@ def spring_pendulum(length=1.0, mass=1.0, k=50.0, c=2.0, l0=0.2, anchor=(0.5, 0.
     )
 
 
-def slider_crank(crank=0.1, rod=0.3, offset=0.0, omega=2 * math.pi, theta0=0.3, masses=(1.0, 1.0, 0.5)):
+def slider_crank(
+    crank: float = 0.1, rod: float = 0.3, offset: float = 0.0, omega: float = 2 * math.pi, theta0: float = 0.3,
+    masses: tuple[float, float, float] = (1.0, 1.0, 0.5),
+) -> Model:
     """Crank (length `crank` m) about the origin driven at theta = theta0 + omega t, connecting
     rod (`rod` m), slider on the line y = offset along x. Driven: zero degrees of freedom."""
     mc, mr, ms = masses
@@ -69,7 +79,10 @@ def slider_crank(crank=0.1, rod=0.3, offset=0.0, omega=2 * math.pi, theta0=0.3, 
     )
 
 
-def four_bar(ground=0.4, crank=0.1, coupler=0.35, rocker=0.3, omega=2 * math.pi, theta0=0.5, masses=(1.0, 1.0, 1.0)):
+def four_bar(
+    ground: float = 0.4, crank: float = 0.1, coupler: float = 0.35, rocker: float = 0.3, omega: float = 2 * math.pi,
+    theta0: float = 0.5, masses: tuple[float, float, float] = (1.0, 1.0, 1.0),
+) -> Model:
     """Crank-rocker four-bar: ground pivots at (0, 0) and (`ground`, 0); crank driven at
     theta = theta0 + omega t; assembled in the open (elbow-up) branch."""
     a, b, c, d = crank, coupler, rocker, ground
