@@ -19,12 +19,15 @@ import collections
 import hashlib
 import json
 import math
+import os
 import pathlib
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.typing import ArrayLike
 from tqdm.auto import tqdm
 
 from .params import ParameterSet
@@ -222,7 +225,11 @@ def _jacobian(residuals, mode):
     return _JACOBIANS[key]
 
 
-def least_squares(residuals, params: ParameterSet, *, args=(), z0=None, max_iter=100, tol=1e-10, out=None, resume=False, progress=True, jacobian="forward", data_rows=None):
+def least_squares(
+    residuals: Callable[..., jax.Array], params: ParameterSet, *, args: tuple = (), z0: ArrayLike | None = None,
+    max_iter: int = 100, tol: float = 1e-10, out: str | os.PathLike[str] | None = None, resume: bool = False,
+    progress: bool = True, jacobian: str = "forward", data_rows: int | None = None,
+) -> FitResult:
     """Minimise 0.5 |residuals(z)|^2 by Levenberg-Marquardt (Nielsen's damping update).
 
     **Arguments:**
@@ -305,7 +312,11 @@ def least_squares(residuals, params: ParameterSet, *, args=(), z0=None, max_iter
     return _result(params, z, history, status, message, r, J, data_rows)
 
 
-def minimize(loss, params: ParameterSet, *, optimizer="adam", steps=500, learning_rate=1e-2, tol=1e-12, residuals=None, z0=None, out=None, resume=False, progress=True):
+def minimize(
+    loss: Callable[[jax.Array], jax.Array], params: ParameterSet, *, optimizer: str = "adam", steps: int = 500,
+    learning_rate: float = 1e-2, tol: float = 1e-12, residuals: Callable[[jax.Array], jax.Array] | None = None,
+    z0: ArrayLike | None = None, out: str | os.PathLike[str] | None = None, resume: bool = False, progress: bool = True,
+) -> FitResult:
     """Minimise a scalar loss(z) with optax: "adam" (cosine-decayed learning rate) or "lbfgs"
     (with optax's zoom line search).
 

@@ -17,12 +17,13 @@ by hand. Paths name leaves the way users think of them:
 import dataclasses
 import math
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
 
 from jaxmbd import ConfigurationError, Model, ModelError
 from jaxmbd.geometry import perpendicular, rotate
@@ -215,7 +216,7 @@ class ParameterSet:
     **Raises:** `ModelError` naming the parameter whose path, transform or start value is wrong.
     """
 
-    def __init__(self, model: Model, parameters, *, total_mass=None, prior_weight=1.0):
+    def __init__(self, model: Model, parameters: Sequence[Parameter], *, total_mass: float | None = None, prior_weight: float = 1.0):
         self.model = model
         self.parameters = tuple(parameters)
         if not self.parameters:
@@ -264,7 +265,7 @@ class ParameterSet:
     def __len__(self):
         return len(self.names)
 
-    def split(self, z):
+    def split(self, z: jax.Array) -> list[jax.Array]:
         """Physical values, one array per `Parameter`, from z (p,)."""
         out, start = [], 0
         for p, size, shape in zip(self.parameters, self._sizes, self._shapes):
@@ -272,12 +273,12 @@ class ParameterSet:
             start += size
         return out
 
-    def values(self, z) -> dict:
+    def values(self, z: jax.Array) -> dict[str, jax.Array]:
         """{scalar name: physical value} for z (p,)."""
         flat = jnp.concatenate([jnp.reshape(v, -1) for v in self.split(z)])
         return dict(zip(self.names, flat))
 
-    def apply(self, model: Model | None, z) -> Model:
+    def apply(self, model: Model | None, z: jax.Array) -> Model:
         """`model` (default the base model) with the free parameters at z; jit- and grad-safe."""
         model = self.model if model is None else model
         for p, leaf, value in zip(self.parameters, self._leaves, self.split(z)):
@@ -301,7 +302,7 @@ class ParameterSet:
         new = array.at[index].set(value) if index else jnp.broadcast_to(value, array.shape).astype(array.dtype)
         return eqx.tree_at(leaf.where, model, new)
 
-    def prior_residuals(self, z):
+    def prior_residuals(self, z: jax.Array) -> jax.Array:
         """(value - mean) / sd * sqrt(prior_weight) for every scalar with a prior, (nprior,)."""
         terms = []
         for p, value in zip(self.parameters, self.split(z)):
@@ -312,11 +313,11 @@ class ParameterSet:
             return jnp.zeros(0)
         return math.sqrt(self.prior_weight) * jnp.concatenate(terms)
 
-    def scales(self, z) -> np.ndarray:
+    def scales(self, z: npt.ArrayLike) -> np.ndarray:
         """Typical magnitude of each scalar (p,): max(|value|, prior sd), 1 where both are 0;
         the unit of a "relative change" in identifiability reports."""
         out = []
-        for p, value in zip(self.parameters, self.split(z)):
+        for p, value in zip(self.parameters, self.split(jnp.asarray(z))):
             v = np.abs(np.asarray(value, float)).reshape(-1)
             sd = 0.0 if p.prior is None else abs(float(p.prior[1]))
             out.append(np.maximum(v, sd))

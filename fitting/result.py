@@ -69,7 +69,7 @@ class FitResult:
             "identifiability": list(self.identifiability),
         }
 
-    def write(self, folder) -> pathlib.Path:
+    def write(self, folder: str | os.PathLike[str]) -> pathlib.Path:
         """Write fit_result.json, parameters.csv, history.csv, loss.png and correlation.png,
         each atomically (`write_atomic`)."""
         folder = pathlib.Path(folder)

@@ -10,8 +10,10 @@ Host-side NumPy: the matrices are small and this runs once per fit.
 """
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 # Singular values of the relative sensitivity matrix below this fraction of the largest, and
 # correlations beyond this magnitude, are reported.
@@ -40,7 +42,10 @@ def _combination(direction, names, limit=4):
     return " ".join(terms)
 
 
-def uncertainty(jacobian, residuals, values, names, data_rows=None, scales=None) -> Uncertainty:
+def uncertainty(
+    jacobian: npt.ArrayLike, residuals: npt.ArrayLike, values: npt.ArrayLike, names: Sequence[str],
+    data_rows: int | None = None, scales: npt.ArrayLike | None = None,
+) -> Uncertainty:
     """`Uncertainty` of a least-squares fit.
 
     **Arguments:** `jacobian` (n, p) d residuals / d physical values at the optimum,

@@ -96,7 +96,7 @@ class ModelKinematics:
         self.parent = {link.child: link.parent for link in links}
         self.joint = {link.child: link.joint for link in links}
 
-    def joint_transform(self, link: _Link, c):
+    def joint_transform(self, link: _Link, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(R (..., 3, 3), p (..., 3)) of the child body in the parent body frame."""
         batch = c.shape[:-1]
         rotation, translation = np.broadcast_to(np.eye(3), batch + (3, 3)), np.zeros(batch + (3,))
@@ -112,7 +112,7 @@ class ModelKinematics:
         p = link.parent_origin + (translation - back) @ link.parent_rotation.T
         return r, p
 
-    def transforms(self, c) -> dict[str, tuple]:
+    def transforms(self, c: np.ndarray) -> dict[str, tuple]:
         """{body: (R (..., 3, 3), origin (..., 3))} in the ground frame for coordinates c
         (..., ncoord)."""
         c = np.asarray(c, dtype=float)

@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from jaxmbd import Model, ModelBuilder
 from jaxmbd.datasets.osim import ROTATIONAL, OsimModel
@@ -115,7 +117,7 @@ class SagittalModel:
     def _lump(self, root, parent, joint, members) -> PlanarBody:
         return PlanarBody(root, members, parent, joint, *self.lumped(members, root))
 
-    def lumped(self, members, owner: str) -> tuple[float, float, np.ndarray]:
+    def lumped(self, members: Sequence[str], owner: str) -> tuple[float, float, np.ndarray]:
         """(mass kg, izz kg m^2 about the common centre of mass, com (2,) m from `owner`'s origin)
         of OpenSim bodies `members` held rigidly in the default pose, in `owner`'s planar frame
         (ground axes at the default pose; inertias rotated into it, parallel-axis theorem)."""
@@ -156,7 +158,7 @@ class SagittalModel:
         return out
 
     # kinematics --------------------------------------------------------------------------------
-    def pose(self, c):
+    def pose(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(g (..., njoint, 3), q (..., nbody, 3)) for coordinates c (..., ncoord): the driven
         joint quantities [x m, y m, angle rad] and the planar body coordinates."""
         transforms = self.kinematics.transforms(c)
@@ -177,7 +179,7 @@ class SagittalModel:
             q.append(np.concatenate([centre, phi[body.name][..., None]], axis=-1))
         return np.stack(g, axis=-2), np.stack(q, axis=-2)
 
-    def states(self, spline, times) -> tuple[PlanarStates, np.ndarray]:
+    def states(self, spline: Callable[[np.ndarray], np.ndarray], times: npt.ArrayLike) -> tuple[PlanarStates, np.ndarray]:
         """(`PlanarStates`, d g / d c (n, njoint, 3, ncoord)) along the coordinate trajectory
         `spline` (a callable t (n,) -> c (n, ncoord), such as `jaxmbd.datasets.natural_spline`)
         at `times` (n,) s.
@@ -194,7 +196,7 @@ class SagittalModel:
         c = spline(t)
         return PlanarStates(q[2], first(q), second(q), g[2], first(g), second(g)), self.joint_jacobian(c)
 
-    def joint_jacobian(self, c) -> np.ndarray:
+    def joint_jacobian(self, c: np.ndarray) -> np.ndarray:
         """d g / d c (n, njoint, 3, ncoord) at coordinates c (n, ncoord), central differences."""
         c = np.asarray(c, dtype=float)
         n, m = c.shape
@@ -232,7 +234,7 @@ class SagittalModel:
             mb.applied_load(self.root_of[osim_body], point_frame="global", name=f"load{k + 1}_{osim_body}", **load)
         return mb.build()
 
-    def generalized_forces(self, driver_reactions, driver_names, jacobian) -> np.ndarray:
+    def generalized_forces(self, driver_reactions: npt.ArrayLike, driver_names: Sequence[str], jacobian: np.ndarray) -> np.ndarray:
         """Q (n, ncoord): the generalized force of every OpenSim coordinate, N m or N, from the
         engine's driver reactions (n, ndriver) named `driver_names` and the Jacobian d g / d c
         (n, njoint, 3, ncoord) of `states`."""
