@@ -20,16 +20,20 @@ uniform slender rods of linear density `density` (kg/m, J = m l^2 / 12).
 """
 
 import math
+from typing import Any
 
 import numpy as np
 
 from .._builder import ModelBuilder
-from .._functions import Linear, Sine
+from .._functions import AbstractFunction, Linear, Sine
+from .._model import Model
 from ..io import dump_model
 
 LENGTHS = (0.082, 0.047, 0.037, 0.190, 0.014, 0.080)  # table 2: L1..L6, m
 PHI12 = PHI54 = math.pi / 4  # relative angles of eq. 8, rad
 THETA4_EXTENDED = math.pi / 2  # the extended knee the bending starts from (sec. 3.1), rad
+#: The six link lengths L1..L6 (m).
+Lengths = tuple[float, float, float, float, float, float]
 EXTENDED_BRANCH = -1  # the assembly of the four-bar with the longer O-d span at theta4 = pi/2
 DENSITY = 20.0  # kg/m of the links, not in the paper: L4 (the shank side) 3.8 kg, 9 kg in all
 KINETIC = {"p_max": 0.8, "p_min": 0.4388, "period": 1000 * 0.0025}  # eq. 16 in sec. 3.2 (cm, cm, s)
@@ -50,7 +54,9 @@ def _ground_points(lengths, phi12):
     return o, r1, r1 + l2 * _unit(math.pi / 2 - phi12)
 
 
-def posture(theta4, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54):
+def posture(
+    theta4: float, lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH, phi12: float = PHI12, phi54: float = PHI54
+) -> dict[str, Any] | None:
     """Closed-form posture at coupler angle theta4 (rad) on assembly `branch` (+1 or -1).
 
     Returns a dict of the joint points "O", "r1".."r4", "d" (2,) m and the link angles
@@ -74,7 +80,18 @@ def posture(theta4, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=
     return points | angles
 
 
-def dead_point(input, start=THETA4_EXTENDED, direction=-1, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54):
+def _assembled(theta4, lengths, branch, phi12, phi54) -> dict[str, Any]:
+    """`posture`, with a ValueError where theta4 (rad) cannot be assembled."""
+    p = posture(theta4, lengths, branch, phi12, phi54)
+    if p is None:
+        raise ValueError(f"the linkage cannot be assembled at theta4 = {theta4!r} rad on branch {branch}")
+    return p
+
+
+def dead_point(
+    input: str, start: float = THETA4_EXTENDED, direction: int = -1, lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH,
+    phi12: float = PHI12, phi54: float = PHI54,
+) -> float:
     """Input angle (rad) of the first dead point met when `input` moves from the posture at
     theta4 = `start` on `branch` in `direction` (+1 increasing, -1 decreasing).
 
@@ -87,7 +104,7 @@ def dead_point(input, start=THETA4_EXTENDED, direction=-1, lengths=LENGTHS, bran
     if input == "theta4":  # |l2 e(gamma) - l5 e(theta4 + phi54)| = diagonal
         x0, diagonals, a, b, shift = start, (l6 - l3, l6 + l3), l2, l5, gamma - phi54
     elif input == "theta6":  # r3 = r1 - l6 e(theta6): |l2 e(gamma) + l6 e(theta6)| = diagonal
-        x0, diagonals, a, b, shift = posture(start, lengths, branch, phi12, phi54)["theta6"], (l3 + l5, l3 - l5), l2, l6, gamma + math.pi
+        x0, diagonals, a, b, shift = _assembled(start, lengths, branch, phi12, phi54)["theta6"], (l3 + l5, l3 - l5), l2, l6, gamma + math.pi
     else:
         raise ValueError(f"input must be 'theta4' or 'theta6', got {input!r}")
     candidates = []
@@ -126,9 +143,11 @@ def _builder(theta4_0, lengths, branch, density, phi12, phi54, gravity, alpha, b
 
 
 def knee_link(
-    driver="theta4", omega=1.0, theta4_0=None, p_max=3.0, p_min=2.0, period=2000 * 0.025,
-    lengths=LENGTHS, branch=EXTENDED_BRANCH, density=DENSITY, phi12=PHI12, phi54=PHI54, gravity=9.81, alpha=5.0, beta=5.0,
-):  # fmt: skip
+    driver: str = "theta4", omega: float = 1.0, theta4_0: float | None = None, p_max: float = 3.0, p_min: float = 2.0,
+    period: float = 2000 * 0.025,
+    lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH, density: float = DENSITY, phi12: float = PHI12, phi54: float = PHI54,
+    gravity: float = 9.81, alpha: float = 5.0, beta: float = 5.0,
+) -> Model:  # fmt: skip
     """The driven (zero-dof) knee link model, assembled at coupler angle theta4_0 (rad).
 
     `driver`: "theta4" (eq. 9: theta4 = theta4_0 - omega t, bending at omega rad/s, a value
@@ -144,7 +163,7 @@ def knee_link(
     if driver == "theta4":
         b.angle_driver("L4", Linear(theta4_0, -omega), name="theta4-driver")
     elif driver == "theta6":
-        b.angle_driver("L6", Linear(posture(theta4_0, lengths, branch, phi12, phi54)["theta6"], -omega), name="theta6-driver")
+        b.angle_driver("L6", Linear(_assembled(theta4_0, lengths, branch, phi12, phi54)["theta6"], -omega), name="theta6-driver")
     elif driver == "d":
         amplitude, offset = 0.5 * (p_max - p_min) * CM, -p_min * CM
         fn = Sine(amplitude=amplitude, omega=2 * math.pi / period, phase=1.0, offset=offset)
@@ -154,12 +173,15 @@ def knee_link(
     return b.build()
 
 
-def theta4_for_height(d_y, lo=None, hi=None, lengths=LENGTHS, branch=EXTENDED_BRANCH, phi12=PHI12, phi54=PHI54):
+def theta4_for_height(
+    d_y: float, lo: float | None = None, hi: float | None = None, lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH,
+    phi12: float = PHI12, phi54: float = PHI54,
+) -> float:
     """Coupler angle theta4 (rad) in [lo, hi] (default 100-150 deg) where point d is at height
     d_y (m), by bisection of the closed-form posture (d_y rises monotonically with theta4 there
     on the default branch)."""
     lo, hi = math.radians(100.0) if lo is None else lo, math.radians(150.0) if hi is None else hi
-    height = lambda th: posture(th, lengths, branch, phi12, phi54)["d"][1] - d_y
+    height = lambda th: _assembled(th, lengths, branch, phi12, phi54)["d"][1] - d_y
     if height(lo) * height(hi) > 0:
         raise ValueError(f"d_y = {d_y} m is not reached for theta4 in [{lo}, {hi}] rad")
     for _ in range(100):
@@ -168,15 +190,17 @@ def theta4_for_height(d_y, lo=None, hi=None, lengths=LENGTHS, branch=EXTENDED_BR
     return 0.5 * (lo + hi)
 
 
-def eq16_height(t, p_max, p_min, period):
+def eq16_height(t: float, p_max: float, p_min: float, period: float) -> float:
     """d_y(t) of eq. 16 (m), p in cm, t and period in s."""
     return (0.5 * (p_max - p_min) * math.sin(2 * math.pi * t / period + 1.0) - p_min) * CM
 
 
 def knee_link_kinetic(
-    spring=False, k=1.0, c=0.5, l0=1.0, fa=-10.0, theta4_0=None, torque=None,
-    lengths=LENGTHS, branch=EXTENDED_BRANCH, density=DENSITY, phi12=PHI12, phi54=PHI54, gravity=9.81, alpha=5.0, beta=5.0,
-):  # fmt: skip
+    spring: bool = False, k: float = 1.0, c: float = 0.5, l0: float = 1.0, fa: float = -10.0, theta4_0: float | None = None,
+    torque: AbstractFunction | None = None,
+    lengths: Lengths = LENGTHS, branch: int = EXTENDED_BRANCH, density: float = DENSITY, phi12: float = PHI12, phi54: float = PHI54,
+    gravity: float = 9.81, alpha: float = 5.0, beta: float = 5.0,
+) -> Model:  # fmt: skip
     """The one-dof knee link under its weight, at rest at coupler angle theta4_0 (rad), by
     default where sec. 3.2's eq. 16 puts d at t = 0 (`KINETIC`: d_y(0) = -2.87 mm, theta4 =
     132.8 deg, the knee nearly straight: |r1 - d| = 243 of at most 270 mm).
@@ -199,7 +223,7 @@ def knee_link_kinetic(
     return b.build()
 
 
-def knee_link_spring(**parameters):
+def knee_link_spring(**parameters) -> Model:
     """`knee_link_kinetic(spring=True, **parameters)`: the shipped knee-link-spring model."""
     return knee_link_kinetic(spring=True, **parameters)
 
@@ -213,7 +237,7 @@ _ZOO = {
 }
 
 
-def zoo_files():
+def zoo_files() -> dict[str, str]:
     """{name: TOML text} of the shipped knee-link model files (jaxmbd/models/<name>.toml)."""
     out = {}
     for name, (build, what) in _ZOO.items():
