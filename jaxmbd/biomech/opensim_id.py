@@ -24,7 +24,7 @@ import warnings
 
 import numpy as np
 
-from jaxmbd import PiecewiseLinear, Spline, inverse_dynamics
+from jaxmbd import PiecewiseLinear, Spline
 from jaxmbd.datasets import (
     gait_events,
     natural_spline,
@@ -40,6 +40,7 @@ from jaxmbd.datasets.errors import DataWarning
 from jaxmbd.datasets.osim import ROTATIONAL
 
 from . import checks
+from .batched import driver_reactions
 from .external_loads import STANCE_FORCE, applied_loads, loads_by_nearest_body
 from .sagittal import SagittalModel
 
@@ -144,6 +145,83 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
     be read as OpenSim reads them, `FileNotFoundError`, `checks.PlausibilityError` for a result
     no human motion gives (it names the likely cause).
     """
+    return opensim_inverse_dynamics_batch([dict(
+        model=model, coordinates=coordinates, external_loads=external_loads, grf=grf, setup=setup, t0=t0, t1=t1,
+        cutoff=cutoff, in_degrees=in_degrees, mass=mass,
+    )])[0]  # fmt: skip
+
+
+def opensim_inverse_dynamics_batch(trials) -> list[InverseDynamicsResult]:
+    """`opensim_inverse_dynamics` of many trials (strides, subjects' sessions) at once: each
+    trial is a setup path or a dict of that function's keyword arguments. Each model file is read
+    once; trials whose sagittal models share a structure (the same model, the same kinds of
+    loads) go through the engine in one vmapped call, compiled once per structure and length
+    bucket (`batched.driver_reactions`), whatever their data.
+
+    **Returns:** the `InverseDynamicsResult`s in the order of `trials`. **Raises:** as
+    `opensim_inverse_dynamics`, for the first trial at fault; `TypeError` for a trial that is
+    neither a path nor a dict.
+    """
+    models: dict = {}
+    prepared = [_prepare(models, **_trial_arguments(trial)) for trial in trials]
+    reactions, engine = driver_reactions([p.engine_model for p in prepared], [p.ts for p in prepared],
+                                         [(p.states.q, p.states.qd, p.states.qdd) for p in prepared])  # fmt: skip
+    return [_finish(p, r, e) for p, r, e in zip(prepared, reactions, engine)]
+
+
+_TRIAL_KEYS = ("model", "coordinates", "external_loads", "grf", "setup", "t0", "t1", "cutoff", "in_degrees", "mass")
+
+
+def _trial_arguments(trial) -> dict:
+    if isinstance(trial, (str, os.PathLike)):
+        return dict(setup=trial)
+    if not isinstance(trial, dict):
+        raise TypeError(f"a trial is a setup path or a dict of opensim_inverse_dynamics arguments, got {type(trial).__name__}")
+    unknown = sorted(set(trial) - set(_TRIAL_KEYS))
+    if unknown:
+        raise TypeError(f"unknown trial argument(s) {unknown}; expected some of {list(_TRIAL_KEYS)}")
+    return trial
+
+
+@dataclasses.dataclass
+class _Prepared:
+    """A trial read, filtered and splined, its planar motion and loads found, its engine model built."""
+
+    started: float
+    notes: list
+    setup: object
+    spec: object
+    model: str
+    coordinates: str
+    external_loads: object
+    cutoff: float
+    mass: object
+    osim: object
+    sag: SagittalModel
+    coords: object
+    start: int
+    stop: int
+    ts: np.ndarray
+    states: object
+    jacobian: np.ndarray
+    loads: list
+    load_source: object
+    massless: list
+    engine_model: object
+
+
+def _read_model(models: dict, path: str):
+    """(OsimModel, SagittalModel) of a model file, read once per batch (by path and mtime)."""
+    key = (os.path.realpath(path), os.path.getmtime(path))
+    if key not in models:
+        osim = read_osim(path)
+        models[key] = (osim, SagittalModel(osim))
+    return models[key]
+
+
+def _prepare(models: dict, model=None, coordinates=None, *, external_loads=None, grf=None, setup=None, t0=None, t1=None,
+             cutoff=None, in_degrees=None, mass=None) -> _Prepared:  # fmt: skip
+    """Everything of `opensim_inverse_dynamics` up to the engine call."""
     started = _time.perf_counter()
     notes: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
@@ -157,8 +235,7 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
             t1 = spec.time_range[1] if t1 is None else t1
             cutoff = spec.cutoff_hz if cutoff is None else cutoff
         cutoff = DEFAULT_CUTOFF if cutoff is None else float(cutoff)
-        osim = read_osim(model)
-        sag = SagittalModel(osim)
+        osim, sag = _read_model(models, model)
         coords = read_coordinates(read_storage(coordinates), osim, in_degrees=in_degrees, setup_in_degrees=spec.coordinates_in_degrees if spec else None)
     notes += [str(w.message) for w in caught]
     time = coords.time
@@ -188,39 +265,47 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
     ]  # fmt: skip
     massless = [b.name for b in sag.bodies if b.mass <= 0 or b.izz <= 0]
     engine_model = sag.build(functions, states.q[0], planar, massless_floor=MASSLESS)
-    out = inverse_dynamics(engine_model, ts, states.q, states.qd, states.qdd)
-    forces = sag.generalized_forces(out["driver_reactions"], engine_model.driver_names, jacobian)
+    return _Prepared(started, notes, setup, spec, model, coordinates, external_loads, cutoff, mass, osim, sag, coords, start, stop, ts,
+                     states, jacobian, loads, load_source, massless, engine_model)  # fmt: skip
+
+
+def _finish(p: _Prepared, reactions, engine: dict) -> InverseDynamicsResult:
+    """The generalized forces of a prepared trial from its driver reactions (n, ndriver), checked
+    and reported (`engine`: the compile and solve times of its batch)."""
+    sag, osim, ts, loads, notes = p.sag, p.osim, p.ts, p.loads, p.notes
+    forces = sag.generalized_forces(reactions, p.engine_model.driver_names, p.jacobian)
     index = [sag.coordinates.index(name) for name in sag.in_plane]
     columns = tuple(name + ("_moment" if osim.coordinates[name].motion_type == ROTATIONAL else "_force") for name in sag.in_plane)
     values = forces[:, index]
 
-    body_mass = osim.total_mass if mass is None else float(mass)
+    body_mass = osim.total_mass if p.mass is None else float(p.mass)
     notes += _guards(sag, ts, columns, values, loads, body_mass)
-    if massless:
-        notes.append(f"{osim.source}: {len(massless)} bod(ies) without mass or inertia ({', '.join(massless[:6])}); "
+    if p.massless:
+        notes.append(f"{osim.source}: {len(p.massless)} bod(ies) without mass or inertia ({', '.join(p.massless[:6])}); "
                      "their inertial loads are zero, as in OpenSim")  # fmt: skip
-    included = _forces_opensim_includes(osim, spec.forces_to_exclude) if spec is not None else []
+    included = _forces_opensim_includes(osim, p.spec.forces_to_exclude) if p.spec is not None else []
     if included:
         kinds = sorted({kind for kind, _ in included})
         notes.append(f"with this setup OpenSim's InverseDynamicsTool would include {len(included)} force element(s) of the model "
                      f"({', '.join(kinds)}) that jaxmbd does not model; jaxmbd's moments equal OpenSim's with them excluded")  # fmt: skip
-    deviation = _deviation(sag, coords, start, stop)
+    deviation = _deviation(sag, p.coords, p.start, p.stop)
     notes += deviation.pop("notes")
     for note in notes:
-        warnings.warn(note, AnalysisWarning, stacklevel=2)
+        warnings.warn(note, AnalysisWarning, stacklevel=3)
     report = {
-        "analysis": "inverse-dynamics", "form": "opensim", "model": model, "model_version": osim.version,
-        "coordinates": coordinates, "external_loads": external_loads, "ground_reactions": load_source, "setup": setup,
-        "t0": float(ts[0]), "t1": float(ts[-1]), "samples": int(ts.size), "cutoff_hz": cutoff,
-        "angles_in_degrees": coords.in_degrees, "angle_unit_from": coords.unit_source,
-        "coordinates_at_default": list(coords.missing), "columns": list(columns),
+        "analysis": "inverse-dynamics", "form": "opensim", "model": p.model, "model_version": osim.version,
+        "coordinates": p.coordinates, "external_loads": p.external_loads, "ground_reactions": p.load_source,
+        "setup": p.setup,
+        "t0": float(ts[0]), "t1": float(ts[-1]), "samples": int(ts.size), "cutoff_hz": p.cutoff,
+        "angles_in_degrees": p.coords.in_degrees, "angle_unit_from": p.coords.unit_source,
+        "coordinates_at_default": list(p.coords.missing), "columns": list(columns),
         "loads": [{"name": load.name, "body": load.body} for load in loads],
         "planar_bodies": [{"name": b.name, "lumped": list(b.members), "mass_kg": b.mass} for b in sag.bodies],
         "model_forces_not_modelled": sorted({kind for kind, _ in osim.forces + osim.component_forces}), "body_mass_kg": body_mass,
         "forces_opensim_would_include": [name for _, name in included],
-        **deviation, "warnings": notes, "run_s": _time.perf_counter() - started,
+        **deviation, "warnings": notes, "engine": engine, "run_s": _time.perf_counter() - p.started,
     }  # fmt: skip
-    return InverseDynamicsResult(ts, columns, values, notes, report, sag, engine_model, states, loads)
+    return InverseDynamicsResult(ts, columns, values, notes, report, sag, p.engine_model, p.states, loads)
 
 
 def _loads(sag: SagittalModel, external_loads, grf, ts, c):
