@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import time
 
@@ -83,7 +84,29 @@ def run(args):
         raise ConfigurationError(f"inverse-dynamics: --cutoff must be positive, got {args.cutoff}")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    use_compilation_cache()
     (_csu if args.trial == "csu" else _opensim)(args, out)
+
+
+def cache_dir() -> pathlib.Path:
+    """The per-user cache folder: $XDG_CACHE_HOME/jaxmbd, else ~/.cache/jaxmbd."""
+    return pathlib.Path(os.environ.get("XDG_CACHE_HOME") or pathlib.Path.home() / ".cache") / "jaxmbd"
+
+
+def use_compilation_cache() -> None:
+    """Keep programs on disk so that a later run on a model of the same structure loads them
+    instead of tracing and compiling them again (both caches are keyed by the program's
+    structure, never by the trial's values): the traced programs in `cache_dir()`/programs
+    (`batched.use_program_cache`), XLA's compiled ones in `cache_dir()`/xla unless the user has
+    set a JAX cache folder (jax_compilation_cache_dir, or JAX_COMPILATION_CACHE_DIR). The command
+    line is an application and may set this; the library never does."""
+    import jax
+
+    from .batched import use_program_cache
+
+    if not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
+    use_program_cache(cache_dir() / "programs")
 
 
 def _environment():
