@@ -15,7 +15,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ._records import Storage
-from ._text import check_rows, number, read_lines, readonly, refuse_nan, unique_names
+from ._text import MAX_MAGNITUDE, check_rows, number, read_lines, readonly, refuse_nan, unique_names
 from .errors import DataFormatError, DataWarning
 
 _KNOWN_KEYS = {"version", "nrows", "ncolumns", "indegrees", "datarows", "datacolumns", "range", "name", "datatype"}
@@ -128,6 +128,22 @@ def _drop_repeated_times(source, table, row_lines, time_field):
     return table[keep], [ln for ln, k in zip(row_lines, keep) if k]
 
 
+def _plain_numbers(rows: list[list[str]]):
+    """The cells as a float table when every one is a plain finite number within `MAX_MAGNITUDE`
+    (what `number` reads as `float` does), else None: the fast path of the data rows."""
+    flat = [c for cells in rows for c in cells]
+    text = "".join(flat)
+    if not text.isascii() or "_" in text:
+        return None
+    try:
+        values = np.array([float(c) for c in flat], dtype=np.float64)
+    except ValueError:
+        return None
+    if not np.all(np.abs(values) <= MAX_MAGNITUDE):  # NaN, inf and out-of-range cells fail this too
+        return None
+    return values.reshape(len(rows), -1) if rows else values.reshape(0, 0)
+
+
 def parse_storage(path) -> _Parsed:
     """Parse a storage file; also returns the line of the column labels (for callers' errors)."""
     source, lines = read_lines(path)
@@ -154,7 +170,7 @@ def parse_storage(path) -> _Parsed:
             source, key_lines[ncol[1].lower()], ncol[1],
             f"header says {ncol[0]} columns but line {label_line} has {len(labels)} labels; the labels are used",
         ), stacklevel=3)  # fmt: skip
-    rows: list[list[float]] = []
+    cells_of: list[list[str]] = []
     row_lines: list[int] = []
     width = len(labels)
     for j in range(i + 1, len(lines)):
@@ -164,8 +180,11 @@ def parse_storage(path) -> _Parsed:
         if len(cells) != width:
             field = labels[len(cells)] if len(cells) < width else None
             raise DataFormatError(source, j + 1, field, f"expected {width} values, found {len(cells)}")
-        rows.append([number(c, source, j + 1, labels[k]) for k, c in enumerate(cells)])
+        cells_of.append(cells)
         row_lines.append(j + 1)
+    rows = _plain_numbers(cells_of)
+    if rows is None:  # something `number` refuses or reads specially: cell by cell, naming the cell
+        rows = [[number(c, source, line, labels[k]) for k, c in enumerate(cells)] for line, cells in zip(row_lines, cells_of)]
     nrow = _declared(source, header, key_lines, _ROWS_KEYS)
     if nrow is not None and nrow[0] != len(rows):
         warnings.warn(DataWarning(

@@ -8,6 +8,7 @@ along a leading axis by the model builder, and a stacked function returns arrays
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 class AbstractFunction(eqx.Module):
@@ -191,8 +192,16 @@ def prepare_functions(tree):
 
 
 def stack_functions(functions):
-    """Stack functions of one kind (and equal knot counts) into one batched function."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *functions)
+    """Stack functions of one kind (and equal knot counts) into one batched function. Concrete
+    leaves are stacked on the host (an eager `jnp.stack` compiles a program for every new
+    shape, which for sampled functions means every new trial length); traced ones with `jnp`."""
+
+    def stack(*xs):
+        if any(isinstance(x, jax.core.Tracer) for x in xs):
+            return jnp.stack(xs)
+        return jnp.asarray(np.stack([np.asarray(x) for x in xs]))
+
+    return jax.tree_util.tree_map(stack, *functions)
 
 
 def function_signature(function):

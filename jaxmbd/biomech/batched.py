@@ -21,6 +21,7 @@ import os
 import pathlib
 import time
 
+import equinox as eqx
 import jax
 import numpy as np
 
@@ -40,13 +41,13 @@ def bucket(n: int, smallest: int = 1) -> int:
         k += 1
 
 
-def _pad_samples(x, length: int):
+def pad_samples(x, length: int):
     """x (..., n) extended to (..., length) by holding its last value."""
     x = np.asarray(x, dtype=float)
     return np.concatenate([x, np.repeat(x[..., -1:], length - x.shape[-1], axis=-1)], axis=-1)
 
 
-def _pad_knots(t, length: int):
+def pad_knots(t, length: int):
     """Knots t (..., n) extended to (..., length) at the last step beyond the end."""
     t = np.asarray(t, dtype=float)
     step = t[..., -1:] - t[..., -2:-1]
@@ -57,13 +58,27 @@ def pad_functions(model, length: int):
     """`model` with every `Spline` and `PiecewiseLinear` of time extended to `length` knots."""
 
     def pad(fn):
-        if isinstance(fn, Spline):
-            return Spline(_pad_knots(fn.t, length), _pad_samples(fn.values, length))
-        if isinstance(fn, PiecewiseLinear):
-            return PiecewiseLinear(_pad_knots(fn.t, length), _pad_samples(fn.values, length))
-        return fn
+        if not _is_sampled(fn) or np.shape(fn.t)[-1] == length:
+            return fn
+        return type(fn)(pad_knots(fn.t, length), pad_samples(fn.values, length))
 
-    return jax.tree_util.tree_map(pad, model, is_leaf=lambda x: isinstance(x, (Spline, PiecewiseLinear)))
+    return jax.tree_util.tree_map(pad, model, is_leaf=_is_sampled)
+
+
+def unpad_functions(model, length: int):
+    """`model` with every `Spline` and `PiecewiseLinear` cut back to its first `length` knots
+    (host arrays: no program is compiled for the new shapes)."""
+
+    def cut(fn):
+        if not _is_sampled(fn):
+            return fn
+        return eqx.tree_at(lambda f: (f.t, f.values), fn, (np.asarray(fn.t)[..., :length], np.asarray(fn.values)[..., :length]))
+
+    return jax.tree_util.tree_map(cut, model, is_leaf=_is_sampled)
+
+
+def _is_sampled(x) -> bool:
+    return isinstance(x, (Spline, PiecewiseLinear))
 
 
 def _driver_reactions(models, t, q, qd, qdd):
@@ -138,7 +153,7 @@ def _compiled(args) -> tuple[object, list, float]:
     return _PROGRAMS[key], leaves, time.perf_counter() - start
 
 
-def _pad_rows(x, length: int):
+def pad_rows(x, length: int):
     """x (n, ...) extended to (length, ...) by repeating its last row."""
     x = np.asarray(x, dtype=float)
     return np.concatenate([x, np.repeat(x[-1:], length - x.shape[0], axis=0)], axis=0)
@@ -168,8 +183,8 @@ def driver_reactions(models, times, motions) -> tuple[list[np.ndarray], list[dic
     for (tree, length, _), members in groups.items():
         rows = [members[k % len(members)] for k in range(bucket(len(members)))]  # the batch padded with its first trial
         batch = jax.tree_util.tree_unflatten(tree, [np.stack([np.asarray(x) for x in xs]) for xs in zip(*(leaves for _, leaves in rows))])
-        t = np.stack([_pad_knots(times[i], length) for i, _ in rows])
-        q, qd, qdd = (np.stack([_pad_rows(motions[i][k], length) for i, _ in rows]) for k in range(3))
+        t = np.stack([pad_knots(times[i], length) for i, _ in rows])
+        q, qd, qdd = (np.stack([pad_rows(motions[i][k], length) for i, _ in rows]) for k in range(3))
         program, leaves, compile_s = _compiled((batch, t, q, qd, qdd))
         start = time.perf_counter()
         result = np.asarray(program(*leaves))

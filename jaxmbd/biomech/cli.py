@@ -97,8 +97,8 @@ def use_compilation_cache() -> None:
     """Keep programs on disk so that a later run on a model of the same structure loads them
     instead of tracing and compiling them again (both caches are keyed by the program's
     structure, never by the trial's values): the traced programs in `cache_dir()`/programs
-    (`batched.use_program_cache`), XLA's compiled ones in `cache_dir()`/xla unless the user has
-    set a JAX cache folder (jax_compilation_cache_dir, or JAX_COMPILATION_CACHE_DIR). The command
+    (`batched.use_program_cache`), XLA's compiled ones (all, however quickly they compile) in
+    `cache_dir()`/xla unless the user has set a JAX cache folder (jax_compilation_cache_dir, or JAX_COMPILATION_CACHE_DIR). The command
     line is an application and may set this; the library never does."""
     import jax
 
@@ -106,6 +106,7 @@ def use_compilation_cache() -> None:
 
     if not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # the small eager ones too: loading beats compiling
     use_program_cache(cache_dir() / "programs")
 
 

@@ -75,7 +75,13 @@ def applied_loads(sag: SagittalModel, data_path, forces: list[ExternalLoad], tim
         for body in (f.applied_to_body, f.force_expressed_in_body, f.point_expressed_in_body):
             if body != "ground" and body not in sag.osim.bodies:
                 raise DataFormatError(source, f.line, f.name, f"ExternalForce {f.name!r} names body {body!r}, which the model {sag.osim.name!r} lacks")
-    frames = _body_frames(sag, [b for f in active for b in (f.applied_to_body, f.force_expressed_in_body, f.point_expressed_in_body)], c)
+    frames: dict = {}
+
+    def frame(body):
+        """(R (n, 3, 3), origin (n, 3)) of `body` in ground, computed when a load first needs it."""
+        if body not in frames:
+            frames.update(_body_frames(sag, [b for f in active for b in (f.applied_to_body, f.force_expressed_in_body, f.point_expressed_in_body)], c))
+        return frames[body]
 
     def signal(identifier, what, f):
         if not identifier:
@@ -94,7 +100,7 @@ def applied_loads(sag: SagittalModel, data_path, forces: list[ExternalLoad], tim
     def in_ground(vectors, body, point=False):
         if body == "ground":
             return vectors
-        r, p = frames[body]
+        r, p = frame(body)
         out = np.einsum("nij,nj->ni", r, vectors)
         return out + p if point else out
 
@@ -106,7 +112,7 @@ def applied_loads(sag: SagittalModel, data_path, forces: list[ExternalLoad], tim
         force = np.zeros((len(times), 3)) if force is None else in_ground(force, f.force_expressed_in_body)
         torque = np.zeros((len(times), 3)) if torque is None else in_ground(torque, f.force_expressed_in_body)
         if point is None:
-            point = frames[f.applied_to_body][1] if f.applied_to_body != "ground" else np.zeros((len(times), 3))
+            point = frame(f.applied_to_body)[1] if f.applied_to_body != "ground" else np.zeros((len(times), 3))
         else:
             point = in_ground(point, f.point_expressed_in_body, point=True)
         out.append(PlanarLoad(f.name, f.applied_to_body, force[:, :2], point[:, :2], torque[:, 2]))

@@ -16,12 +16,14 @@ equals OpenSim's with all of them excluded, and the report says which the model 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 import pathlib
 import time as _time
 import warnings
 
+import equinox as eqx
 import numpy as np
 
 from jaxmbd import PiecewiseLinear, Spline
@@ -40,7 +42,7 @@ from jaxmbd.datasets.errors import DataWarning
 from jaxmbd.datasets.osim import ROTATIONAL
 
 from . import checks
-from .batched import driver_reactions
+from .batched import SMALLEST_LENGTH, bucket, driver_reactions, pad_knots, pad_rows, pad_samples, unpad_functions
 from .external_loads import STANCE_FORCE, applied_loads, loads_by_nearest_body
 from .sagittal import SagittalModel
 
@@ -164,6 +166,10 @@ def opensim_inverse_dynamics_batch(trials) -> list[InverseDynamicsResult]:
     """
     models: dict = {}
     prepared = [_prepare(models, **_trial_arguments(trial)) for trial in trials]
+    for sag in {id(p.sag): p.sag for p in prepared}.values():  # the motions of all trials of a model in one pass
+        mine = [p for p in prepared if p.sag is sag]
+        for p, (states, jacobian) in zip(mine, sag.states_of_trials([p.spline for p in mine], [p.ts for p in mine])):
+            _build(p, states, jacobian)
     reactions, engine = driver_reactions([p.engine_model for p in prepared], [p.ts for p in prepared],
                                          [(p.states.q, p.states.qd, p.states.qdd) for p in prepared])  # fmt: skip
     return [_finish(p, r, e) for p, r, e in zip(prepared, reactions, engine)]
@@ -194,6 +200,7 @@ class _Prepared:
     model: str
     coordinates: str
     external_loads: object
+    grf: object
     cutoff: float
     mass: object
     osim: object
@@ -202,12 +209,13 @@ class _Prepared:
     start: int
     stop: int
     ts: np.ndarray
-    states: object
-    jacobian: np.ndarray
-    loads: list
-    load_source: object
-    massless: list
-    engine_model: object
+    spline: object
+    states: object = None
+    jacobian: np.ndarray = None
+    loads: list = None
+    load_source: object = None
+    massless: list = None
+    engine_model: object = None
 
 
 def _read_model(models: dict, path: str):
@@ -221,7 +229,7 @@ def _read_model(models: dict, path: str):
 
 def _prepare(models: dict, model=None, coordinates=None, *, external_loads=None, grf=None, setup=None, t0=None, t1=None,
              cutoff=None, in_degrees=None, mass=None) -> _Prepared:  # fmt: skip
-    """Everything of `opensim_inverse_dynamics` up to the engine call."""
+    """A trial read, its coordinates filtered and splined, its analysis times found (`_build` does the rest)."""
     started = _time.perf_counter()
     notes: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
@@ -251,22 +259,39 @@ def _prepare(models: dict, model=None, coordinates=None, *, external_loads=None,
     ts = time[start : stop + 1]
     if ts.size < 2:
         raise ValueError(f"{coordinates}: the time range {t0}-{t1} s holds {ts.size} sample(s) of {time[0]:.4g}-{time[-1]:.4g} s")
-    states, jacobian = sag.states(spline, ts)
+    return _Prepared(started, notes, setup, spec, model, coordinates, external_loads, grf, cutoff, mass, osim, sag, coords,
+                     start, stop, ts, spline)  # fmt: skip
 
-    loads, load_source, assigned = _loads(sag, external_loads, grf, ts, spline(ts))
-    notes += assigned
 
-    functions = [[Spline(ts, states.g[:, j, a]) for a in range(3)] for j in range(len(sag.bodies))]
+@functools.cache
+def _template(kind):
+    return kind(np.zeros(2), np.zeros(2))
+
+
+def _host_function(kind, t, values):
+    """A `Spline` or `PiecewiseLinear` through host arrays t, values (n,): the builder stacks the
+    functions of a driver family before they go to the device, so no array goes there alone."""
+    return eqx.tree_at(lambda f: (f.t, f.values), _template(kind), (np.asarray(t, float), np.asarray(values, float)))
+
+
+def _build(p: _Prepared, states, jacobian) -> None:
+    """The trial's loads and its engine model, from its planar motion `states` and d g / d c `jacobian`."""
+    sag, ts = p.sag, p.ts
+    p.states, p.jacobian = states, jacobian
+    p.loads, p.load_source, assigned = _loads(sag, p.external_loads, p.grf, ts, p.spline(ts))
+    p.notes += assigned
+    # built on knots padded to the trial's length bucket, so that every trial of a bucket makes arrays of one shape
+    length = bucket(ts.size, SMALLEST_LENGTH)
+    tp, g = pad_knots(ts, length), pad_rows(states.g, length)
+    fn = lambda x: _host_function(PiecewiseLinear, tp, pad_samples(x, length))
+    functions = [[_host_function(Spline, tp, g[:, j, a]) for a in range(3)] for j in range(len(sag.bodies))]
     planar = [
-        (load.body, {"fx": PiecewiseLinear(ts, load.force[:, 0]), "fy": PiecewiseLinear(ts, load.force[:, 1]),
-                     "px": PiecewiseLinear(ts, load.point[:, 0]), "py": PiecewiseLinear(ts, load.point[:, 1]),
-                     "tz": PiecewiseLinear(ts, load.torque)})
-        for load in loads if load.body in sag.root_of and sag.root_of[load.body] != "ground"
+        (load.body, {"fx": fn(load.force[:, 0]), "fy": fn(load.force[:, 1]), "px": fn(load.point[:, 0]), "py": fn(load.point[:, 1]),
+                     "tz": fn(load.torque)})
+        for load in p.loads if load.body in sag.root_of and sag.root_of[load.body] != "ground"
     ]  # fmt: skip
-    massless = [b.name for b in sag.bodies if b.mass <= 0 or b.izz <= 0]
-    engine_model = sag.build(functions, states.q[0], planar, massless_floor=MASSLESS)
-    return _Prepared(started, notes, setup, spec, model, coordinates, external_loads, cutoff, mass, osim, sag, coords, start, stop, ts,
-                     states, jacobian, loads, load_source, massless, engine_model)  # fmt: skip
+    p.massless = [b.name for b in sag.bodies if b.mass <= 0 or b.izz <= 0]
+    p.engine_model = sag.build(functions, states.q[0], planar, massless_floor=MASSLESS)
 
 
 def _finish(p: _Prepared, reactions, engine: dict) -> InverseDynamicsResult:
@@ -305,7 +330,7 @@ def _finish(p: _Prepared, reactions, engine: dict) -> InverseDynamicsResult:
         "forces_opensim_would_include": [name for _, name in included],
         **deviation, "warnings": notes, "engine": engine, "run_s": _time.perf_counter() - p.started,
     }  # fmt: skip
-    return InverseDynamicsResult(ts, columns, values, notes, report, sag, p.engine_model, p.states, loads)
+    return InverseDynamicsResult(ts, columns, values, notes, report, sag, unpad_functions(p.engine_model, ts.size), p.states, loads)
 
 
 def _loads(sag: SagittalModel, external_loads, grf, ts, c):

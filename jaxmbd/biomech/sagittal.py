@@ -186,13 +186,24 @@ class SagittalModel:
         (a quintic coordinate spline keeps them within about 1e-8 of the exact chain rule),
         the Jacobian central differences over +-`COORDINATE_STEP` in each coordinate.
         """
-        t = np.asarray(times, dtype=float)
+        return self.states_of_trials([spline], [times])[0]
+
+    def states_of_trials(self, splines, times) -> list[tuple[PlanarStates, np.ndarray]]:
+        """`states` of many trials of this model (`splines[i]` at `times[i]`) in one forward-kinematics pass."""
         h = TIME_STEP
-        g, q = self.pose(spline((t[None, :] + h * np.arange(-2, 3)[:, None]).reshape(-1)).reshape(5, t.size, -1))
+        t = [np.asarray(ti, dtype=float) for ti in times]
+        moved = [spline((ti[None, :] + h * np.arange(-2, 3)[:, None]).reshape(-1)).reshape(5, ti.size, -1) for spline, ti in zip(splines, t)]
+        g, q = self.pose(np.concatenate(moved, axis=1))
+        jacobian = self.joint_jacobian(np.concatenate([spline(ti) for spline, ti in zip(splines, t)]))
         first = lambda x: (x[0] - 8 * x[1] + 8 * x[3] - x[4]) / (12 * h)
         second = lambda x: (-x[0] + 16 * x[1] - 30 * x[2] + 16 * x[3] - x[4]) / (12 * h * h)
-        c = spline(t)
-        return PlanarStates(q[2], first(q), second(q), g[2], first(g), second(g)), self.joint_jacobian(c)
+        out, start = [], 0
+        for ti in t:
+            rows = slice(start, start + ti.size)
+            gi, qi = g[:, rows], q[:, rows]
+            out.append((PlanarStates(qi[2], first(qi), second(qi), gi[2], first(gi), second(gi)), jacobian[rows]))
+            start += ti.size
+        return out
 
     def joint_jacobian(self, c) -> np.ndarray:
         """d g / d c (n, njoint, 3, ncoord) at coordinates c (n, ncoord), central differences."""
