@@ -127,15 +127,24 @@ def _traced(tree, leaves, path):
     if path is None:
         return flat
     try:
-        return jax.jit(jax.export.deserialize(bytearray(path.read_bytes())).call)
-    except ImportError:  # serialization needs the flatbuffers package
-        return flat
-    except (OSError, ValueError):  # absent or unreadable: trace it again
-        pass
+        data = path.read_bytes()
+    except OSError:  # not kept yet
+        data = None
+    if data is not None:
+        try:
+            return jax.jit(jax.export.deserialize(bytearray(data)).call)
+        except ImportError:  # serialization needs the flatbuffers package
+            return flat
+        except Exception:  # a damaged or foreign file: trace the program again and replace it
+            pass
     exported = jax.export.export(flat)(*(jax.ShapeDtypeStruct(np.shape(x), np.result_type(x)) for x in leaves))
+    try:
+        data = exported.serialize()
+    except ImportError:
+        return flat
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_suffix(f".{os.getpid()}.part")
-    partial.write_bytes(exported.serialize())
+    partial.write_bytes(data)
     os.replace(partial, path)  # atomic: a concurrent run reads the old file or the whole new one
     return jax.jit(exported.call)
 
