@@ -94,8 +94,8 @@ _FOLDER: list = [None]
 
 def use_program_cache(folder) -> None:
     """Keep the traced programs in `folder` too (`jax.export` serializations named by the
-    structure, shapes and dtypes of their arguments, the JAX version, the backend and a hash of
-    jaxmbd's source), so that a new process skips tracing a model structure met before; `None`
+    structure, shapes and dtypes of their arguments, the JAX and equinox versions, the backend
+    and a hash of jaxmbd's source), so that a new process skips tracing a model structure met before; `None`
     stops it. XLA's own compilation cache (`jax_compilation_cache_dir`) then skips compiling.
     The command line sets it; nothing in the library does."""
     _FOLDER[0] = None if folder is None else pathlib.Path(folder)
@@ -114,7 +114,7 @@ def _source_hash() -> str:
 def _serialized_path(tree, avals):
     """Where the program of this argument structure is kept, or None (no folder, or a structure
     whose description holds object addresses and so names nothing stable)."""
-    description = f"{tree}|{avals}|{jax.__version__}|{jax.default_backend()}|{_source_hash()}"
+    description = f"{tree}|{avals}|{jax.__version__}|{eqx.__version__}|{jax.default_backend()}|{_source_hash()}"
     if _FOLDER[0] is None or " at 0x" in description:
         return None
     return _FOLDER[0] / f"driver_reactions-{hashlib.sha256(description.encode()).hexdigest()[:32]}.jaxexport"
