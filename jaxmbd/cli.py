@@ -31,7 +31,9 @@ from .io import load_model, zoo_names, zoo_path
 USAGE_MODEL = "model file (TOML) or the name of a shipped zoo model, e.g. double-pendulum"
 
 
-def _parser():
+def _parser(command=None):
+    """The parser of every command, or with `command` = "inverse-dynamics" of that one alone
+    (so that its runs do not import the fitting and sweep command lines)."""
     parser = argparse.ArgumentParser(prog="jaxmbd", description="Planar multibody dynamics in JAX (float64).")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sim = commands.add_parser("simulate", help="forward dynamics from assembled initial conditions",
@@ -54,10 +56,13 @@ def _parser():
     sim.set_defaults(run=_simulate)
     kin.set_defaults(run=_kinematics)
     from .biomech.cli import add_parser as add_inverse_dynamics_parser
+
+    add_inverse_dynamics_parser(commands)
+    if command == "inverse-dynamics":
+        return parser
     from .fitting.cli import add_parser as add_fit_parser
     from .fitting.sweep_cli import add_parser as add_sweep_parser
 
-    add_inverse_dynamics_parser(commands)
     add_fit_parser(commands)
     add_sweep_parser(commands)
     return parser
@@ -72,7 +77,8 @@ def main(argv=None) -> int:
     """Run the command line on `argv` (default `sys.argv[1:]`); returns the exit code: 0; 2
     after one line `jaxmbd: error: ...` on stderr for an expected error (`EXPECTED_ERRORS`:
     bad input or a failed analysis); 130 on Ctrl-C; 1 with a traceback for a bug."""
-    args = _parser().parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    args = _parser(words[0] if words else None).parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
