@@ -8,14 +8,14 @@ import warnings
 
 import numpy as np
 import pytest
-from opensim_cases import SHARED
+from helpers.paths import SHARED_ABSENT, SUBJECT01
 
 from jaxmbd import inverse_dynamics
 from jaxmbd.biomech import batched, opensim_inverse_dynamics, opensim_inverse_dynamics_batch
 from jaxmbd.datasets import read_storage
 
-S01 = os.path.join(SHARED, "opensim-subject01")
-needs_s01 = pytest.mark.skipif(not os.path.isdir(S01), reason="the OpenSim subject01 files are only in ../shared/datasets, absent here")
+S01 = str(SUBJECT01)
+needs_s01 = pytest.mark.skipif(not os.path.isdir(S01), reason=SHARED_ABSENT)
 f = lambda name: os.path.join(S01, name)
 #: (t0, t1) s: 25, 75, 79 and 151 samples, in the length buckets 32, 96, 96 and 192.
 WINDOWS = [(0.6, 1.0), (0.618, 1.853), (1.0, 2.3), (None, None)]
