@@ -1,7 +1,8 @@
 """`jaxmbd fit`: parameter identification from the command line.
 
-With no arguments it fits the swing knee (`problems.swing`) on the embedded Cleveland State trial:
-training swing 7.986-8.404 s, held-out swing 9.173-9.592 s of the right leg. Output folder
+With no arguments it fits the swing knee (`problems.swing_models`, passive knee moment) on the
+embedded Cleveland State trial: training swing 7.986-8.404 s, held-out swing 9.173-9.592 s of the
+right leg, then every swing held out in turn (`leave_one_swing_out` in the report). Output folder
 (`--out`, default ./fit-output): fit_report.json (error figures with their units, the fitted
 parameters, identifiability warnings, timings), fit_result.json, parameters.csv, history.csv,
 swing_fit.png, loss.png, correlation.png, checkpoint.json (the one-file checkpoint, see
@@ -54,7 +55,13 @@ def add_parser(commands):
     fit.add_argument("--t0", type=float, metavar="T0", help="swings are looked for from this time (s) on")
     fit.add_argument("--t1", type=float, metavar="T1", help="swings are looked for up to this time (s)")
     fit.add_argument("--free", metavar="NAMES", help="comma-separated free parameters (default: all of the problem's)")
-    fit.add_argument("--offset-torque", action="store_true", help="swing: fit a constant knee torque instead of the rest angle")
+    fit.add_argument("--swing-model", choices=("passive", "linear"), default="passive",
+                     help="swing: passive (default): linear spring-damper, double-exponential joint limits and the rest angle "
+                     "moved by the thigh and ankle angles (Riener and Edrich 1999); linear: the spring-damper alone")
+    fit.add_argument("--ablation", action="store_true", dest="swing_ablation", help="swing: also cross-validate each model term in turn (slow: one "
+                     "compilation per term)")  # fmt: skip
+    fit.add_argument("--offset-torque", action="store_true", help="swing: fit a constant knee torque instead of the rest angle "
+                     "(one training swing, no cross-validation)")  # fmt: skip
     fit.add_argument("--optimizer", choices=("lm", "adam", "lbfgs"), default="lm",
                      help="lm: Levenberg-Marquardt (default); adam or lbfgs (optax) on the same loss")
     fit.add_argument("--max-iter", type=int, default=60, metavar="N", help="iterations (default 60)")
@@ -66,7 +73,7 @@ def add_parser(commands):
 
 
 OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mass", "side", "train", "heldout", "t0", "t1", "free",
-           "offset_torque", "optimizer", "max_iter")  # fmt: skip
+           "swing_model", "swing_ablation", "offset_torque", "optimizer", "max_iter")  # fmt: skip
 
 
 
@@ -136,7 +143,7 @@ def _opensim_files(args):
 def _swing(args, out):
     from jaxmbd.biomech import csu_leg
 
-    from .problems import swing, swing_data
+    from .problems import swing, swing_data, swing_models
 
     if bool(args.train) != bool(args.heldout):
         raise ConfigurationError("give both --train and --heldout, or neither (the swings are then found in the trial)")
@@ -149,7 +156,7 @@ def _swing(args, out):
         if len(found) < 2:
             raise ValueError(f"{ik}: {len(found)} complete {trial.leg.side} swing(s) found from the {how}; the fit needs two "
                              "(give --train and --heldout, or another --side)")  # fmt: skip
-        train, heldout = swing_data.opensim_swings(trial, found[:2])
+        swings = swing_data.opensim_swings(trial, found)
         notes = list(trial.warnings)
     else:
         data = None if args.trial == "csu" else args.trial
@@ -161,11 +168,19 @@ def _swing(args, out):
         found = _within(found, args)
         if len(found) < 2:
             raise ValueError(f"{csu.source}: {len(found)} complete swing(s) found from the {how}; the fit needs two")
-        train, heldout = swing_data.csu_swings(csu, found[:2], mass=mass)
+        swings = swing_data.csu_swings(csu, found, mass=mass)
         notes = []
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
-    fit = swing.fit_swing(train, heldout, free=free, offset_torque=args.offset_torque, optimizer=args.optimizer,
-                          max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress)
+    if args.offset_torque or args.optimizer != "lm":
+        used = found[:2]
+        train, heldout = swings[:2]
+        fit = swing.fit_swing(train, heldout, free=free, offset_torque=args.offset_torque, optimizer=args.optimizer,
+                              max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress)
+        model_class, extra = "linear, one training swing", {}
+    else:
+        used = found
+        fit, extra = _cross_validated(args, swings, free, out)
+        train, heldout, model_class = fit.train, fit.heldout, args.swing_model or "passive"
     result = fit.result
     result.write(out)
     image = io.BytesIO()  # PNG, matplotlib's default format
@@ -178,18 +193,44 @@ def _swing(args, out):
           f"largest error {r['heldout_max_error_deg']:.2f} deg, heel strike {r['heldout_heel_strike_error_deg']:.2f} deg")
     print(f"baselines on the held-out swing: unfitted pendulum {r['pendulum_heldout_rmse_deg']:.2f} deg, "
           f"replay of the training swing {r['replay_heldout_rmse_deg']:.2f} deg")
+    for cv in [extra.get("leave_one_swing_out")] + extra.get("ablation", []):
+        if cv:
+            print(f"leave-one-swing-out, {cv['model_class']}: held-out RMSE {cv['mean_heldout_rmse_deg']:.2f} deg (mean of "
+                  f"{len(cv['folds'])} swings), replay of the nearest training swing {cv['mean_replay_rmse_deg']:.2f} deg")
+    terms = swing_models.MODEL_CLASSES[model_class].describe() if model_class in swing_models.MODEL_CLASSES else "linear spring-damper"
     return {
         "problem": "swing",
-        "model_class": "thigh motion and ankle angle prescribed; shank and foot swing about the knee under gravity and a "
-        "linear rotational spring-damper",
-        "signals": "knee flexion angle (rad) of one swing",
+        "model_class": f"{model_class}: thigh motion prescribed; shank and foot swing about the knee under gravity; {terms}",
+        "signals": "measured knee flexion (rad) of the training swings as the target; measured hip centre, thigh angle and "
+        "ankle angle of each swing as inputs; its knee angle and rate at toe-off as its initial state",
         "train": {"source": train.label, "t0_s": float(train.time[0]), "t1_s": float(train.time[-1])},
         "heldout": {"source": heldout.label, "t0_s": float(heldout.time[0]), "t1_s": float(heldout.time[-1])},
-        "swings": {"found_by": how, "found_s": [list(w) for w in found], "used_s": [list(w) for w in found[:2]]},
+        "swings": {"found_by": how, "found_s": [list(w) for w in found], "used_s": [list(w) for w in used]},
         "warnings": notes + swing_data.plausibility((train, heldout), r["pendulum_heldout_rmse_deg"]),
         **r,
+        **extra,
         "fit": result.to_dict(),
     }
+
+
+def _cross_validated(args, swings, free, out):
+    """The fit of the chosen model class on all swings but the held-out one (the second found,
+    or --heldout), its leave-one-swing-out figures over all swings and, with --ablation, those of
+    each term in turn."""
+    from .problems import swing, swing_models
+
+    swings = swing_models.padded(swings)
+    model_class = swing_models.MODEL_CLASSES[args.swing_model or "passive"]
+    held = 1
+    train = [s for i, s in enumerate(swings) if i != held]
+    main = swing_models.fit_swings(train, model_class, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume),
+                                   progress=not args.no_progress, nsamples=max(len(s.time) for s in swings))  # fmt: skip
+    report, curves = swing_models.main_figures(main, swings[held])
+    extra = {"leave_one_swing_out": swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main})}
+    if args.swing_ablation:
+        extra["ablation"] = swing_models.ablation(swings, max_iter=args.max_iter)
+    fit = swing.SwingFit(main.result, main.params, swings[0] if held else swings[1], swings[held], curves, report)
+    return fit, extra
 
 
 def _within(windows, args):

@@ -242,16 +242,17 @@ class MultiSwingFit:
         return knee
 
 
-def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, out=None, resume=False, progress=True) -> MultiSwingFit:
+def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, out=None, resume=False, progress=True, nsamples=None) -> MultiSwingFit:
     """Fit `model_class` to all `train` swings at once (shared parameters, each swing with its
     own drivers and initial state), Levenberg-Marquardt from the best knee spring-damper of
     `swing.GRID`. Swings of one trial should be `padded` together first, so that every fold of
-    `leave_one_out` reuses one compiled program."""
+    `leave_one_out` reuses one compiled program; `nsamples` (default: the longest training
+    swing's) is how many samples it simulates, at least those of every swing it will predict."""
     train = tuple(train)
     refs = References.of(train)
     models = [class_model(s, model_class, refs) for s in train]
     params = ParameterSet(models[0], class_parameters(train[0], model_class, free))
-    nsamples = max(len(s.time) for s in train)
+    nsamples = max([len(s.time) for s in train] + [nsamples or 0])
     prog = program(params, nsamples, train[0].duration / (len(train[0].time) - 1))
     args = (_stack(models), *_data(train, nsamples))
     z0 = None if resume else swing.grid_start(params, lambda z: prog.residuals(z, *args))
@@ -292,9 +293,11 @@ def leave_one_out(swings, model_class: SwingModelClass, *, free=None, max_iter=6
     if len(swings) < 2:
         raise ValueError(f"leave-one-swing-out needs two swings or more, got {len(swings)}")
     swings = padded(swings)
+    nsamples = max(len(s.time) for s in swings)
     folds = []
     for i, s in enumerate(swings):
-        fit = (done or {}).get(i) or fit_swings([t for j, t in enumerate(swings) if j != i], model_class, free=free, max_iter=max_iter, progress=progress)
+        others = [t for j, t in enumerate(swings) if j != i]
+        fit = (done or {}).get(i) or fit_swings(others, model_class, free=free, max_iter=max_iter, progress=progress, nsamples=nsamples)
         folds.append(heldout_figures(fit, s))
     mean = lambda key: float(np.mean([f[key] for f in folds]))
     return {"model_class": model_class.name, "terms": model_class.describe(), "folds": folds,
