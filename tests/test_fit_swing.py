@@ -116,14 +116,16 @@ def test_cli_fit_bad_free_parameter(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_main_job_reaches_the_goals(tmp_path):
-    """`jaxmbd fit` as README runs it. Reached (CPU, float64): training RMSE 0.32 deg, held-out
-    1.79 deg, largest error 3.4 deg at heel strike, unfitted pendulum 7.75 deg; replaying the
-    training swing gives 1.59 deg on the held-out swing, which the fit does not beat."""
+    """`jaxmbd fit` as README runs it (passive knee). Reached (CPU, float64): training RMSE 0.13
+    deg, held-out 1.00 deg, largest error 2.2 deg, unfitted pendulum 7.75 deg; replaying the
+    training swing gives 1.59 deg, which the fit beats on both leave-one-swing-out folds."""
     assert cli.main(["fit", "--out", str(tmp_path), "--no-progress"]) == 0
     report = json.loads((tmp_path / "fit_report.json").read_text())
     goals = report["goals"]
     assert goals["train_rmse_le_1deg"] and goals["heldout_rmse_le_2.5deg"]
     assert goals["heldout_max_and_heel_strike_error_le_5deg"] and goals["2x_better_than_pendulum"]
+    assert goals["no_worse_than_replay"]
+    assert all(f["rmse_deg"] < min(1.5, f["replay_rmse_deg"]) for f in report["leave_one_swing_out"]["folds"])
 
 
 @pytest.mark.slow

@@ -178,3 +178,24 @@ def test_synthetic_recovery_of_the_passive_knee(swings):
     assert {"forces.knee.k", "forces.knee.theta0", "forces.knee.g_hip"} <= set(checked), result.identifiability
     for n in checked:
         assert abs(result.values[n] - truth[n]) <= 3.0 * result.stderr[n], (n, result.values[n], truth[n], result.stderr[n])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("side", ["l", "r"])
+def test_subject01_swings_are_predicted_better_than_replay(tmp_path, monkeypatch, side):
+    """`jaxmbd fit --trial opensim-subject01`: every held-out swing within 1.5 deg and below the
+    replay of the other swing."""
+    import json
+    import os
+
+    from jaxmbd import cli
+
+    shared = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "datasets")
+    if not os.path.isdir(os.path.join(shared, "opensim-subject01")):
+        pytest.skip("OpenSim subject01 data not found at ../shared/datasets/opensim-subject01")
+    monkeypatch.setenv("JAXMBD_DATA_MIRROR", shared)
+    assert cli.main(["fit", "--trial", "opensim-subject01", "--side", side, "--out", str(tmp_path), "--no-progress"]) == 0
+    folds = json.loads((tmp_path / "fit_report.json").read_text())["leave_one_swing_out"]["folds"]
+    assert len(folds) == 2
+    for f in folds:
+        assert f["rmse_deg"] <= 1.5 and f["rmse_deg"] < f["replay_rmse_deg"], f
