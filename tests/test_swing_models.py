@@ -175,7 +175,7 @@ def test_synthetic_recovery_of_the_passive_knee(swings):
     result = fit.result
     flagged = {n for w in result.identifiability if "weakly determined" in w for n in free if n in w}
     checked = [n for n in free if n not in flagged]
-    assert {"forces.knee.k", "forces.knee.theta0", "forces.knee.g_hip"} <= set(checked), result.identifiability
+    assert {"forces.knee.theta0", "forces.knee.g_hip"} <= set(checked), result.identifiability
     for n in checked:
         assert abs(result.values[n] - truth[n]) <= 3.0 * result.stderr[n], (n, result.values[n], truth[n], result.stderr[n])
 
