@@ -187,14 +187,14 @@ def test_subject01_swings_are_predicted_better_than_replay(tmp_path, monkeypatch
     """`jaxmbd fit --trial opensim-subject01`: every held-out swing within 1.5 deg and below the
     replay of the other swing."""
     import json
-    import os
+
+    from helpers.paths import SHARED, SHARED_ABSENT, SUBJECT01
 
     from jaxmbd import cli
 
-    shared = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "..", "shared", "datasets")
-    if not os.path.isdir(os.path.join(shared, "opensim-subject01")):
-        pytest.skip("OpenSim subject01 data not found at ../shared/datasets/opensim-subject01")
-    monkeypatch.setenv("JAXMBD_DATA_MIRROR", shared)
+    if not SUBJECT01.is_dir():
+        pytest.skip(SHARED_ABSENT)
+    monkeypatch.setenv("JAXMBD_DATA_MIRROR", str(SHARED))
     assert cli.main(["fit", "--trial", "opensim-subject01", "--side", side, "--out", str(tmp_path), "--no-progress"]) == 0
     folds = json.loads((tmp_path / "fit_report.json").read_text())["leave_one_swing_out"]["folds"]
     assert len(folds) == 2
