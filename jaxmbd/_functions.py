@@ -7,6 +7,7 @@ along a leading axis by the model builder, and a stacked function returns arrays
 
 import equinox as eqx
 import jax
+import jax.core
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 import numpy as np

@@ -134,6 +134,8 @@ def _diffrax(model, y0: State, t0, t1, ts, solver: Adaptive, dt, max_violation, 
         throw=False,
     )
     ys = sol.ys
+    if ys is None:  # SaveAt(ts=ts) always saves
+        raise RuntimeError("simulate: diffrax returned no saved states")
     reached = jax.vmap(_finite)(ys)
     pivot, pivot_row, violation, worst = jax.vmap(lambda t, y: _rhs(model, t, y, contact_memory)[1])(ts, ys)
     solver_code = jnp.where(sol.result == diffrax.RESULTS.max_steps_reached, RESULTS.max_steps_reached, RESULTS.solver_failed)

@@ -149,7 +149,11 @@ def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
         held = jax.tree.map(lambda a, b: jnp.where(status == RESULTS.successful, a, b), new, held)
         return (held, u, status, t_fail, row), held
 
-    shapes = jax.eval_shape(lambda q: _derived(model, t0, q, *(jnp.eye(q.size, dtype=q.dtype),) * 2, weight), q_guess)
+    def derived_shape(q):
+        eye = jnp.eye(q.size, dtype=q.dtype)
+        return _derived(model, t0, q, eye, eye, weight)
+
+    shapes = jax.eval_shape(derived_shape, q_guess)
     held0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)._replace(q=q_guess)
     u0 = singular_start(model.nconstraints, q_guess.dtype)
     carry0 = (held0, u0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))

@@ -8,6 +8,7 @@ solver value (they are static under `jax.jit`), and two equal solvers share the 
 
 import abc
 import math
+from typing import Any
 
 import diffrax
 import equinox as eqx
@@ -50,7 +51,7 @@ class AbstractFixedStep(AbstractSolver):
             raise ValueError(f"{type(self).__name__}: unroll must be a positive integer, got {self.unroll!r}")
 
     @abc.abstractmethod
-    def step(self, rhs, t, y, h):
+    def step(self, rhs, t, y, h) -> tuple[Any, Any]:
         """(y after one step of h s from (t, y), the diagnostics of `rhs` at (t, y)), with
         rhs(t, y) -> (dy/dt, diagnostics) over pytree states y."""
 

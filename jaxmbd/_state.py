@@ -23,7 +23,7 @@ class State(eqx.Module):
 
     q: jax.Array
     qd: jax.Array
-    work: jax.Array = 0.0
+    work: jax.Array | float = 0.0
     memory: jax.Array | None = None
 
     def __check_init__(self):
