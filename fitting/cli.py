@@ -227,7 +227,7 @@ def _cross_validated(args, swings, free, out):
     main = swing_models.fit_swings(train, model_class, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume),
                                    progress=not args.no_progress, nsamples=max(len(s.time) for s in swings))  # fmt: skip
     report, curves = swing_models.main_figures(main, swings[held])
-    extra = {"leave_one_swing_out": swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main})}
+    extra: dict[str, Any] = {"leave_one_swing_out": swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main})}
     if args.swing_ablation:
         extra["ablation"] = swing_models.ablation(swings, max_iter=args.max_iter)
     fit = swing.SwingFit(main.result, main.params, swings[0] if held else swings[1], swings[held], curves, report)

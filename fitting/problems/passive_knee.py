@@ -119,10 +119,10 @@ def with_passive_knee(model: jaxmbd.Model, foot: str, *, name="knee", exponentia
 
     **Raises:** `ValueError` when `model` has no rotational spring-damper `name`."""
     names = [f.name for f in model.forces]
-    if name not in names or not isinstance(model.forces[names.index(name)], jaxmbd.RotationalSpringDamper):
+    old = model.forces[names.index(name)] if name in names else None
+    if not isinstance(old, jaxmbd.RotationalSpringDamper):
         raise ValueError(f"the model has no rotational spring-damper {name!r} to make passive (forces: {names})")
     index = names.index(name)
-    old = model.forces[index]
     value = {key: RIENER_EDRICH[key][0] for key in RIENER_EDRICH}
     if not exponential:
         value["k1"] = value["k3"] = 0.0
@@ -130,5 +130,6 @@ def with_passive_knee(model: jaxmbd.Model, foot: str, *, name="knee", exponentia
         value["g_hip"] = value["g_ankle"] = 0.0
     a = lambda v: jnp.asarray(float(v))
     new = PassiveKnee(name, old.body_i, old.body_j, model.body_names.index(foot) + 1, old.k, old.c, old.theta0, old.torque,
-                      *(a(value[key]) for key in ("k1", "k2", "theta1", "k3", "k4", "theta2", "g_hip", "g_ankle")), a(hip_ref), a(ankle_ref))  # fmt: skip
+                      **{key: a(value[key]) for key in ("k1", "k2", "theta1", "k3", "k4", "theta2", "g_hip", "g_ankle")},
+                      hip_ref=a(hip_ref), ankle_ref=a(ankle_ref))  # fmt: skip
     return eqx.tree_at(lambda m: m.forces, model, model.forces[:index] + (new,) + model.forces[index + 1 :])

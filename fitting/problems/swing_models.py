@@ -19,6 +19,8 @@ knee-angle errors (deg) of all training swings after toe-off, plus the priors.
 """
 
 import dataclasses
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +31,7 @@ from jaxmbd import Spline
 
 from ..optimize import least_squares
 from ..params import Parameter, ParameterSet
+from ..result import FitResult
 from . import swing
 from .passive_knee import RIENER_EDRICH, PassiveKnee, with_passive_knee
 from .swing_data import Swing, replay, rms_deg
@@ -153,7 +156,7 @@ class Program:
     apart: `residuals(z, models, measured, mask)`, models stacked (b, ...), measured and mask
     (b, nsamples - 1); (b (nsamples - 1) + nprior,) deg, NaN rows for a failed simulation."""
 
-    residuals: object
+    residuals: Callable[..., jax.Array]
     nsamples: int
     dt: float
 
@@ -203,7 +206,7 @@ class MultiSwingFit:
     """A fit of one model class to `train` swings (padded): the `FitResult`, its
     `ParameterSet`, the `References` of the training swings and the compiled `Program`."""
 
-    result: object
+    result: FitResult
     params: ParameterSet
     model_class: SwingModelClass
     refs: References
@@ -259,6 +262,8 @@ def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, o
     rows = len(train) * (nsamples - 1)  # the data block, zero rows of the padding included
     result = least_squares(prog.residuals, params, args=args, z0=z0, max_iter=max_iter, out=out, resume=resume, progress=progress, data_rows=rows)
     return MultiSwingFit(result, params, model_class, refs, train, prog)
+
+
 def nearest_replay(train, target: Swing) -> tuple[np.ndarray, str]:
     """The time-normalised replay (rad) of the training swing closest to `target` (RMS), and
     that swing's label: the strictest replay baseline."""
@@ -328,7 +333,7 @@ def main_figures(fit: MultiSwingFit, heldout: Swing) -> tuple[dict, dict]:
     train_err = np.concatenate([fit.predict(s)[0] - s.knee for s in fit.train])
     h = curves["heldout"]
     err = h["fitted"] - h["measured"]
-    report = {
+    report: dict[str, Any] = {
         "train_rmse_deg": rms_deg(train_err),
         "heldout_rmse_deg": rms_deg(err),
         "heldout_max_error_deg": float(np.rad2deg(np.max(np.abs(err)))),

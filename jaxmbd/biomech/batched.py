@@ -87,7 +87,7 @@ def _driver_reactions(models, t, q, qd, qdd):
 
 
 #: Compiled `_driver_reactions` by argument structure, shapes and dtypes (never by values).
-_PROGRAMS: dict = {}
+_PROGRAMS: dict[tuple, jax.stages.Compiled] = {}
 #: Folder of traced programs kept across processes (`use_program_cache`); None: none.
 _FOLDER: list = [None]
 
@@ -149,7 +149,7 @@ def _traced(tree, leaves, path):
     return jax.jit(exported.call)
 
 
-def _compiled(args) -> tuple[object, list, float]:
+def _compiled(args) -> tuple[jax.stages.Compiled, list, float]:
     """(the compiled program of `args`' leaves, the leaves, seconds spent tracing and compiling
     it now: 0 when it was compiled before in this process)."""
     leaves, tree = jax.tree_util.tree_flatten(args)

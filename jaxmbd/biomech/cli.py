@@ -105,7 +105,7 @@ def use_compilation_cache() -> None:
 
     from .batched import use_program_cache
 
-    if not jax.config.jax_compilation_cache_dir:
+    if not jax.config.values["jax_compilation_cache_dir"]:
         jax.config.update("jax_compilation_cache_dir", str(cache_dir() / "xla"))
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # the small eager ones too: loading beats compiling
     use_program_cache(cache_dir() / "programs")

@@ -22,12 +22,16 @@ import os
 import pathlib
 import time as _time
 import warnings
+from typing import TYPE_CHECKING
 
 import equinox as eqx
 import numpy as np
 
-from jaxmbd import PiecewiseLinear, Spline
+from jaxmbd import Model, PiecewiseLinear, Spline
 from jaxmbd.datasets import (
+    InverseDynamicsSetup,
+    OsimModel,
+    TrialCoordinates,
     gait_events,
     natural_spline,
     opensim_coordinate_filter,
@@ -44,7 +48,10 @@ from jaxmbd.datasets.osim import ROTATIONAL
 from . import checks
 from .batched import SMALLEST_LENGTH, bucket, driver_reactions, pad_knots, pad_rows, pad_samples, unpad_functions
 from .external_loads import STANCE_FORCE, applied_loads, loads_by_nearest_body
-from .sagittal import SagittalModel
+from .sagittal import PlanarStates, SagittalModel
+
+if TYPE_CHECKING:
+    from scipy.interpolate import BSpline
 
 #: Coordinate cut-off (Hz) when neither the caller nor a setup file gives one.
 DEFAULT_CUTOFF = 6.0
@@ -196,26 +203,27 @@ class _Prepared:
     started: float
     notes: list
     setup: object
-    spec: object
+    spec: InverseDynamicsSetup | None
     model: str
     coordinates: str
     external_loads: object
     grf: object
     cutoff: float
-    mass: object
-    osim: object
+    mass: float | None
+    osim: OsimModel
     sag: SagittalModel
-    coords: object
+    coords: TrialCoordinates
     start: int
     stop: int
     ts: np.ndarray
-    spline: object
-    states: object = None
-    jacobian: np.ndarray = None
-    loads: list = None
-    load_source: object = None
-    massless: list = None
-    engine_model: object = None
+    spline: BSpline
+    # set by `_build`
+    states: PlanarStates = dataclasses.field(init=False)
+    jacobian: np.ndarray = dataclasses.field(init=False)
+    loads: list = dataclasses.field(init=False)
+    load_source: object = dataclasses.field(init=False)
+    massless: list[str] = dataclasses.field(init=False)
+    engine_model: Model = dataclasses.field(init=False)
 
 
 def _read_model(models: dict, path: str):
