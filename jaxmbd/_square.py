@@ -18,10 +18,10 @@ import jax.numpy as jnp
 
 
 def _first_max(score):
-    """Index (B,) of the first largest entry of score (n, B) along axis 0, as floats, by two
+    """Index (1, B) of the first largest entry of score (n, B) along axis 0, as floats, by two
     plain reductions (a vmapped argmax is a slow variadic reduction on a CPU)."""
     rows = jnp.arange(score.shape[0], dtype=score.dtype)[:, None]
-    return jnp.min(jnp.where(score == jnp.max(score, axis=0), rows, score.shape[0]), axis=0)
+    return jnp.min(jnp.where(score == jnp.max(score, axis=0, keepdims=True), rows, score.shape[0]), axis=0, keepdims=True)
 
 
 def _inverse_batch(a, floored):
@@ -29,7 +29,7 @@ def _inverse_batch(a, floored):
     result or, `floored`, every pivot below eps^2 max|a| is raised to it (a singular a then has a
     huge but finite inverse)."""
     n = a.shape[0]
-    floor = jnp.finfo(a.dtype).eps ** 2 * jnp.maximum(jnp.max(jnp.abs(a), axis=(0, 1)), jnp.finfo(a.dtype).tiny)
+    floor = jnp.finfo(a.dtype).eps ** 2 * jnp.maximum(jnp.max(jnp.abs(a), axis=(0, 1))[None], jnp.finfo(a.dtype).tiny)  # (1, B)
     aug = jnp.concatenate([a, jnp.broadcast_to(jnp.eye(n, dtype=a.dtype)[..., None], a.shape)], axis=1)
     rows = jnp.arange(n, dtype=a.dtype)[:, None]
 
@@ -37,7 +37,7 @@ def _inverse_batch(a, floored):
         column = jax.lax.dynamic_index_in_dim(aug, k, axis=1, keepdims=False)  # (n, B)
         p = _first_max(jnp.where(rows >= k, jnp.abs(column), -1.0))
         chosen, at_k = rows == p, rows == k
-        pivot = jnp.sum(jnp.where(chosen, column, 0.0), axis=0)
+        pivot = jnp.sum(jnp.where(chosen, column, 0.0), axis=0, keepdims=True)  # (1, B)
         if floored:
             pivot = jnp.where(jnp.abs(pivot) < floor, jnp.where(pivot < 0, -floor, floor), pivot)
         row = jnp.sum(jnp.where(chosen[:, None], aug, 0.0), axis=0) / jnp.where(pivot == 0, jnp.inf, pivot)

@@ -91,6 +91,6 @@ def svd_jacobi(a):
 def _svd_jacobi_jvp(primals, tangents):
     (a,), (da,) = primals, tangents
     s, v = svd_jacobi(a)
-    u = (a @ v) / jnp.where(s > 0, s, 1.0)
+    u = (a @ v) / jnp.where(s > 0, s, 1.0)[None, :]
     ds = jnp.sum(u * (da @ v), axis=0)
     return (s, v), (ds, jnp.zeros_like(v))

@@ -22,7 +22,6 @@ import numpy as np
 import pytest
 
 import jaxmbd
-from jaxmbd._system import prepare
 
 # Analytic and autodiff expressions differ only by float64 rounding of O(1..10) quantities.
 RTOL = 1e-12
@@ -115,7 +114,7 @@ def build(family, fkind, seed):
     rng = np.random.default_rng(seed)
     b = joint_case(family, rng) if fkind is None else driver_case(family, fkind, rng)
     # prepared as every analysis does (spline knot curvatures solved once, not in each trace)
-    return prepare(b.build()), rng
+    return b.build().prepared(), rng
 
 
 def _states(rng, shape):

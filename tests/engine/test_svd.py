@@ -8,7 +8,7 @@ import pytest
 
 import jaxmbd
 from jaxmbd._svd import svd_jacobi
-from jaxmbd._system import constraint_system, prepare
+from jaxmbd._system import constraint_system
 from jaxmbd.fitting.sweep import Design, Variable
 
 
@@ -49,7 +49,7 @@ def test_smallest_singular_value_derivative_against_central_differences():
 # ---- singularity margin along a run --------------------------------------------------------------
 def _numpy_sigma_min(model, sol):
     """Smallest singular value of Phi_q at every saved time by numpy.linalg.svd (LAPACK)."""
-    prepared = prepare(model)
+    prepared = model.prepared()
     jacs = [np.asarray(constraint_system(prepared, q, jnp.zeros_like(q), t).jac) for t, q in zip(sol.t, sol.q)]
     return np.array([np.linalg.svd(j, compute_uv=False)[-1] for j in jacs])
 
