@@ -132,7 +132,8 @@ def pelvis_residuals(problem: ResidualProblem, model, com_shift=None):
     if com_shift is not None:
         c, s = jnp.cos(q[..., 2]), jnp.sin(q[..., 2])
         d = jnp.asarray(com_shift)
-        arm = jnp.stack([c * d[:, 0] - s * d[:, 1], s * d[:, 0] + c * d[:, 1]], axis=-1)  # (ns, nbody, 2)
+        dx, dy = d[None, :, 0], d[None, :, 1]
+        arm = jnp.stack([c * dx - s * dy, s * dx + c * dy], axis=-1)  # (ns, nbody, 2)
         perp = jnp.stack([-arm[..., 1], arm[..., 0]], axis=-1)
         w, a = qd[..., 2:3], qdd[..., 2:3]
         pad = lambda v: jnp.concatenate([v, jnp.zeros(v.shape[:-1] + (1,))], axis=-1)
@@ -220,7 +221,7 @@ def data_residuals(problem, params, scales, method="inverse"):
     """z -> (3 ns,): the pelvis residuals divided by `scales` (3,) and sqrt(ns), flattened."""
     weight = 1.0 / (np.asarray(scales) * math.sqrt(len(problem.time)))
     residuals = residual_model(problem, params, method)
-    return lambda z: (residuals(z) * weight).reshape(-1)
+    return lambda z: (residuals(z) * weight[None, :]).reshape(-1)
 
 
 def residual_vector(problem, params, scales, mass_tol=0.01, method="inverse"):

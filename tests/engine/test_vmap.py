@@ -103,7 +103,7 @@ def test_jit_and_vmap_of_kinematics(slider_crank):
 
 def test_vmap_of_assemble_over_states(model):
     """A batch of rough guesses assembles onto the constraints: |Phi| and |Phi_q qd| below 1e-12."""
-    guesses = model.q0 + jnp.asarray([0.0, 0.02, -0.03])[:, None, None]
+    guesses = model.q0[None] + jnp.asarray([0.0, 0.02, -0.03])[:, None, None]
     q, qd, converged = jax.jit(jax.vmap(lambda g: jaxmbd.assemble(model, q=g, qd=jnp.ones_like(g))))(guesses)
     assert bool(jnp.all(converged))
     for i in range(3):
