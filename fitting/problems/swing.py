@@ -196,14 +196,21 @@ def evaluate(params: ParameterSet, z, train: Swing, heldout: Swing):
         curves[tag] = {"time_s": swing.time, "elapsed_s": swing.elapsed, "measured": swing.knee, "fitted": np.asarray(fitted), "pendulum": np.asarray(pendulum)}
         curves[tag]["status"] = int(status)
     curves["heldout"]["replay"] = replay(train, heldout)
+    train_err = curves["train"]["fitted"] - train.knee
+    return report_figures(curves, train_err, curves["train"]["pendulum"] - train.knee), curves
+
+
+def report_figures(curves: dict, train_err, pendulum_train_err) -> dict[str, Any]:
+    """The report's error figures (deg) and goals from the held-out curves (rad) and the
+    training errors (rad) of the fitted model and of the unfitted pendulum."""
     h = curves["heldout"]
     err = h["fitted"] - h["measured"]
     report: dict[str, Any] = {
-        "train_rmse_deg": rms_deg(curves["train"]["fitted"] - train.knee),
+        "train_rmse_deg": rms_deg(train_err),
         "heldout_rmse_deg": rms_deg(err),
         "heldout_max_error_deg": float(np.rad2deg(np.max(np.abs(err)))),
         "heldout_heel_strike_error_deg": float(np.rad2deg(abs(err[-1]))),
-        "pendulum_train_rmse_deg": rms_deg(curves["train"]["pendulum"] - train.knee),
+        "pendulum_train_rmse_deg": rms_deg(pendulum_train_err),
         "pendulum_heldout_rmse_deg": rms_deg(h["pendulum"] - h["measured"]),
         "replay_heldout_rmse_deg": rms_deg(h["replay"] - h["measured"]),
     }
@@ -214,7 +221,7 @@ def evaluate(params: ParameterSet, z, train: Swing, heldout: Swing):
         "2x_better_than_pendulum": 2.0 * report["heldout_rmse_deg"] <= report["pendulum_heldout_rmse_deg"],
         "no_worse_than_replay": report["heldout_rmse_deg"] <= report["replay_heldout_rmse_deg"],
     }
-    return report, curves
+    return report
 
 
 def plot_swings(fit: SwingFit, path):

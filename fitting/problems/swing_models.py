@@ -20,7 +20,6 @@ knee-angle errors (deg) of all training swings after toe-off, plus the priors.
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -331,22 +330,4 @@ def main_figures(fit: MultiSwingFit, heldout: Swing) -> tuple[dict, dict]:
         curves[tag] = {"time_s": s.time, "elapsed_s": s.elapsed, "measured": s.knee, "fitted": knee, "pendulum": fit.pendulum(s), "status": status}
     curves["heldout"]["replay"], _ = nearest_replay(fit.train, heldout)
     train_err = np.concatenate([fit.predict(s)[0] - s.knee for s in fit.train])
-    h = curves["heldout"]
-    err = h["fitted"] - h["measured"]
-    report: dict[str, Any] = {
-        "train_rmse_deg": rms_deg(train_err),
-        "heldout_rmse_deg": rms_deg(err),
-        "heldout_max_error_deg": float(np.rad2deg(np.max(np.abs(err)))),
-        "heldout_heel_strike_error_deg": float(np.rad2deg(abs(err[-1]))),
-        "pendulum_train_rmse_deg": rms_deg(np.concatenate([fit.pendulum(s) - s.knee for s in fit.train])),
-        "pendulum_heldout_rmse_deg": rms_deg(h["pendulum"] - h["measured"]),
-        "replay_heldout_rmse_deg": rms_deg(h["replay"] - h["measured"]),
-    }
-    report["goals"] = {
-        "train_rmse_le_1deg": report["train_rmse_deg"] <= 1.0,
-        "heldout_rmse_le_2.5deg": report["heldout_rmse_deg"] <= 2.5,
-        "heldout_max_and_heel_strike_error_le_5deg": max(report["heldout_max_error_deg"], report["heldout_heel_strike_error_deg"]) <= 5.0,
-        "2x_better_than_pendulum": 2.0 * report["heldout_rmse_deg"] <= report["pendulum_heldout_rmse_deg"],
-        "no_worse_than_replay": report["heldout_rmse_deg"] <= report["replay_heldout_rmse_deg"],
-    }
-    return report, curves
+    return swing.report_figures(curves, train_err, np.concatenate([fit.pendulum(s) - s.knee for s in fit.train])), curves
