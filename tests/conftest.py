@@ -1,14 +1,19 @@
 """Test-wide configuration and the fixtures shared by every layer's tests.
 
 JAX runs in double precision (the tolerances assume float64) and refuses implicit rank
-promotion, so a shape mistake raises instead of broadcasting silently. Helpers live in the
+promotion, so a shape mistake raises instead of broadcasting silently. The command line's
+program caches (`$XDG_CACHE_HOME/jaxmbd`) go to a fresh folder of this run, never to the user's
+cache, so every run compiles from scratch as on a new machine. Helpers live in the
 `tests/helpers/` package (`helpers.paths`, `helpers.references`, `helpers.opensim_cases`,
 `helpers.oracle`); this folder is on `sys.path` so that `import helpers` works from any rootdir.
 """
 
+import atexit
 import functools
 import os
+import shutil
 import sys
+import tempfile
 
 import jax
 import pytest
@@ -16,6 +21,8 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
+os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="jaxmbd-test-cache-")
+atexit.register(shutil.rmtree, os.environ["XDG_CACHE_HOME"], ignore_errors=True)
 sys.path.insert(0, os.path.dirname(__file__))
 
 from jaxmbd.models import ZOO
