@@ -113,13 +113,19 @@ def default_parameters(swing: Swing, free=None, offset_torque=False):
         Parameter("forces.knee.c", transform="log", unit="N m s/rad"),
     ]
     params.append(Parameter("forces.knee.torque", unit="N m") if offset_torque else Parameter("forces.knee.theta0", unit="rad"))
-    if free is not None:
-        known = {p.label for p in params}
-        unknown = sorted(set(free) - known)
-        if unknown:
-            raise ValueError(f"unknown free parameters {unknown}; the swing problem has {sorted(known)}")
-        params = [p for p in params if p.label in free]
-    return params
+    return select_free(params, free, "the swing problem")
+
+
+def select_free(params: list[Parameter], free, owner: str) -> list[Parameter]:
+    """The parameters whose labels are in `free` (all of them when None); an unknown label is
+    a ValueError listing what `owner` (e.g. "the swing problem") has."""
+    if free is None:
+        return params
+    known = {p.label for p in params}
+    unknown = sorted(set(free) - known)
+    if unknown:
+        raise ValueError(f"unknown free parameters {unknown}; {owner} has {sorted(known)}")
+    return [p for p in params if p.label in free]
 
 
 @dataclasses.dataclass

@@ -118,13 +118,7 @@ def class_parameters(s: Swing, model_class: SwingModelClass, free=None) -> list[
         for key in ("g_hip", "g_ankle"):
             value, unit = RIENER_EDRICH[key]
             params.append(Parameter(f"forces.knee.{key}", unit=unit, prior=(value, COUPLING_PRIOR_SD)))
-    if free is not None:
-        known = {p.label for p in params}
-        unknown = sorted(set(free) - known)
-        if unknown:
-            raise ValueError(f"unknown free parameters {unknown}; the {model_class.name} swing model has {sorted(known)}")
-        params = [p for p in params if p.label in free]
-    return params
+    return swing.select_free(params, free, f"the {model_class.name} swing model")
 
 
 def padded(swings) -> list[Swing]:
