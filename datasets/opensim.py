@@ -17,6 +17,8 @@ from types import MappingProxyType
 import numpy as np
 import numpy.typing as npt
 
+from jaxmbd.files import open_atomic
+
 from ._records import Storage
 from ._text import MAX_MAGNITUDE, check_rows, number, read_lines, readonly, refuse_nan, unique_names
 from .errors import DataFormatError, DataWarning
@@ -232,7 +234,7 @@ def write_storage(path: str | os.PathLike[str], time: npt.ArrayLike, columns: Se
     (n, len(columns)); values with 10 significant digits."""
     time = np.asarray(time, dtype=float)
     table = np.column_stack([time, np.asarray(data, dtype=float).reshape(len(time), -1)])
-    with open(path, "w") as fh:
+    with open_atomic(path) as fh:
         fh.write(f"{title}\nversion=1\nnRows={table.shape[0]}\nnColumns={table.shape[1]}\n")
         fh.write(f"inDegrees={'yes' if in_degrees else 'no'}\nendheader\n")
         fh.write("\t".join(("time", *columns)) + "\n")

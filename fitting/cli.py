@@ -10,7 +10,6 @@ swing_fit.png, loss.png, correlation.png, checkpoint.json (the one-file checkpoi
 `--resume` of a fit killed before its first checkpoint runs it again from the start.
 """
 
-import io
 import json
 import pathlib
 import time
@@ -20,8 +19,8 @@ import numpy as np
 
 from jaxmbd import ConfigurationError
 from jaxmbd.biomech.cli import yes_no
+from jaxmbd.files import write_atomic
 
-from .result import write_atomic
 
 DEFAULT_OUT = "fit-output"
 CONFIG = "fit_config.json"
@@ -184,9 +183,7 @@ def _swing(args, out):
         train, heldout, model_class = fit.train, fit.heldout, args.swing_model or "passive"
     result = fit.result
     result.write(out)
-    image = io.BytesIO()  # PNG, matplotlib's default format
-    swing.plot_swings(fit, image)
-    write_atomic(out / "swing_fit.png", image.getvalue())
+    swing.plot_swings(fit, out / "swing_fit.png")
     _print_table(result)
     r = fit.report
     print(f"training swing {train.time[0]:.3f}-{train.time[-1]:.3f} s: knee RMSE {r['train_rmse_deg']:.2f} deg")

@@ -30,8 +30,10 @@ import optax
 from jax.typing import ArrayLike
 from tqdm.auto import tqdm
 
+from jaxmbd.files import write_atomic
+
 from .params import ParameterSet
-from .result import FitResult, write_atomic
+from .result import FitResult
 from .uncertainty import uncertainty
 
 CHECKPOINT = "checkpoint.json"

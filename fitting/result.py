@@ -1,15 +1,14 @@
 """The outcome of a fit: values with start values, standard errors, history and files."""
 
-import csv
 import dataclasses
-import io
 import json
 import math
 import os
 import pathlib
-import secrets
 
 import numpy as np
+
+from jaxmbd.files import figure, save_figure, write_atomic, write_csv
 
 
 @dataclasses.dataclass
@@ -71,65 +70,17 @@ class FitResult:
 
     def write(self, folder: str | os.PathLike[str]) -> pathlib.Path:
         """Write fit_result.json, parameters.csv, history.csv, loss.png and correlation.png,
-        each atomically (`write_atomic`)."""
+        each atomically (`jaxmbd.files`)."""
         folder = pathlib.Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         write_atomic(folder / "fit_result.json", json.dumps(_finite(self.to_dict()), indent=2) + "\n")
         parameters = [[n, u, repr(self.initial[n]), repr(self.values[n]), repr(self.stderr[n])] for n, u in zip(self.names, self.units)]
-        write_atomic(folder / "parameters.csv", _csv(["parameter", "unit", "initial", "fitted", "stderr"], parameters))
+        write_csv(folder / "parameters.csv", ["parameter", "unit", "initial", "fitted", "stderr"], parameters)
         history = [[h["iteration"], repr(float(h["loss"]))] for h in self.history]
-        write_atomic(folder / "history.csv", _csv(["iteration", "loss"], history))
+        write_csv(folder / "history.csv", ["iteration", "loss"], history)
         plot_loss(self, folder / "loss.png")
         plot_correlation(self, folder / "correlation.png")
         return folder
-
-
-def write_atomic(path, data: str | bytes):
-    """Write `path` whole or not at all: a temporary file in the same folder, flushed and
-    fsynced, then renamed over `path`. A crash leaves the old file or the new one, and at worst
-    a stray `.NAME.*.tmp` beside it, which nothing reads."""
-    path = pathlib.Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)  # mode as open() gives, less the umask
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    if hasattr(os, "O_DIRECTORY"):  # POSIX: make the rename itself durable
-        folder = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY)
-        try:
-            os.fsync(folder)
-        finally:
-            os.close(folder)
-
-
-def _csv(header, rows) -> str:
-    text = io.StringIO()
-    writer = csv.writer(text)
-    writer.writerow(header)
-    writer.writerows(rows)
-    return text.getvalue()
-
-
-def _axes(figsize):
-    """A Figure of matplotlib's object API and its one Axes: no pyplot, so writing the plots of a
-    fit never selects or changes the caller's backend."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize)
-    return fig, fig.subplots()
-
-
-def _png(fig, path):
-    """Save a figure atomically."""
-    image = io.BytesIO()
-    fig.savefig(image, format="png", dpi=120)
-    write_atomic(path, image.getvalue())
 
 
 def _finite(obj):
@@ -144,19 +95,19 @@ def _finite(obj):
 
 
 def plot_loss(result: FitResult, path):
-    fig, ax = _axes((5, 3.5))
+    fig, ax = figure((5, 3.5))
     loss = [h["loss"] for h in result.history]
     ax.semilogy([h["iteration"] for h in result.history], loss, marker=".")
     ax.set_xlabel("iteration")
     ax.set_ylabel("loss")
     ax.set_title(f"fit: {result.status}")
     fig.tight_layout()
-    _png(fig, path)
+    save_figure(fig, path, dpi=120)
 
 
 def plot_correlation(result: FitResult, path):
     p = len(result.names)
-    fig, ax = _axes((1.2 + 0.55 * p, 0.8 + 0.5 * p))
+    fig, ax = figure((1.2 + 0.55 * p, 0.8 + 0.5 * p))
     image = ax.imshow(np.asarray(result.correlation), vmin=-1, vmax=1, cmap="RdBu_r")
     ax.set_xticks(range(p), result.names, rotation=60, ha="right", fontsize=7)
     ax.set_yticks(range(p), result.names, fontsize=7)
@@ -165,4 +116,4 @@ def plot_correlation(result: FitResult, path):
             ax.text(j, i, f"{result.correlation[i][j]:.2f}", ha="center", va="center", fontsize=6)
     fig.colorbar(image, ax=ax, label="correlation")
     fig.tight_layout()
-    _png(fig, path)
+    save_figure(fig, path, dpi=120)

@@ -1,6 +1,5 @@
 """Solution of an analysis and the status codes of runs that can fail."""
 
-import csv
 import pathlib
 import warnings
 from collections.abc import Callable
@@ -14,6 +13,7 @@ import numpy as np
 
 from ._errors import SimulationError, SimulationWarning
 from ._state import State
+from .files import write_csv
 
 
 class RESULTS:
@@ -208,13 +208,13 @@ class Solution(eqx.Module):
 
     def to_csv(self, path, model=None):
         """Write `table(model)` as CSV to `path` (header row, one row per time, floats written
-        exactly: shortest strings that round-trip float64). Needs no pandas. Returns the path."""
+        exactly: shortest strings that round-trip float64), atomically (`jaxmbd.files`).
+        Needs no pandas. Returns the path."""
         cols = self.table(model)
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as f:
-            csv.writer(f, lineterminator="\n").writerow(cols)
-            f.writelines(",".join(map(repr, row)) + "\n" for row in np.column_stack(list(cols.values())).tolist())
+        rows = (map(repr, row) for row in np.column_stack(list(cols.values())).tolist())
+        write_csv(path, cols, rows, lineterminator="\n")
         return path
 
 

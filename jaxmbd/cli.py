@@ -7,7 +7,6 @@
 """
 
 import argparse
-import csv
 import json
 import pathlib
 import sys
@@ -29,6 +28,7 @@ from ._options import ENERGY_TOLERANCE, Checks
 from ._solution import RESULTS
 from ._solvers import SOLVERS
 from .io import load_model, zoo_names, zoo_path
+from .files import write_atomic, write_csv
 
 USAGE_MODEL = "model file (TOML) or the name of a shipped zoo model, e.g. double-pendulum"
 
@@ -169,10 +169,8 @@ def _write_csv(path, sol, reactions):
         header += [f"{d}.reaction" for d in sol.driver_names]
         columns.append(np.asarray(sol.driver_reactions).reshape(len(sol.t), -1))
     pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
-        csv.writer(f, lineterminator="\n").writerow(header)
-        for row in np.concatenate(columns, axis=1).tolist():
-            f.write(",".join(map(repr, row)) + "\n")  # shortest strings that round-trip float64
+    rows = (map(repr, row) for row in np.concatenate(columns, axis=1).tolist())  # shortest strings that round-trip float64
+    write_csv(path, header, rows, lineterminator="\n")
 
 
 def _write_report(args, model, sol, compile_s, run_s, analysis, extras):
@@ -188,9 +186,7 @@ def _write_report(args, model, sol, compile_s, run_s, analysis, extras):
         device=str(device), platform=device.platform,
     )
     pathlib.Path(args.report).parent.mkdir(parents=True, exist_ok=True)
-    with open(args.report, "w") as f:
-        json.dump(report, f, indent=2)
-        f.write("\n")
+    write_atomic(args.report, json.dumps(report, indent=2) + "\n")
 
 
 if __name__ == "__main__":

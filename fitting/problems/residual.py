@@ -39,11 +39,11 @@ import os
 import jax.numpy as jnp
 import numpy as np
 from jaxmbd.fitting import Parameter, ParameterSet, least_squares
-from jaxmbd.fitting.result import write_atomic
 
 from jaxmbd import Model, inverse_dynamics, kinematics
 from jaxmbd.biomech import gait7_trial
 from jaxmbd.biomech.gait7 import BODIES, COORDINATES, pose
+from jaxmbd.files import write_atomic
 
 PELVIS = ("pelvis_tx", "pelvis_ty", "pelvis_tilt")
 COLUMNS = ("pelvis_tx_force", "pelvis_ty_force", "pelvis_tilt_moment")

@@ -25,6 +25,7 @@ import numpy as np
 import jaxmbd
 from jaxmbd import ModelBuilder, Spline
 from jaxmbd.geometry import perpendicular, rotate
+from jaxmbd.files import figure, save_figure
 
 from ..losses import angle_tracking
 from ..optimize import least_squares, minimize
@@ -231,12 +232,10 @@ def report_figures(curves: dict, train_err, pendulum_train_err) -> dict[str, Any
 
 
 def plot_swings(fit: SwingFit, path):
-    """Measured against fitted knee angle on both swings, with the baselines (PNG). Drawn on a
-    `matplotlib.figure.Figure`, not pyplot: the caller's backend is left as it is."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(10, 4))
-    axes = fig.subplots(1, 2, sharey=True)
+    """Measured against fitted knee angle on both swings, with the baselines (PNG, written
+    atomically). Drawn on a `matplotlib.figure.Figure`, not pyplot: the caller's backend is left
+    as it is."""
+    fig, axes = figure((10, 4), 1, 2, sharey=True)
     for ax, tag in zip(axes, ("train", "heldout")):
         c = fit.curves[tag]
         t = c["elapsed_s"]
@@ -251,4 +250,4 @@ def plot_swings(fit: SwingFit, path):
     axes[0].set_ylabel("knee flexion (deg)")
     axes[1].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import os
 import pathlib
 import time
 
@@ -26,6 +25,7 @@ import jax
 import numpy as np
 
 from jaxmbd import PiecewiseLinear, Spline, inverse_dynamics
+from jaxmbd.files import write_atomic
 
 #: Shortest padded trial (samples) and the smallest batch bucket.
 SMALLEST_LENGTH = 16
@@ -143,9 +143,7 @@ def _traced(tree, leaves, path):
     except ImportError:
         return flat
     path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_suffix(f".{os.getpid()}.part")
-    partial.write_bytes(data)
-    os.replace(partial, path)  # atomic: a concurrent run reads the old file or the whole new one
+    write_atomic(path, data)  # a concurrent run reads the old file or the whole new one
     return jax.jit(exported.call)
 
 

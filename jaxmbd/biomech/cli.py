@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from jaxmbd import ConfigurationError
+from jaxmbd.files import figure, save_figure, write_atomic
 
 DESCRIPTION = """Net joint moments of a recorded gait trial.
 OpenSim form (--setup SETUP.xml, or --ik with --model and --external-loads or --grf): the
@@ -121,20 +122,16 @@ def _environment():
 
 
 def _write_json(path, report):
-    with open(path, "w") as f:
-        json.dump(report, f, indent=2, default=float)
-        f.write("\n")
+    write_atomic(path, json.dumps(report, indent=2, default=float) + "\n")
 
 
 def plot_panels(path, time, panels, title):
     """PNG of panels [(label, ours, reference or None)] against time (a `Figure` of the object
-    API, so the command run in-process leaves the caller's matplotlib backend alone)."""
-    from matplotlib.figure import Figure
-
+    API, so the command run in-process leaves the caller's matplotlib backend alone), written
+    atomically."""
     ncol = 3
     nrow = -(-len(panels) // ncol)
-    fig = Figure(figsize=(4 * ncol, 2.6 * nrow))
-    axes = fig.subplots(nrow, ncol, squeeze=False)
+    fig, axes = figure((4 * ncol, 2.6 * nrow), nrow, ncol, squeeze=False)
     for ax, (label, ours, ref) in zip(axes.ravel(), panels):
         ax.plot(time, ours, label="jaxmbd")
         if ref is not None:
@@ -146,7 +143,7 @@ def plot_panels(path, time, panels, title):
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
+    save_figure(fig, path, dpi=80)
 
 
 def _opensim(args, out):

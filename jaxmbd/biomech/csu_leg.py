@@ -59,6 +59,7 @@ import numpy as np
 
 from jaxmbd import AbstractFunction, ModelBuilder, PiecewiseLinear, Spline, kinematics
 from jaxmbd.datasets import DataFormatError, load_default, read_csu, winter_filtfilt
+from jaxmbd.files import open_atomic
 from jaxmbd.geometry import rotate
 
 from .checks import check_finite_output
@@ -294,7 +295,8 @@ class CSUResult:
         """CSV with header `time_s` and `COLUMNS` (units in the names)."""
         header = ",".join(("time_s",) + COLUMNS)
         check_finite_output(path, COLUMNS, self.table())
-        np.savetxt(path, np.column_stack([self.time, self.table()]), delimiter=",", header=header, comments="", fmt="%.10g")
+        with open_atomic(path) as fh:
+            np.savetxt(fh, np.column_stack([self.time, self.table()]), delimiter=",", header=header, comments="", fmt="%.10g")
         return path
 
 

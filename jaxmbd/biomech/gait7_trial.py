@@ -20,6 +20,7 @@ import numpy as np
 
 from jaxmbd import PiecewiseLinear, Spline, kinematics
 from jaxmbd.datasets import lowpass, read_osim, read_storage
+from jaxmbd.files import open_atomic
 from jaxmbd.geometry import perpendicular, rotate
 
 from .gait7 import COORDINATES, gait7, pose, segments_from_osim
@@ -38,7 +39,7 @@ def read_table(path):
 
 def write_sto(path, time, columns, data, name="Inverse Dynamics Generalized Forces"):
     """Write an OpenSim storage (.sto) file; `columns` excludes `time`."""
-    with open(path, "w") as fh:
+    with open_atomic(path) as fh:
         fh.write(f"{name}\nversion=1\nnRows={len(time)}\nnColumns={len(columns) + 1}\ninDegrees=no\nendheader\n")
         fh.write("\t".join(("time",) + tuple(columns)) + "\n")
         for t, row in zip(time, data):
@@ -47,7 +48,8 @@ def write_sto(path, time, columns, data, name="Inverse Dynamics Generalized Forc
 
 def write_csv(path, time, columns, data):
     header = ",".join(("time",) + tuple(columns))
-    np.savetxt(path, np.column_stack([time, data]), delimiter=",", header=header, comments="")
+    with open_atomic(path) as fh:
+        np.savetxt(fh, np.column_stack([time, data]), delimiter=",", header=header, comments="")
 
 
 @dataclasses.dataclass

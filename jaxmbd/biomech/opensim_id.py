@@ -44,6 +44,7 @@ from jaxmbd.datasets import (
 )
 from jaxmbd.datasets.errors import DataWarning
 from jaxmbd.datasets.osim import ROTATIONAL
+from jaxmbd.files import open_atomic
 
 from . import checks
 from .batched import SMALLEST_LENGTH, bucket, driver_reactions, pad_knots, pad_rows, pad_samples, unpad_functions
@@ -99,8 +100,9 @@ class InverseDynamicsResult:
         folder.mkdir(parents=True, exist_ok=True)
         write_storage(folder / f"{stem}.sto", self.time, self.columns, self.values, title="Inverse Dynamics Generalized Forces")
         units = [f"{c}_N" if c.endswith("_force") else f"{c}_Nm" for c in self.columns]
-        np.savetxt(folder / f"{stem}.csv", np.column_stack([self.time, self.values]), delimiter=",",
-                   header=",".join(["time_s", *units]), comments="", fmt="%.10g")  # fmt: skip
+        with open_atomic(folder / f"{stem}.csv") as fh:
+            np.savetxt(fh, np.column_stack([self.time, self.values]), delimiter=",",
+                       header=",".join(["time_s", *units]), comments="", fmt="%.10g")  # fmt: skip
         return [f"{stem}.sto", f"{stem}.csv"]
 
     def compare(self, reference) -> dict:

@@ -18,7 +18,7 @@ import jaxmbd
 from jaxmbd import cli
 from jaxmbd.fitting import Parameter, ParameterSet, least_squares, minimize
 from jaxmbd.fitting import cli as fit_cli
-from jaxmbd.fitting import optimize, result
+from jaxmbd.fitting import optimize
 from jaxmbd.fitting.optimize import CHECKPOINT, CheckpointError
 
 X = np.linspace(0.0, 2.0, 30)
@@ -238,16 +238,6 @@ def test_changed_adam_options_and_data_arrays_are_refused(tmp_path):
 def test_resume_without_checkpoint_names_the_file(tmp_path):
     with pytest.raises(FileNotFoundError, match=re.escape(str(tmp_path / CHECKPOINT))):
         _fits()["lm"](_params(), out=tmp_path, resume=True)
-
-
-def test_write_atomic_keeps_the_old_file_when_interrupted(tmp_path, monkeypatch):
-    path = tmp_path / "fit_result.json"
-    result.write_atomic(path, "old\n")
-    monkeypatch.setattr(result.os, "replace", lambda *a: (_ for _ in ()).throw(Killed()))
-    with pytest.raises(Killed):
-        result.write_atomic(path, "new\n")
-    assert path.read_text() == "old\n"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["fit_result.json"]
 
 
 def test_result_files_are_written_without_temporaries(tmp_path):
