@@ -98,7 +98,8 @@ def to_unconstrained(transform, value, label):
 
 
 # paths --------------------------------------------------------------------------------------------
-_PATH = re.compile(r"^(bodies|forces|joints|drivers)\.([^.\[\]]+)\.([A-Za-z_][\w.]*)(?:\[(\d+)\])?$")
+#: A parameter path: (section, name, field, index or None) as match groups.
+PATH_PATTERN = re.compile(r"^(bodies|forces|joints|drivers)\.([^.\[\]]+)\.([A-Za-z_][\w.]*)(?:\[(\d+)\])?$")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,7 +119,7 @@ def _find(groups, name, what, model_names):
 
 
 def _resolve(model: Model, path: str) -> _Leaf:
-    match = _PATH.match(path)
+    match = PATH_PATTERN.match(path)
     if match is None:
         raise ModelError(
             f"parameter path {path!r} not understood; use bodies.<body>.mass|inertia|com, "

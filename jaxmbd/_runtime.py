@@ -19,7 +19,7 @@ def use_synchronous_cpu_dispatch(enable: bool = True) -> None:
     and the environment variable `JAXMBD_CPU_ASYNC_DISPATCH` that used to opt out is gone. Try
     it in your own program if it hangs with the CPU idle inside a vmapped computation that
     calls LAPACK (`jnp.linalg.solve`, `svd`, `eigh` under `vmap`, such as the
-    `singularity_margin` objective of `jaxmbd.fitting.design_opt`).
+    `singularity_margin` objective of `jaxmbd.fitting.sweep.optimize`).
 
     The setting is read when JAX creates its CPU client, at the first JAX computation of the
     process; `import jaxmbd` computes nothing, so call this after the import and before any

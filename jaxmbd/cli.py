@@ -63,7 +63,7 @@ def _parser(command=None):
     if command == "inverse-dynamics":
         return parser
     from jaxmbd.fitting.cli import add_parser as add_fit_parser
-    from jaxmbd.fitting.sweep_cli import add_parser as add_sweep_parser
+    from jaxmbd.fitting.sweep.cli import add_parser as add_sweep_parser
 
     add_fit_parser(commands)
     add_sweep_parser(commands)

@@ -19,7 +19,7 @@ import tomllib
 
 from helpers.paths import ROOT
 LAYERS = ("engine", "datasets", "biomech", "fitting", "cli")
-CLI_MODULES = frozenset({"jaxmbd.cli", "jaxmbd.__main__", "jaxmbd.biomech.cli", "jaxmbd.fitting.cli", "jaxmbd.fitting.sweep_cli"})
+CLI_MODULES = frozenset({"jaxmbd.cli", "jaxmbd.__main__", "jaxmbd.biomech.cli", "jaxmbd.fitting.cli", "jaxmbd.fitting.sweep.cli"})
 
 
 def _source_roots() -> dict[str, pathlib.Path]:
@@ -216,7 +216,32 @@ def test_no_import_circles():
 
 def test_circle_detection_sees_function_level_imports():
     """The graph holds imports inside functions (they close circles as module-level ones do)."""
-    assert "jaxmbd.fitting.design_opt" in {t for t, _, _ in GRAPH["jaxmbd.fitting.sweep_cli"]}  # inside run()
+    assert "jaxmbd.fitting.sweep.optimize" in {t for t, _, _ in GRAPH["jaxmbd.fitting.sweep.cli"]}  # inside run()
+
+
+SWEEP = "jaxmbd.fitting.sweep"
+
+
+def _sweep_modules():
+    return [m for m in MODULES if m == SWEEP or m.startswith(SWEEP + ".")]
+
+
+def test_sweep_config_is_read_by_the_command_line_only():
+    """In the sweep package only the command line reads config files: the library modules take
+    what `config` read, so the reader may import them and no circle can close through it."""
+    readers = [_where(m, line, code) for m in _sweep_modules() for t, line, code in GRAPH[m]
+               if t == f"{SWEEP}.config" and m != f"{SWEEP}.cli"]
+    assert not readers, "sweep modules importing the config reader:\n" + "\n".join(readers)
+
+
+def test_sweep_modules_import_public_names_of_each_other():
+    """A sweep module imports no `_private` name of another project module."""
+    found = []
+    for module in _sweep_modules():
+        for node, source, names in _statements(module):
+            if source.startswith("jaxmbd") and any(n.startswith("_") for n in names):
+                found.append(_where(module, node.lineno, ast.unparse(node)))
+    assert not found, "private names imported across modules:\n" + "\n".join(found)
 
 
 def _is_private_engine_name(name: str) -> bool:
@@ -346,7 +371,8 @@ def test_plots_of_fits_and_sweeps_keep_the_backend(tmp_path):
         import jaxmbd
         from jaxmbd import plotting
         from jaxmbd.biomech.cli import plot_panels
-        from jaxmbd.fitting import result, sweep_plots
+        from jaxmbd.fitting import result
+        from jaxmbd.fitting.sweep import plots as sweep_plots
         from jaxmbd.fitting.problems import swing
 
         out = pathlib.Path({str(tmp_path)!r})

@@ -1,13 +1,13 @@
-"""Design optimisation from sweep starts (jaxmbd.fitting.design_opt): a slider-crank crank length
-that minimises the motor's (smooth) torque peak under an active range-of-motion constraint,
+"""Design optimisation from sweep starts (jaxmbd.fitting.sweep.optimize): a slider-crank crank length
+that minimises the motor's (smooth) torque peak under an active range-of-motion bound,
 against a dense 1-D scan of the same smooth metrics; the smooth max against its bounds."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from jaxmbd.fitting.design_opt import (
-    Constraint,
+from jaxmbd.fitting.sweep.optimize import (
+    MetricBound,
     _problem,
     optimize_designs,
     smooth_max,
@@ -20,7 +20,7 @@ import jaxmbd
 PIN = "joints.crank-pin.points_i[0]"  # crank length = 0.05 m + pin
 KIN = Analysis("kinematics", t1=1.0, dt=0.02)
 # slider travel 2 x crank and the torque grows with the crank: the optimum has the range
-# constraint active (smooth range at p = 100 about 12 % below 2 x crank: pin ~ 0.109 m)
+# bound active (smooth range at p = 100 about 12 % below 2 x crank: pin ~ 0.109 m)
 RANGE_MIN = 0.3
 
 
@@ -34,24 +34,24 @@ def test_smooth_max_lies_between_mean_and_max():
 
 
 @pytest.mark.slow
-def test_crank_length_minimising_torque_peak_with_active_range_constraint(tmp_path):
+def test_crank_length_minimising_torque_peak_with_active_range_bound(tmp_path):
     model = jaxmbd.models.slider_crank()
     design = Design([Variable(PIN, 0.0, 0.2, name="pin", unit="m")])
-    constraint = Constraint("slider.x_range", min=RANGE_MIN)
-    results = optimize_designs(model, design, KIN, "motor_reaction_peak", [[0.19], [0.02]], [constraint])
-    # dense scan of the same smooth objective and constraint (5e-4 m apart around the optimum)
-    f, _to_z, to_u = _problem(model, design, KIN, "motor_reaction_peak", (constraint,), 100.0)
+    bound = MetricBound("slider.x_range", min=RANGE_MIN)
+    results = optimize_designs(model, design, KIN, "motor_reaction_peak", [[0.19], [0.02]], [bound])
+    # dense scan of the same smooth objective and bound (5e-4 m apart around the optimum)
+    f, _to_z, to_u = _problem(model, design, KIN, "motor_reaction_peak", (bound,), 100.0)
     pins = np.linspace(0.10, 0.12, 41)
     objective, g = jax.jit(jax.vmap(f))(jnp.stack([to_u([p]) for p in pins]))
     feasible = np.asarray(g[:, 0]) <= 0
-    assert feasible.any() and not feasible.all()  # the constraint is active inside the scan
+    assert feasible.any() and not feasible.all()  # the bound is active inside the scan
     best = pins[feasible][np.argmin(np.asarray(objective)[feasible])]
     for r in results:  # from a feasible start above the optimum and an infeasible one below
         assert abs(r["z"][0] - best) <= 5e-4 + 1e-6, (r["z"], best)
         assert r["g"][0] <= 1e-4
     assert results[0]["objective"] < 0.5 * results[0]["objective_start"]
-    assert results[1]["g"][0] <= 1e-4 < float(_problem(model, design, KIN, "motor_reaction_peak", (constraint,), 100.0)[0](to_u([0.02]))[1][0])
-    rows = write_optimized(tmp_path, model, design, KIN, Metrics(coordinate="slider.x"), [0, 1], results, [constraint])
+    assert results[1]["g"][0] <= 1e-4 < float(_problem(model, design, KIN, "motor_reaction_peak", (bound,), 100.0)[0](to_u([0.02]))[1][0])
+    rows = write_optimized(tmp_path, model, design, KIN, Metrics(coordinate="slider.x"), [0, 1], results, [bound])
     table = read_table_optimized(tmp_path / "optimized.csv")
     assert np.all(table["constraints_met"] == "True") and np.all(table["status"] == "0")
     # the exact range holds too: the smooth range never exceeds it

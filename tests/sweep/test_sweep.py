@@ -12,8 +12,9 @@ import textwrap
 import jax
 import numpy as np
 import pytest
-from jaxmbd.fitting import sweep_cli
+from jaxmbd.fitting.sweep import cli as sweep_cli
 from jaxmbd.fitting.sweep import Analysis, Design, Metrics, Variable, read_table, sweep
+from jaxmbd.fitting.sweep.config import load_config
 
 import jaxmbd
 
@@ -215,7 +216,7 @@ def test_cli_config_runs_lhs_sweep_and_resumes(tmp_path, capsys):
 
 
 def test_shipped_slider_knee_config_loads():
-    model, design, values, analysis, metrics, _ = sweep_cli.load_config(ROOT / "examples" / "slider-knee-sweep.toml")
+    model, design, values, analysis, metrics, _ = load_config(ROOT / "examples" / "slider-knee-sweep.toml")
     assert values.shape == (35, 2) and analysis.type == "kinematics" and metrics.coordinate == "shank.phi"
     pset = design.parameter_set(model)
     np.testing.assert_allclose(pset.z0, [0.04, 0.04])  # the defaults lever = guide_offset = 0.04 m
@@ -226,7 +227,7 @@ def test_slider_knee_paths_match_the_builder_parameters(tmp_path):
     """The example's paths are the builder's `lever` and `guide_offset`: a swept design matches the
     knee rebuilt with those values (its own kinematic run). Not to round-off: the builder also
     re-places the housing along the thigh so that the knee starts straight, the path keeps it."""
-    model, design, _, _, metrics, _ = sweep_cli.load_config(ROOT / "examples" / "slider-knee-sweep.toml")
+    model, design, _, _, metrics, _ = load_config(ROOT / "examples" / "slider-knee-sweep.toml")
     analysis = Analysis("kinematics", t1=3.0, dt=0.1)  # half the 6 s cycle: full flexion
     table = sweep(model, design, [[0.045, 0.05]], analysis, metrics, out=tmp_path, progress=False)
     knee = jaxmbd.models.slider_knee
@@ -240,7 +241,7 @@ def test_bad_config_names_the_table(tmp_path):
     config = tmp_path / "bad.toml"
     config.write_text('model = "slider-crank"\n[[design]]\npath = "x"\nlow = 0\n')
     with pytest.raises(jaxmbd.ConfigurationError, match=r"\[\[design\]\]"):
-        sweep_cli.load_config(config)
+        load_config(config)
 
 
 def test_config_syntax_error_is_a_configuration_error(tmp_path):
@@ -248,7 +249,7 @@ def test_config_syntax_error_is_a_configuration_error(tmp_path):
     config = tmp_path / "broken.toml"
     config.write_text('model = = "slider-crank"\n')
     with pytest.raises(jaxmbd.ConfigurationError, match="broken.toml") as info:
-        sweep_cli.load_config(config)
+        load_config(config)
     assert isinstance(info.value, ValueError) and not isinstance(info.value, jaxmbd.ModelError)
 
 
@@ -262,7 +263,7 @@ LOCKING_METRICS = Metrics(coordinate="shank.phi", joints=False)
 @pytest.fixture(scope="module")
 def locking_run():
     """The locking design's own kinematic run (numpy SVD of its Phi_q, its coordinate jumps)."""
-    model, design, _, _, _, _ = sweep_cli.load_config(KNEE_CONFIG)
+    model, design, _, _, _, _ = load_config(KNEE_CONFIG)
     m = design.parameter_set(model).apply(None, np.array(LOCKING))
     sol = jaxmbd.kinematics(m, LOCKING_RUN["t1"], LOCKING_RUN["dt"], throw=False)
     jacs = jax.vmap(lambda t, q: jaxmbd.constraint_system(m, q, 0 * q, t).jac)(sol.t, sol.q)
@@ -333,7 +334,7 @@ def test_slider_knee_actuator_work_and_peak_power_against_energy_change(tmp_path
     """The knee is conservative (gravity only) and driven by its actuator alone: the actuator's
     work over the flexion half-cycle equals the change of kinetic + potential energy (energy from
     the kinematic run), and its power the rate of that energy (central differences)."""
-    model, design, _, _, _, _ = sweep_cli.load_config(KNEE_CONFIG)
+    model, design, _, _, _, _ = load_config(KNEE_CONFIG)
     analysis = Analysis("kinematics", t1=3.0, dt=0.01)
     table = sweep(model, design, [[0.04, 0.04], [0.045, 0.05]], analysis, Metrics(joints=False, singularity=False),
                   out=tmp_path, chunk=2, progress=False)

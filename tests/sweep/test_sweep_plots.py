@@ -1,4 +1,4 @@
-"""Sweep plots (jaxmbd.fitting.sweep_plots): the Pareto front against a brute-force O(n^2)
+"""Sweep plots (jaxmbd.fitting.sweep.plots): the Pareto front against a brute-force O(n^2)
 dominance check, and every figure written from a small slider-crank sweep through the CLI."""
 
 import argparse
@@ -6,8 +6,8 @@ import textwrap
 
 import numpy as np
 import pytest
-from jaxmbd.fitting import sweep_cli
-from jaxmbd.fitting.sweep_plots import best_designs, pareto_front
+from jaxmbd.fitting.sweep import cli as sweep_cli
+from jaxmbd.fitting.sweep.plots import best_designs, pareto_front
 
 from jaxmbd import ModelError
 

@@ -1,4 +1,4 @@
-"""Sweep output folders, nothing lost and nothing mixed (jaxmbd.fitting.sweep_store): resume after
+"""Sweep output folders, nothing lost and nothing mixed (jaxmbd.fitting.sweep.store, .table, .lock): resume after
 a kill, a changed configuration or a second sweep refused with the changed key, the writer lock,
 a full disk during a rewrite or an append, and design values outside their physical range."""
 
@@ -12,7 +12,7 @@ import textwrap
 
 import numpy as np
 import pytest
-from jaxmbd.fitting import sweep_store
+from jaxmbd import files
 from jaxmbd.fitting.sweep import Analysis, Design, Metrics, Variable, lower_bound, read_table, sweep
 
 import jaxmbd
@@ -186,7 +186,7 @@ def _replace_failing_on(name):
 def test_a_full_disk_while_resume_rewrites_the_table_keeps_every_row(full, tmp_path, monkeypatch):
     out = _copy(full, tmp_path, rows=4, cut=7)
     before = (out / "sweep.csv").read_bytes()
-    monkeypatch.setattr(sweep_store.os, "replace", _replace_failing_on("sweep.csv"))
+    monkeypatch.setattr(files.os, "replace", _replace_failing_on("sweep.csv"))
     with pytest.raises(OSError, match="No space left"), pytest.warns(UserWarning, match="cut line"):
         _run(out, resume=True)
     assert (out / "sweep.csv").read_bytes() == before and _no_temporaries(out)
@@ -207,7 +207,7 @@ def test_a_full_disk_while_appending_keeps_the_rows_before(full, tmp_path, monke
             _enospc()
         fsync(fd)
 
-    monkeypatch.setattr(sweep_store.os, "fsync", failing)
+    monkeypatch.setattr(files.os, "fsync", failing)
     with pytest.raises(OSError, match="No space left"):
         _run(out, resume=True)
     kept = (out / "sweep.csv").read_bytes()
@@ -236,7 +236,7 @@ def test_physical_ranges_of_springs_lengths_and_points():
 
 
 def test_design_optimisation_refuses_a_range_reaching_below_the_physical_one():
-    from jaxmbd.fitting.design_opt import optimize_designs
+    from jaxmbd.fitting.sweep.optimize import optimize_designs
 
     design = Design([Variable("bodies.coupler.mass", -1.0, 2.0)])
     with pytest.raises(jaxmbd.ModelError, match="range min"):

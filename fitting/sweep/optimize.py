@@ -1,16 +1,16 @@
 """From sweep to optimum: gradient-based design optimisation started from the best designs.
 
 Each start z (nvar,) maps to an unconstrained u with z = lo + (hi - lo) sigmoid(u), so every
-iterate stays inside the design ranges. The objective and the constraints (`Constraint`: a
-metric >= min and/or <= max) are smooth versions of the sweep's metrics, reverse-mode
-differentiated through the engine's analysis; the constraints enter an augmented Lagrangian
+iterate stays inside the design ranges. The objective and the metric bounds (`MetricBound`: a
+metric >= min and/or <= max) use smooth versions of the sweep's metrics, reverse-mode
+differentiated through the engine's analysis; the bounds enter an augmented Lagrangian
 (multiplier updates lambda <- max(0, lambda + rho g), rho x 10 while the violation does not
 halve), each inner problem solved by optax L-BFGS. Smooth metrics (`smooth_metric`):
 
 - peaks (`*_reaction_peak`, `*_force_peak`, `*_power_peak`): log-mean-exp of |x| with
   temperature ptp(|x|) / `p` (a smooth max no larger than the true peak, within ptp log(ns) / p);
 - `<coordinate>_range`: the same smooth max of x minus the smooth min: never above the true
-  range, so a range constraint that holds smoothly holds exactly;
+  range, so a range bound that holds smoothly holds exactly;
 - RMS (`*_reaction_rms`, `*_force_rms`) and `<driver>_work` (trapezoid): already smooth;
 - `singularity_margin`: min over the samples of the smallest singular value of Phi_q
   (`jnp.linalg.svd`; a min, differentiable almost everywhere).
@@ -29,24 +29,20 @@ import optax
 
 from jaxmbd import RESULTS, ModelError, constraint_system
 
-from . import sweep_store as store
-from .sweep import (
-    STATUS,
-    _coordinate,
-    _trapezoid,
-    analysis_model,
-    check_physical,
-    evaluator,
-    metric_units,
-    read_table,
-    solve_design,
-)
+from jaxmbd.files import write_csv
+
+from . import store
+from .analysis import analysis_model, solve_design
+from .design import check_physical
+from .metrics import STATUS, coordinate_index, metric_units, trapezoid
+from .run import evaluator
+from .table import CSV_NAME, read_table
 
 OPTIMIZED_NAME = "optimized.csv"
 
 
 @dataclasses.dataclass(frozen=True)
-class Constraint:
+class MetricBound:
     """metric >= `min` and/or metric <= `max` (units of the metric)."""
 
     metric: str
@@ -71,7 +67,7 @@ def smooth_metric(model, sol, name, p=100.0):
         jac = jax.vmap(lambda t, q: constraint_system(m, q, jnp.zeros_like(q), t).jac)(sol.t, sol.q)
         return jnp.min(jnp.linalg.svd(jac, compute_uv=False)[:, -1])
     if kind == "range":
-        body, axis = _coordinate(model, stem)
+        body, axis = coordinate_index(model, stem)
         x = sol.q[:, body, axis]
         return smooth_max(x, p) + smooth_max(-x, p)
     if stem.endswith("_reaction") and stem[: -len("_reaction")] in drivers:
@@ -82,7 +78,7 @@ def smooth_metric(model, sol, name, p=100.0):
         rate = jax.vmap(lambda t: jnp.concatenate([jnp.reshape(g.function(t)[1], -1) for g in d]))(sol.t)[:, k]
         x = sol.driver_reactions[:, k] * rate
         if kind == "work":
-            return _trapezoid(x, sol.t, jnp.ones_like(sol.t, bool))
+            return trapezoid(x, sol.t, jnp.ones_like(sol.t, bool))
     elif stem.endswith("_force") and stem[: -len("_force")] in joints:
         x = jnp.linalg.norm(sol.reactions[:, joints.index(stem[: -len("_force")]), 0, :2], axis=-1)
     else:
@@ -94,7 +90,7 @@ def smooth_metric(model, sol, name, p=100.0):
     raise ModelError(f"no differentiable version of metric {name!r}")
 
 
-def _problem(model, design, analysis, objective, constraints, p):
+def _problem(model, design, analysis, objective, bounds, p):
     """f(u) -> (objective, g (ncon,): <= 0 when met, each scaled by its bound), and u <-> z."""
     model = analysis_model(model, analysis)
     pset = design.parameter_set(model)
@@ -105,7 +101,7 @@ def _problem(model, design, analysis, objective, constraints, p):
     def f(u):
         m, sol = solve_design(model, pset, analysis, to_z(u))
         g = []
-        for c in constraints:
+        for c in bounds:
             value = smooth_metric(m, sol, c.metric, p)
             if c.min is not None:
                 g.append((c.min - value) / max(abs(c.min), 1e-12))
@@ -120,15 +116,15 @@ def _problem(model, design, analysis, objective, constraints, p):
     return f, to_z, to_u
 
 
-def optimize_designs(model, design, analysis, objective, starts, constraints=(), *, sense="min", p=100.0,
+def optimize_designs(model, design, analysis, objective, starts, bounds=(), *, sense="min", p=100.0,
                      steps=60, outer=8, tol=1e-4, progress=False):
     """Optimise `objective` (a metric name, `sense` "min" | "max") from each row of `starts`
-    (k, nvar). **Returns** a list of dicts: start, z (nvar,), objective (smooth) at start and
-    end, g (scaled constraint values, <= 0 met), iterations. **Raises** `ModelError` where a
+    (k, nvar), subject to `bounds` (a sequence of `MetricBound`). **Returns** a list of dicts: start, z (nvar,), objective (smooth) at start and
+    end, g (scaled bound values, <= 0 met), iterations. **Raises** `ModelError` where a
     start, or a design just inside a range's min (iterates stay in (min, max)), is outside the
     physical range of the leaf it sets (`check_physical`)."""
     _check_designs(model, design, analysis, starts)
-    f, to_z, to_u = _problem(model, design, analysis, objective, tuple(constraints), p)
+    f, to_z, to_u = _problem(model, design, analysis, objective, tuple(bounds), p)
     sign = 1.0 if sense == "min" else -1.0
     opt = optax.lbfgs()
 
@@ -185,7 +181,7 @@ def _check_designs(model, design, analysis, starts):
 
 
 def _meets(values, c, rtol=0.0):
-    """Mask of the values that satisfy constraint c (within rtol of its bounds)."""
+    """Mask of the values that satisfy the bound c (within rtol of its bounds)."""
     values = np.asarray(values, float)
     met = np.isfinite(values)
     if c.min is not None:
@@ -196,24 +192,24 @@ def _meets(values, c, rtol=0.0):
 
 
 def _complementary(g, lam, tol):
-    """Complementarity: every multiplier of an inactive constraint is (nearly) zero."""
+    """Complementarity: every multiplier of an inactive bound is (nearly) zero."""
     return bool(jnp.all((lam <= tol) | (jnp.abs(g) < tol)))
 
 
 def optimize_from_config(loaded, table, out, progress=False):
     """`[optimize]` of a sweep config: `objective` (metric), `sense`, `starts` (k best successful
     designs of DIR/sweep.csv by the objective, default 3), `p`, `steps`, `outer` and
-    `[[optimize.constraint]]` (metric, min, max). Writes DIR/optimized.csv; returns its rows.
+    `[[optimize.constraint]]` (metric, min, max: one `MetricBound` each). Writes DIR/optimized.csv; returns its rows.
     Refused (`ModelError`) unless DIR/sweep.csv was written by this configuration."""
     model, design, values, analysis, metrics, _ = loaded
     config = store.sweep_config(analysis_model(model, analysis), design, values, analysis, metrics)
     store.check_recorded(out, config, "[optimize]")
     table = dict(table)
     objective, sense = table["objective"], table.get("sense", "min")
-    constraints = [Constraint(**c) for c in table.get("constraint", ())]
-    sweep_table = read_table(pathlib.Path(out) / "sweep.csv")
+    bounds = [MetricBound(**c) for c in table.get("constraint", ())]
+    sweep_table = read_table(pathlib.Path(out) / CSV_NAME)
     ok = np.flatnonzero(~RESULTS.is_failure(np.asarray(sweep_table["status"])) & np.isfinite(sweep_table[objective]))
-    for c in constraints:  # start from designs that meet the constraints where there are some
+    for c in bounds:  # start from designs that meet the bounds where there are some
         met = ok[_meets(sweep_table[c.metric][ok], c)]
         ok = met if len(met) else ok
     order = np.argsort(sweep_table[objective][ok] * (1 if sense == "min" else -1))
@@ -221,15 +217,15 @@ def optimize_from_config(loaded, table, out, progress=False):
     if not len(rows):
         raise ModelError("[optimize]: no successful design to start from")
     starts = np.stack([sweep_table[n][rows] for n in design.names], 1)
-    results = optimize_designs(model, design, analysis, objective, starts, constraints, sense=sense,
+    results = optimize_designs(model, design, analysis, objective, starts, bounds, sense=sense,
                                p=float(table.get("p", 100.0)), steps=int(table.get("steps", 60)),
                                outer=int(table.get("outer", 8)), progress=progress)
-    return write_optimized(out, model, design, analysis, metrics, rows, results, constraints)
+    return write_optimized(out, model, design, analysis, metrics, rows, results, bounds)
 
 
-def write_optimized(out, model, design, analysis, metrics, rows, results, constraints):
+def write_optimized(out, model, design, analysis, metrics, rows, results, bounds):
     """DIR/optimized.csv: start row, start and optimised design values, smooth objective before
-    and after, the exact sweep metrics and status at the optimum, and whether every constraint
+    and after, the exact sweep metrics and status at the optimum, and whether every bound
     holds on the exact metrics."""
     units = metric_units(analysis_model(model, analysis), metrics)
     z = np.stack([r["z"] for r in results])
@@ -239,9 +235,9 @@ def write_optimized(out, model, design, analysis, metrics, rows, results, constr
               "objective_smooth", *names, "status", "status_message", "constraints_met", "iterations"]
     lines = []
     for k, r in enumerate(results):
-        met = all(bool(_meets(hard[k][names.index(c.metric)], c, 1e-9)) for c in constraints if c.metric in names)
+        met = all(bool(_meets(hard[k][names.index(c.metric)], c, 1e-9)) for c in bounds if c.metric in names)
         lines.append([int(rows[k]), *map(repr, r["start"].tolist()), *map(repr, r["z"].tolist()), repr(r["objective_start"]),
                       repr(r["objective"]), *map(repr, np.asarray(hard[k], float).tolist()), int(status[k]),
                       STATUS.get(int(status[k]), "unknown status"), met, r["iterations"]])
-    store.atomic_write(pathlib.Path(out) / OPTIMIZED_NAME, "".join(map(store.csv_line, [header, *lines])))
+    write_csv(pathlib.Path(out) / OPTIMIZED_NAME, header, lines)
     return lines

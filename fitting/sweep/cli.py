@@ -1,19 +1,17 @@
 """`jaxmbd sweep CONFIG.toml --out DIR [--resume] [--plots-only]`: a design sweep from a TOML config.
 
-The config's keys are listed in `sweep_config` (and docs/sweeps.md). Writes DIR/sweep.csv,
+The config's keys are listed in `config` (and docs/sweeps.md). Writes DIR/sweep.csv,
 DIR/units.json, DIR/sweep_meta.json (the configuration's fingerprint), the plots and
 DIR/optimized.csv. A DIR holding a sweep of another configuration is refused, with or without
---resume (see `sweep_store`).
+--resume (see `store`). The glue between the file and the library: it reads the config
+(`config`) and hands its parts to `run.sweep`, `plots.plot_sweep` and `optimize.optimize_from_config`.
 """
 
 import pathlib
 
-from .sweep import sweep
-from .sweep_config import FORCE_TYPES as FORCE_TYPES
-from .sweep_config import add_forces as add_forces
-from .sweep_config import load_config as load_config
-from .sweep_config import read_config as read_config
-from .sweep_config import read_series as read_series
+from .config import load_config, read_config
+from .run import sweep
+from .table import CSV_NAME
 
 DEFAULT_OUT = "sweep-output"
 
@@ -33,8 +31,8 @@ def add_parser(commands):
 
 
 def run(args):
-    from .design_opt import optimize_from_config
-    from .sweep_plots import plot_sweep
+    from .optimize import OPTIMIZED_NAME, optimize_from_config  # optax and matplotlib only when a sweep runs
+    from .plots import plot_sweep
 
     config = read_config(args.config)
     loaded = load_config(args.config)
@@ -44,10 +42,10 @@ def run(args):
     if not getattr(args, "plots_only", False):
         table = sweep(model, design, values, analysis, metrics, out=out, chunk=chunk, resume=args.resume, progress=progress)
         failed = int(sum(table["status"] != 0)) if table else 0
-        print(f"wrote {out / 'sweep.csv'}: {len(values)} designs, {failed} failed")
+        print(f"wrote {out / CSV_NAME}: {len(values)} designs, {failed} failed")
         if "optimize" in config:
             optimize_from_config(loaded, config["optimize"], out, progress=progress)
-            print(f"wrote {out / 'optimized.csv'}")
+            print(f"wrote {out / OPTIMIZED_NAME}")
     if "plots" in config or getattr(args, "plots_only", False):
-        for file in plot_sweep(out, args.config):
+        for file in plot_sweep(out, config, loaded):
             print(f"wrote {file}")

@@ -1,7 +1,7 @@
 """Sweep configuration files: `load_config(path)` reads a TOML sweep config into the model, the
-design, its sampled values, the analysis, the metrics and the chunk size that `sweep.sweep`
-takes; `read_config(path)` gives the raw dict (the `[plots]` and `[optimize]` tables are read by
-`sweep_plots` and `design_opt`).
+design, its sampled values, the analysis, the metrics and the chunk size that `run.sweep`
+takes; `read_config(path)` gives the raw dict (whose `[plots]` and `[optimize]` tables the
+command line hands to `plots.plot_sweep` and `optimize.optimize_from_config`).
 
 Config keys (see docs/sweeps.md): `model` (zoo name or model file, relative paths from the
 config's folder), `chunk` (designs per vmapped call, default 64), `[[force]]` (force elements
@@ -11,10 +11,10 @@ t0, integrator, max_violation, min_margin, max_jump; `[analysis.motion]` body, f
 "csu-stride", scale, offset), `[[design]]` (path, min, max, n for the grid, name, unit),
 `[sampler]` (kind "grid" | "random" | "lhs" | "table", n, seed, file), `[metrics]` (coordinate,
 drivers, joints, power, singularity; `[[metrics.tracking]]` coordinate, file, name), `[plots]`
-(see `sweep_plots`) and `[optimize]` (see `design_opt`).
+(see `plots`) and `[optimize]` (see `optimize`).
 
-This module is the fitting layer's reader of the file, so that the plots and the design
-optimisation need not import the command line (`sweep_cli`), which imports them.
+This module reads the file into the spec objects (`design`, `analysis`, `metrics`); only the
+command line (`cli`) imports it, so the plots and the design optimisation take what it read.
 """
 
 import pathlib
@@ -26,7 +26,9 @@ from jaxmbd import ConfigurationError, ModelBuilder, ModelError
 from jaxmbd.io import load_model
 from jaxmbd.io.toml_model import zoo_names, zoo_path
 
-from .sweep import Analysis, Design, Metrics, Motion, Tracking, Variable
+from .analysis import Analysis, Motion
+from .design import Design, Variable
+from .metrics import Metrics, Tracking
 
 
 FORCE_TYPES = ("spring_damper", "rotational_spring_damper")

@@ -9,8 +9,9 @@ parallel.png; `best_metric`, `best_sense`, `best_k` (default 3) and `best_coordi
 ("body.x|y|phi"): the k best successful designs re-run and that coordinate plotted over time,
 best_motions.png. Failed designs (status != 0) are marked with a red x and left out of the rest.
 
-The figures are `matplotlib.figure.Figure` objects saved to their files, never pyplot figures:
-drawing them neither selects nor changes the caller's matplotlib backend.
+The figures are `matplotlib.figure.Figure` objects (`jaxmbd.files.figure`), never pyplot
+figures, so drawing them neither selects nor changes the caller's matplotlib backend; each PNG is
+written atomically (`save_figure`): a killed run leaves the previous file, never half of one.
 """
 
 import json
@@ -18,12 +19,13 @@ import pathlib
 
 import jax
 import numpy as np
-from matplotlib.figure import Figure
 
 from jaxmbd import RESULTS, ModelError
+from jaxmbd.files import figure, save_figure
 
-from .sweep import CSV_NAME, _coordinate, analysis_model, read_table, solve_design
-from .sweep_config import load_config, read_config
+from .analysis import analysis_model, solve_design
+from .metrics import coordinate_index
+from .table import CSV_NAME, UNITS_NAME, read_table
 
 
 def pareto_front(values, senses):
@@ -53,12 +55,6 @@ def pareto_front(values, senses):
     return front
 
 
-def _axes(figsize):
-    """A Figure of matplotlib's object API (the backend is left alone) and its one Axes."""
-    fig = Figure(figsize=figsize)
-    return fig, fig.subplots()
-
-
 def _label(name, units):
     unit = units.get(name, "")
     return f"{name} ({unit})" if unit else name
@@ -72,7 +68,7 @@ def _failed(table):
 def plot_map(table, units, x, y, metric, file):
     """Metric over two design variables: pcolormesh on a full grid, else tricontourf; failed x."""
     fx, fy, fz, bad = table[x], table[y], np.where(_failed(table), np.nan, table[metric]), _failed(table)
-    fig, ax = _axes((6, 4.5))
+    fig, ax = figure((6, 4.5))
     ux, uy = np.unique(fx), np.unique(fy)
     if len(ux) * len(uy) == len(fx) and len(np.unique(np.stack([fx, fy], 1), axis=0)) == len(fx):
         grid = np.full((len(uy), len(ux)), np.nan)
@@ -89,7 +85,7 @@ def plot_map(table, units, x, y, metric, file):
     ax.set_xlabel(_label(x, units))
     ax.set_ylabel(_label(y, units))
     fig.tight_layout()
-    fig.savefig(file, dpi=110)
+    save_figure(fig, file, dpi=110)
 
 
 def plot_pareto(table, units, metrics, senses, file):
@@ -97,7 +93,7 @@ def plot_pareto(table, units, metrics, senses, file):
     ok = ~_failed(table)
     v = np.stack([table[m] for m in metrics], 1)
     front = pareto_front(np.where(ok[:, None], v, np.nan), senses) & ok
-    fig, ax = _axes((6, 4.5))
+    fig, ax = figure((6, 4.5))
     ax.plot(v[ok, 0], v[ok, 1], ".", color="0.6", label="designs")
     order = np.argsort(v[front, 0])
     ax.plot(v[front, 0][order], v[front, 1][order], "o-", color="C3", label="Pareto front")
@@ -105,7 +101,7 @@ def plot_pareto(table, units, metrics, senses, file):
     ax.set_ylabel(f"{_label(metrics[1], units)} [{senses[1]}]")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(file, dpi=110)
+    save_figure(fig, file, dpi=110)
     return front
 
 
@@ -115,14 +111,14 @@ def plot_parallel(table, units, columns, file, highlight=None):
     v = np.stack([table[c] for c in columns], 1)[ok]
     lo, hi = np.nanmin(v, 0), np.nanmax(v, 0)
     u = (v - lo) / np.where(hi > lo, hi - lo, 1.0)
-    fig, ax = _axes((1.6 * len(columns) + 2, 4.5))
+    fig, ax = figure((1.6 * len(columns) + 2, 4.5))
     ax.plot(np.arange(len(columns)), u.T, color="0.5", alpha=0.3, lw=0.7)
     if highlight is not None and highlight[ok].any():
         ax.plot(np.arange(len(columns)), u[highlight[ok]].T, color="C3", lw=1.4)
     ax.set_xticks(np.arange(len(columns)), [f"{_label(c, units)}\n[{a:.3g}, {b:.3g}]" for c, a, b in zip(columns, lo, hi)], fontsize=7)
     ax.set_ylabel("scaled to each column's range")
     fig.tight_layout()
-    fig.savefig(file, dpi=110)
+    save_figure(fig, file, dpi=110)
 
 
 def best_designs(table, metric, sense="min", k=3):
@@ -138,28 +134,28 @@ def plot_best_motions(loaded, table, rows, coordinate, file):
     model = analysis_model(model, analysis)
     pset = design.parameter_set(model)
     z = np.stack([table[n][rows] for n in design.names], 1)
-    body, axis = _coordinate(model, coordinate)
+    body, axis = coordinate_index(model, coordinate)
     sols = jax.jit(jax.vmap(lambda zi: solve_design(model, pset, analysis, zi)[1]))(z)
-    fig, ax = _axes((6, 4))
+    fig, ax = figure((6, 4))
     for r, (t, q) in enumerate(zip(np.asarray(sols.t), np.asarray(sols.q))):
         ax.plot(t, q[:, body, axis], label=", ".join(f"{n}={table[n][rows[r]]:.4g}" for n in design.names))
     ax.set_xlabel("t (s)")
     ax.set_ylabel(f"{coordinate} ({'rad' if coordinate.endswith('.phi') else 'm'})")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(file, dpi=110)
+    save_figure(fig, file, dpi=110)
 
 
-def plot_sweep(out_dir, config) -> list:
-    """Draw the figures a config's `[plots]` asks for from `out_dir`/sweep.csv; `config` a
-    config path (the best designs' motions need its model) or a `[plots]`-holding dict.
-    Returns the files written."""
+def plot_sweep(out_dir, config: dict, loaded=None) -> list:
+    """Draw the figures that `config["plots"]` asks for from `out_dir`/sweep.csv; `config` the
+    config file's dict (`config.read_config`), `loaded` its `config.load_config` tuple, needed
+    only for the best designs' motions (which are re-run; skipped without it). Returns the
+    files written."""
     out = pathlib.Path(out_dir)
-    raw = read_config(config) if not isinstance(config, dict) else config
-    plots = raw.get("plots", {})
+    plots = config.get("plots", {})
     table = read_table(out / CSV_NAME)
-    units = json.loads((out / "units.json").read_text()) if (out / "units.json").is_file() else {}
-    names = [d.get("name") or d["path"] for d in raw.get("design", ())]
+    units = json.loads((out / UNITS_NAME).read_text()) if (out / UNITS_NAME).is_file() else {}
+    names = [d.get("name") or d["path"] for d in config.get("design", ())]
     written = []
     if "map" in plots:
         x, y = plots["map"]
@@ -176,9 +172,9 @@ def plot_sweep(out_dir, config) -> list:
     if len(columns) >= 2:
         plot_parallel(table, units, columns, out / "parallel.png", highlight=front)
         written.append(out / "parallel.png")
-    if "best_metric" in plots and "best_coordinate" in plots and not isinstance(config, dict):
+    if "best_metric" in plots and "best_coordinate" in plots and loaded is not None:
         rows = best_designs(table, plots["best_metric"], plots.get("best_sense", "min"), int(plots.get("best_k", 3)))
         if len(rows):
-            plot_best_motions(load_config(config), table, rows, plots["best_coordinate"], out / "best_motions.png")
+            plot_best_motions(loaded, table, rows, plots["best_coordinate"], out / "best_motions.png")
             written.append(out / "best_motions.png")
     return written
