@@ -2,14 +2,14 @@
 
 For each of the three identification problems of `jaxmbd.fitting.problems`
 
-- swing (knee swing): the swing-phase knee on the embedded Cleveland State trial (`swing.fit_swing` on
-  `swing_data.csu_swings()`, what `jaxmbd fit` runs), 9 free parameters, output error through
+- knee_swing: the swing-phase knee on the embedded Cleveland State trial (`knee_swing.fit_swing` on
+  `knee_swing_data.csu_swings()`, what `jaxmbd fit` runs), 9 free parameters, output error through
   RK4 forward simulation;
-- residual (residual loads): segment parameters from the pelvis residual loads of OpenSim's subject01 stride
-  (`residual.fit_residuals`), 28 free parameters, equation error by inverse dynamics; skipped
+- residual_loads: segment parameters from the pelvis residual loads of OpenSim's subject01 stride
+  (`residual_loads.fit_residuals`), 28 free parameters, equation error by inverse dynamics; skipped
   with the reason when the data folder is absent;
-- device (orthosis geometry): the orthosis hinge geometry ("pivot+attachment", 4 free parameters) fitted to the
-  healthy knee's tibia path along the embedded CSU stride (`device.fit_geometry`);
+- orthosis_geometry: the orthosis hinge geometry ("pivot+attachment", 4 free parameters) fitted to the
+  healthy knee's tibia path along the embedded CSU stride (`orthosis_geometry.fit_geometry`);
 
 it measures, in one run:
 
@@ -26,10 +26,10 @@ it measures, in one run:
   an FD optimiser would), measured, with the speed-up of autodiff over them and their largest
   difference from it.
 
-The problems run one after another in one process (swing first), so a later one may find a
+The problems run one after another in one process (knee_swing first), so a later one may find a
 few of the engine's functions already compiled.
 
-Run: `python benchmarks/bench_fitting.py [--quick] [--problems swing,residual,device]
+Run: `python benchmarks/bench_fitting.py [--quick] [--problems knee_swing,residual_loads,orthosis_geometry]
 [--data DIR]`. `--quick` caps the fits at a few iterations and takes fewer repeats (a smoke run).
 Timings on a shared machine are noisy: the load average is recorded before and after.
 """
@@ -51,7 +51,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxmbd.fitting import optimize  # noqa: E402
-from jaxmbd.fitting.problems import device, residual, swing, swing_data  # noqa: E402
+from jaxmbd.fitting.problems import knee_swing, knee_swing_data, orthosis_geometry, residual_loads  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 from timing import best_time, machine_info  # noqa: E402
@@ -60,7 +60,7 @@ IMPORT_S = time.perf_counter() - IMPORT_START
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DATA = os.path.normpath(os.path.join(HERE, "..", "..", "shared", "datasets", "opensim-subject01"))
-PROBLEMS = ("swing", "residual", "device")
+PROBLEMS = ("knee_swing", "residual_loads", "orthosis_geometry")
 FILES = ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")
 # --quick: iterations the fits are capped at
 QUICK_ITER = 3
@@ -193,42 +193,42 @@ def optimizer_steady(call, repeats):
 
 def run_problem(name, args, repeats, fd_repeats, lm_repeats):
     max_iter = QUICK_ITER if args.quick else None
-    if name == "swing":
-        module = swing
+    if name == "knee_swing":
+        module = knee_swing
         start = time.perf_counter()
-        train, heldout = swing_data.csu_swings()
+        train, heldout = knee_swing_data.csu_swings()
         data_s = time.perf_counter() - start
         kwargs = {} if max_iter is None else {"max_iter": max_iter}
         with recording(module) as rec:
             start = time.perf_counter()
-            fit = swing.fit_swing(train, heldout, progress=False, **kwargs)
+            fit = knee_swing.fit_swing(train, heldout, progress=False, **kwargs)
             fit_s = time.perf_counter() - start
         result = fit.result
-        extra = {"call": "swing.fit_swing(*swing_data.csu_swings())", "train_rmse_deg": fit.report["train_rmse_deg"], "heldout_rmse_deg": fit.report["heldout_rmse_deg"]}
-    elif name == "residual":
+        extra = {"call": "knee_swing.fit_swing(*knee_swing_data.csu_swings())", "train_rmse_deg": fit.report["train_rmse_deg"], "heldout_rmse_deg": fit.report["heldout_rmse_deg"]}
+    elif name == "residual_loads":
         files = [os.path.join(args.data, f) for f in FILES]
         missing = [f for f in files if not os.path.isfile(f)]
         if missing:
             return {"skipped": f"data not found: {missing} (give the folder with --data)"}
-        module = residual
+        module = residual_loads
         kwargs = {} if max_iter is None else {"max_iter": max_iter}
         with recording(module) as rec:
             start = time.perf_counter()
-            result, report = residual.fit_residuals(*files, progress=False, **kwargs)
+            result, report = residual_loads.fit_residuals(*files, progress=False, **kwargs)
             fit_s = time.perf_counter() - start
         data_s = 0.0  # inside fit_residuals (residual_problem)
-        extra = {"call": "residual.fit_residuals(IK, GRF, osim) on opensim-subject01", "samples": report["samples"]}
+        extra = {"call": "residual_loads.fit_residuals(IK, GRF, osim) on opensim-subject01", "samples": report["samples"]}
     else:
-        module = device
+        module = orthosis_geometry
         start = time.perf_counter()
-        t, theta = device.stride_flexion()
+        t, theta = orthosis_geometry.stride_flexion()
         data_s = time.perf_counter() - start
         kwargs = {} if max_iter is None else {"max_iter": max_iter}
         with recording(module) as rec:
             start = time.perf_counter()
-            result, _, report, _ = device.fit_geometry(t, theta, "pivot+attachment", **kwargs)
+            result, _, report, _ = orthosis_geometry.fit_geometry(t, theta, "pivot+attachment", **kwargs)
             fit_s = time.perf_counter() - start
-        extra = {"call": "device.fit_geometry(*device.stride_flexion(), 'pivot+attachment')", "samples": len(t), "deviation_after": report["after"]["deviation"]}
+        extra = {"call": "orthosis_geometry.fit_geometry(*orthosis_geometry.stride_flexion(), 'pivot+attachment')", "samples": len(t), "deviation_after": report["after"]["deviation"]}
     call = rec.calls[-1]
     out = {
         **extra,

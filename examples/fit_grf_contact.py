@@ -2,7 +2,7 @@
 
     python examples/fit_grf_contact.py [--data ../shared/datasets/opensim-subject01] [--out out/fit_grf_contact]
 
-The foot motion of OpenSim's subject01 walk is prescribed from its IK (jaxmbd.fitting.problems.grf);
+The foot motion of OpenSim's subject01 walk is prescribed from its IK (jaxmbd.fitting.problems.foot_contact);
 heel, forefoot and toe spheres (jaxmbd GroundContact, Flores normal force, tanh friction; IK
 filtered at 12 Hz; two starts, the lower training cost kept) are fitted to the right stance's
 vertical and anterior-posterior GRF and evaluated on the left stance. Writes
@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import jaxmbd  # noqa: E402
-from jaxmbd.fitting.problems import grf  # noqa: E402
+from jaxmbd.fitting.problems import foot_contact  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -59,18 +59,18 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default=os.path.join(HERE, "..", "..", "shared", "datasets", "opensim-subject01"))
     parser.add_argument("--out", default=os.path.join(HERE, "..", "out", "fit_grf_contact"))
-    parser.add_argument("--law", default=grf.LAW, choices=("hunt-crossley", "lankarani-nikravesh", "flores"))
-    parser.add_argument("--cutoff", type=float, default=grf.CUTOFF, help="IK low-pass cutoff (Hz)")
+    parser.add_argument("--law", default=foot_contact.LAW, choices=("hunt-crossley", "lankarani-nikravesh", "flores"))
+    parser.add_argument("--cutoff", type=float, default=foot_contact.CUTOFF, help="IK low-pass cutoff (Hz)")
     parser.add_argument("--shared-stiffness", action="store_true", help="one stiffness for all spheres")
     parser.add_argument("--train", default="r", choices=("r", "l"), help="foot whose stance is fitted")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
-    trial = grf.load_trial(args.data, cutoff=args.cutoff)
+    trial = foot_contact.load_trial(args.data, cutoff=args.cutoff)
     held = "l" if args.train == "r" else "r"
-    fit = grf.fit_grf(trial[args.train][0], trial[held][0], law=args.law, shared_stiffness=args.shared_stiffness)
+    fit = foot_contact.fit_grf(trial[args.train][0], trial[held][0], law=args.law, shared_stiffness=args.shared_stiffness)
     for tag, stance in (("train", fit.train), ("heldout", fit.heldout)):
         name = f"{'training' if tag == 'train' else 'held-out'} stance ({stance.side})"
-        plot_stance(stance, fit.curves[tag], fit.report[tag], name, os.path.join(args.out, f"grf_{tag}.png"), [c.name for c in grf.contacts(fit.model)])
+        plot_stance(stance, fit.curves[tag], fit.report[tag], name, os.path.join(args.out, f"grf_{tag}.png"), [c.name for c in foot_contact.contacts(fit.model)])
     with open(os.path.join(args.out, "contact-fit.toml"), "w") as fh:
         fh.write(jaxmbd.dump_model(fit.model, name="foot with contacts fitted to subject01 GRF"))
     summary = {"law": args.law, "cutoff_hz": args.cutoff, "report": fit.report, "values": fit.result.values, "status": fit.result.status, "iterations": len(fit.result.history)}

@@ -15,7 +15,7 @@ orthosis is then driven by its ball screw, and a rotational spring at the hinge 
 flexion) and a linear spring along the screw (k, rest length) are each fitted to minimise the
 RMS screw force (inverse dynamics; no ground reaction, gravity on, femur fixed).
 
-Chosen where the paper is silent (all parameters of `jaxmbd.fitting.problems.device` or the
+Chosen where the paper is silent (all parameters of `jaxmbd.fitting.problems.orthosis_geometry` or the
 seed's `OrthosisGeometry`): the hinge boxes +-6 cm, the spring start k = 0 at the stride's mean
 flexion or screw length, the orthosis masses and slider-crank of `OrthosisGeometry`.
 
@@ -37,7 +37,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from jaxmbd.fitting.problems import device as dv
+from jaxmbd.fitting.problems import orthosis_geometry as og
 from jaxmbd.models import orthosis_knee as ok
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -45,18 +45,18 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 def study(out):
     """Both geometry fits and both spring fits; returns (report dict, arrays for the plots)."""
-    t, theta = dv.stride_flexion()
+    t, theta = og.stride_flexion()
     report = {"stride_s": float(t[-1]), "flexion_range_deg": np.degrees([theta.min(), theta.max()]).tolist(), "geometry": {}, "spring": {}}
     ic = 1e3 * ok.instant_centre(ok.KNEE, theta)
     report["healthy_instant_centre_mm"] = {"x": [ic[:, 0].min(), ic[:, 0].max()], "y": [ic[:, 1].min(), ic[:, 1].max()]}
     motions, fits = {}, {}
-    for which in dv.GEOMETRY_SETS:
-        result, params, numbers, motions[which] = dv.fit_geometry(t, theta, which)
+    for which in og.GEOMETRY_SETS:
+        result, params, numbers, motions[which] = og.fit_geometry(t, theta, which)
         result.write(os.path.join(out, "geometry_" + which.replace("+", "_")))
         report["geometry"][which], fits[which] = numbers, (params, result.z)
     forces = {}
-    for spring in dv.SPRINGS:
-        result, _, numbers, forces[spring] = dv.fit_spring(*fits["pivot+attachment"], t, theta, spring)
+    for spring in og.SPRINGS:
+        result, _, numbers, forces[spring] = og.fit_spring(*fits["pivot+attachment"], t, theta, spring)
         result.write(os.path.join(out, f"spring_{spring}"))
         report["spring"][spring] = numbers
     return report, {"t": t, "theta": theta, "motions": motions, "forces": forces}

@@ -23,7 +23,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from jaxmbd.fitting.problems import residual
+from jaxmbd.fitting.problems import residual_loads
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -31,7 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 def plot_residuals(report, path):
     curves = report["curves"]
     fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
-    for ax, col, unit in zip(axes, residual.COLUMNS, residual.UNITS):
+    for ax, col, unit in zip(axes, residual_loads.COLUMNS, residual_loads.UNITS):
         s = report["residuals"][col]
         ax.plot(curves["time_s"], curves["before"][col], "k-", label=f"prior (RMS {s['before_rms']:.1f} {unit})")
         ax.plot(curves["time_s"], curves["after"][col], "r-", label=f"fitted (RMS {s['after_rms']:.1f} {unit})")
@@ -67,12 +67,12 @@ def main(argv=None):
     parser.add_argument("--out", default=os.path.join(HERE, "..", "out", "fit_residuals"))
     parser.add_argument("--t0", type=float, default=0.618)
     parser.add_argument("--t1", type=float, default=1.853)
-    parser.add_argument("--free", default=",".join(residual.DEFAULT_FREE), help="comma-separated body.quantity or segment.quantity")
+    parser.add_argument("--free", default=",".join(residual_loads.DEFAULT_FREE), help="comma-separated body.quantity or segment.quantity")
     parser.add_argument("--prior-weight", type=float, default=1.0)
     args = parser.parse_args(argv)
     d = args.data
     files = [os.path.join(d, f) for f in ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")]
-    result, report = residual.fit_residuals(*files, args.t0, args.t1, free=args.free.split(","), out=args.out, prior_weight=args.prior_weight)
+    result, report = residual_loads.fit_residuals(*files, args.t0, args.t1, free=args.free.split(","), out=args.out, prior_weight=args.prior_weight)
     plot_residuals(report, os.path.join(args.out, "residuals.png"))
     plot_segments(report, os.path.join(args.out, "segments.png"))
     print(result.table())

@@ -3,11 +3,11 @@
     python examples/simulate_stance_contact.py [--data ../shared/datasets/opensim-subject01] [--out out/simulate_stance_contact]
 
 The contact spheres are first fitted to the right stance's GRF on the prescribed foot motion
-(jaxmbd.fitting.problems.grf), or read from a model file written by examples/fit_grf_contact.py
+(jaxmbd.fitting.problems.foot_contact), or read from a model file written by examples/fit_grf_contact.py
 (--contacts out/fit_grf_contact/contact-fit.toml). Then the 7-body sagittal model
 (jaxmbd.biomech.gait7 geometry, knee centres fixed at their 0-flexion place, torso welded at the
 mean lumbar angle) has its six joint angles prescribed by relative-angle drivers through the
-IK (filtered at the fit's cutoff, `grf.CUTOFF`), the pelvis x and y free, the fitted spheres on both feet and gravity. The pelvis tilt is prescribed too by default (its
+IK (filtered at the fit's cutoff, `foot_contact.CUTOFF`), the pelvis x and y free, the fitted spheres on both feet and gravity. The pelvis tilt is prescribed too by default (its
 driver's torque is the residual moment that balances the body, reported); with --free-tilt it
 is free as well (3 degrees of freedom): with every joint angle prescribed nothing then balances
 the body, which tips over within the stance. It starts from the measured pose and velocity at
@@ -35,7 +35,7 @@ import jaxmbd  # noqa: E402
 from jaxmbd import Spline  # noqa: E402
 from jaxmbd.biomech import gait7_trial  # noqa: E402
 from jaxmbd._contact import ground_reaction  # noqa: E402
-from jaxmbd.fitting.problems import grf  # noqa: E402
+from jaxmbd.fitting.problems import foot_contact  # noqa: E402
 from jaxmbd.biomech.gait7 import COORDINATES, SIDES, gait7, pose  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -61,7 +61,7 @@ def stance_model(segments, knots, coords, contacts, *, free_tilt=False, mu=None,
         for side in SIDES
     }  # fmt: skip
     q0 = pose(segments, dict(zip(COORDINATES, coords[0])))
-    return gait7(segments, motion, q0=q0, gravity=(0.0, -grf.G), free=free, contacts=feet)
+    return gait7(segments, motion, q0=q0, gravity=(0.0, -foot_contact.G), free=free, contacts=feet)
 
 
 def initial_state(segments, knots, coords, t0, belt_velocity, h=1e-6):
@@ -75,14 +75,14 @@ def initial_state(segments, knots, coords, t0, belt_velocity, h=1e-6):
 
 
 def simulate_stance(data, stance, contacts, *, duration=None, free_tilt=False, mu=None, smoothing=None):
-    """Simulate the right `stance` (a `grf.Stance`) on copies of the foot `contacts` (the
+    """Simulate the right `stance` (a `foot_contact.Stance`) on copies of the foot `contacts` (the
     `GroundContact` elements of a fitted foot model) on both feet. Returns (solution,
     model, dict of the curves on the saved times: measured and predicted right-foot GRF, COP and
     pelvis origin height and tilt, the tilt residual moment N m when prescribed)."""
     files = [os.path.join(data, f) for f in ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")]
     t0 = round(stance.heel_strike, 3)
     t1 = t0 + round((stance.toe_off - stance.heel_strike if duration is None else duration) / (DT * SAVE_EVERY)) * DT * SAVE_EVERY
-    _, knots, coords, segments, _ = gait7_trial.trial_model(*files, cutoff=grf.CUTOFF, window=(t0, t1), moving_knee=False)
+    _, knots, coords, segments, _ = gait7_trial.trial_model(*files, cutoff=foot_contact.CUTOFF, window=(t0, t1), moving_knee=False)
     model = stance_model(segments, knots, coords, contacts, free_tilt=free_tilt, mu=mu, smoothing=smoothing)
     q0, qd0 = initial_state(segments, knots, coords, t0, stance.belt_velocity)
     sol = jaxmbd.simulate(model, t1, DT, t0=t0, state0=jaxmbd.State(q0, qd0), save_every=SAVE_EVERY, throw=False)
@@ -114,8 +114,8 @@ def summary(sol, curves, body_weight):
         "body_weight_n": body_weight,
         "status": int(sol.status),
         "finite": bool(np.all(np.isfinite(np.asarray(sol.q))) and np.all(np.isfinite(curves["fy"]))),
-        "vertical": grf.metrics(curves["fy"], curves["measured_fy"], body_weight),
-        "ap": grf.metrics(curves["fx"], curves["measured_fx"], body_weight),
+        "vertical": foot_contact.metrics(curves["fy"], curves["measured_fy"], body_weight),
+        "ap": foot_contact.metrics(curves["fx"], curves["measured_fx"], body_weight),
         "peak_vertical_bw": float(np.max(curves["fy"]) / body_weight),
         "cop_rms_m": float(np.sqrt(np.mean((curves["cop"] - curves["measured_cop"])[loaded] ** 2))),
         "cop_loaded_fraction": float(np.sum(loaded) / max(np.sum(measured_loaded), 1)),
@@ -170,10 +170,10 @@ def main(argv=None):
     parser.add_argument("--smoothing", type=float, default=None, help="friction smoothing velocity m/s (default: fitted)")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
-    trial = grf.load_trial(args.data)
+    trial = foot_contact.load_trial(args.data)
     stance = trial["r"][0]
-    foot = jaxmbd.load_model(args.contacts) if args.contacts else grf.fit_grf(stance, trial["l"][0]).model
-    sol, _, curves = simulate_stance(args.data, stance, grf.contacts(foot), free_tilt=args.free_tilt, mu=args.mu, smoothing=args.smoothing)
+    foot = jaxmbd.load_model(args.contacts) if args.contacts else foot_contact.fit_grf(stance, trial["l"][0]).model
+    sol, _, curves = simulate_stance(args.data, stance, foot_contact.contacts(foot), free_tilt=args.free_tilt, mu=args.mu, smoothing=args.smoothing)
     numbers = summary(sol, curves, stance.body_weight)
     plot(curves, numbers, args.out)
     print(json.dumps(numbers, indent=2))

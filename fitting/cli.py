@@ -1,6 +1,6 @@
 """`jaxmbd fit`: parameter identification from the command line.
 
-With no arguments it fits the swing knee (`problems.swing_models`, passive knee moment) on the
+With no arguments it fits the swing knee (`problems.knee_swing_models`, passive knee moment) on the
 embedded Cleveland State trial: training swing 7.986-8.404 s, held-out swing 9.173-9.592 s of the
 right leg, then every swing held out in turn (`leave_one_swing_out` in the report). Output folder
 (`--out`, default ./fit-output): fit_report.json (error figures with their units, the fitted
@@ -144,20 +144,20 @@ def _opensim_files(args):
 def _swing(args, out):
     from jaxmbd.biomech import csu_leg
 
-    from .problems import swing, swing_data, swing_models
+    from .problems import knee_swing, knee_swing_data, knee_swing_models
 
     if bool(args.train) != bool(args.heldout):
         raise ConfigurationError("give both --train and --heldout, or neither (the swings are then found in the trial)")
     given = [tuple(args.train), tuple(args.heldout)] if args.train else None
     if args.ik or args.setup or args.trial == "opensim-subject01":
         ik, grf, osim = _opensim_files(args)
-        trial = swing_data.opensim_trial(ik, osim, args.side or "l", in_degrees=args.in_degrees, mass=args.mass)
-        found, how = (given, "--train and --heldout") if given else swing_data.opensim_swing_windows(trial, grf)
+        trial = knee_swing_data.opensim_trial(ik, osim, args.side or "l", in_degrees=args.in_degrees, mass=args.mass)
+        found, how = (given, "--train and --heldout") if given else knee_swing_data.opensim_swing_windows(trial, grf)
         found = _within(found, args)
         if len(found) < 2:
             raise ValueError(f"{ik}: {len(found)} complete {trial.leg.side} swing(s) found from the {how}; the fit needs two "
                              "(give --train and --heldout, or another --side)")  # fmt: skip
-        swings = swing_data.opensim_swings(trial, found)
+        swings = knee_swing_data.opensim_swings(trial, found)
         notes = list(trial.warnings)
     else:
         data = None if args.trial == "csu" else args.trial
@@ -165,17 +165,17 @@ def _swing(args, out):
         if args.mass is not None and not args.mass > 0:
             raise ConfigurationError(f"--mass must be positive, got {args.mass}")
         csu = csu_leg.load_trial(data)
-        found, how = (given, "--train and --heldout") if given else (swing_data.csu_swing_windows(csu), "force plate above 20 N")
+        found, how = (given, "--train and --heldout") if given else (knee_swing_data.csu_swing_windows(csu), "force plate above 20 N")
         found = _within(found, args)
         if len(found) < 2:
             raise ValueError(f"{csu.source}: {len(found)} complete swing(s) found from the {how}; the fit needs two")
-        swings = swing_data.csu_swings(csu, found, mass=mass)
+        swings = knee_swing_data.csu_swings(csu, found, mass=mass)
         notes = []
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
     if args.offset_torque or args.optimizer != "lm":
         used = found[:2]
         train, heldout = swings[:2]
-        fit = swing.fit_swing(train, heldout, free=free, offset_torque=args.offset_torque, optimizer=args.optimizer,
+        fit = knee_swing.fit_swing(train, heldout, free=free, offset_torque=args.offset_torque, optimizer=args.optimizer,
                               max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress)
         model_class, extra = "linear, one training swing", {}
     else:
@@ -185,7 +185,7 @@ def _swing(args, out):
     result = fit.result
     result.write(out)
     image = io.BytesIO()  # PNG, matplotlib's default format
-    swing.plot_swings(fit, image)
+    knee_swing.plot_swings(fit, image)
     write_atomic(out / "swing_fit.png", image.getvalue())
     _print_table(result)
     r = fit.report
@@ -198,7 +198,7 @@ def _swing(args, out):
         if cv:
             print(f"leave-one-swing-out, {cv['model_class']}: held-out RMSE {cv['mean_heldout_rmse_deg']:.2f} deg (mean of "
                   f"{len(cv['folds'])} swings), replay of the nearest training swing {cv['mean_replay_rmse_deg']:.2f} deg")
-    terms = swing_models.MODEL_CLASSES[model_class].describe() if model_class in swing_models.MODEL_CLASSES else "linear spring-damper"
+    terms = knee_swing_models.MODEL_CLASSES[model_class].describe() if model_class in knee_swing_models.MODEL_CLASSES else "linear spring-damper"
     return {
         "problem": "swing",
         "model_class": f"{model_class}: thigh motion prescribed; shank and foot swing about the knee under gravity; {terms}",
@@ -207,7 +207,7 @@ def _swing(args, out):
         "train": {"source": train.label, "t0_s": float(train.time[0]), "t1_s": float(train.time[-1])},
         "heldout": {"source": heldout.label, "t0_s": float(heldout.time[0]), "t1_s": float(heldout.time[-1])},
         "swings": {"found_by": how, "found_s": [list(w) for w in found], "used_s": [list(w) for w in used]},
-        "warnings": notes + swing_data.plausibility((train, heldout), r["pendulum_heldout_rmse_deg"]),
+        "warnings": notes + knee_swing_data.plausibility((train, heldout), r["pendulum_heldout_rmse_deg"]),
         **r,
         **extra,
         "fit": result.to_dict(),
@@ -218,19 +218,19 @@ def _cross_validated(args, swings, free, out):
     """The fit of the chosen model class on all swings but the held-out one (the second found,
     or --heldout), its leave-one-swing-out figures over all swings and, with --ablation, those of
     each term in turn."""
-    from .problems import swing, swing_models
+    from .problems import knee_swing, knee_swing_models
 
-    swings = swing_models.padded(swings)
-    model_class = swing_models.MODEL_CLASSES[args.swing_model or "passive"]
+    swings = knee_swing_models.padded(swings)
+    model_class = knee_swing_models.MODEL_CLASSES[args.swing_model or "passive"]
     held = 1
     train = [s for i, s in enumerate(swings) if i != held]
-    main = swing_models.fit_swings(train, model_class, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume),
+    main = knee_swing_models.fit_swings(train, model_class, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume),
                                    progress=not args.no_progress, nsamples=max(len(s.time) for s in swings))  # fmt: skip
-    report, curves = swing_models.main_figures(main, swings[held])
-    extra: dict[str, Any] = {"leave_one_swing_out": swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main})}
+    report, curves = knee_swing_models.main_figures(main, swings[held])
+    extra: dict[str, Any] = {"leave_one_swing_out": knee_swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main})}
     if args.swing_ablation:
-        extra["ablation"] = swing_models.ablation(swings, max_iter=args.max_iter)
-    fit = swing.SwingFit(main.result, main.params, swings[0] if held else swings[1], swings[held], curves, report)
+        extra["ablation"] = knee_swing_models.ablation(swings, max_iter=args.max_iter)
+    fit = knee_swing.SwingFit(main.result, main.params, swings[0] if held else swings[1], swings[held], curves, report)
     return fit, extra
 
 
@@ -242,7 +242,7 @@ def _within(windows, args):
 
 
 def _residual(args, out):
-    from .problems import residual
+    from .problems import residual_loads
 
     ik, grf, osim = _opensim_files(args)
     if grf is None or osim is None:
@@ -254,7 +254,7 @@ def _residual(args, out):
         if None in window:
             raise ConfigurationError("the residual problem's stride needs both ends: --train T0 T1, or --t0 and --t1")
         kwargs.update(t0=window[0], t1=window[1])
-    result, report = residual.fit_residuals(ik, grf, osim, out=out, resume=bool(args.resume), progress=not args.no_progress,
+    result, report = residual_loads.fit_residuals(ik, grf, osim, out=out, resume=bool(args.resume), progress=not args.no_progress,
                                             max_iter=args.max_iter, **kwargs)
     result.write(out)
     _print_table(result)

@@ -229,12 +229,12 @@ def _headerless(tmp_path):
 
 def test_swings_of_a_csu_file_without_header_scale_with_mass(tmp_path):
     from jaxmbd.biomech import csu_leg
-    from jaxmbd.fitting.problems import swing_data
+    from jaxmbd.fitting.problems import knee_swing_data
 
     trial = csu_leg.load_trial(str(_headerless(tmp_path)))
-    windows = swing_data.csu_swing_windows(trial)
-    np.testing.assert_allclose(np.asarray(windows), np.asarray(swing_data.CSU_SWINGS), atol=2e-3)
-    light, heavy = (swing_data.csu_swings(trial, windows, mass=m)[0] for m in (67.2, 77.0))
+    windows = knee_swing_data.csu_swing_windows(trial)
+    np.testing.assert_allclose(np.asarray(windows), np.asarray(knee_swing_data.CSU_SWINGS), atol=2e-3)
+    light, heavy = (knee_swing_data.csu_swings(trial, windows, mass=m)[0] for m in (67.2, 77.0))
     assert heavy.shank.mass == pytest.approx(light.shank.mass * 77.0 / 67.2)
 
 

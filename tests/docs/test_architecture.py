@@ -347,7 +347,7 @@ def test_plots_of_fits_and_sweeps_keep_the_backend(tmp_path):
         from jaxmbd import plotting
         from jaxmbd.biomech.cli import plot_panels
         from jaxmbd.fitting import result, sweep_plots
-        from jaxmbd.fitting.problems import swing
+        from jaxmbd.fitting.problems import knee_swing
 
         out = pathlib.Path({str(tmp_path)!r})
         g = np.meshgrid(np.linspace(0, 1, 3), np.linspace(0, 1, 3))
@@ -362,7 +362,7 @@ def test_plots_of_fits_and_sweeps_keep_the_backend(tmp_path):
         result.plot_correlation(fit, out / "correlation.png")
         t = np.linspace(0, 0.4, 5)
         curve = {{"elapsed_s": t, "measured": t, "fitted": t, "pendulum": t}}
-        swing.plot_swings(types.SimpleNamespace(curves={{"train": curve, "heldout": curve}},
+        knee_swing.plot_swings(types.SimpleNamespace(curves={{"train": curve, "heldout": curve}},
                                                 report={{"train_rmse_deg": 1.0, "heldout_rmse_deg": 2.0}}), out / "swing.png")
         plot_panels(out / "panels.png", t, [("x", t, t), ("y", t, None)], "panels")
         model = jaxmbd.models.pendulum()

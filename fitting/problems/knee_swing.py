@@ -30,7 +30,7 @@ from ..losses import angle_tracking
 from ..optimize import least_squares, minimize
 from ..params import Parameter, ParameterSet, to_unconstrained
 from ..result import FitResult
-from .swing_data import Swing, replay, rms_deg
+from .knee_swing_data import Swing, replay, rms_deg
 
 # RK4 steps per data sample (2 ms at 100 Hz: the knee's error is below 1e-6 rad).
 SUBSTEPS = 5

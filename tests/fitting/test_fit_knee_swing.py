@@ -1,4 +1,4 @@
-"""The knee-swing fit (jaxmbd.fitting.problems.swing): the model against the data's geometry, synthetic recovery of the
+"""The knee-swing fit (jaxmbd.fitting.problems.knee_swing): the model against the data's geometry, synthetic recovery of the
 knee spring-damper, the identifiability report on the mass properties, and `jaxmbd fit`."""
 
 import json
@@ -13,21 +13,21 @@ from jaxmbd import cli
 from jaxmbd.fitting import ParameterSet, least_squares
 from jaxmbd.fitting.losses import angle_tracking
 from jaxmbd.fitting.params import to_unconstrained
-from jaxmbd.fitting.problems import swing, swing_data
+from jaxmbd.fitting.problems import knee_swing, knee_swing_data
 
 TRUE = {"forces.knee.k": 12.0, "forces.knee.c": 0.6, "forces.knee.theta0": 0.8}
 
 
 @pytest.fixture(scope="module")
 def swings():
-    return swing_data.csu_swings()
+    return knee_swing_data.csu_swings()
 
 
 def test_initial_state_satisfies_the_constraints(swings):
     """The toe-off state built from the measured angles closes both joints and every driver,
     positions and velocities (independently of the engine's own assembly)."""
     for s in swings:
-        model = swing.swing_model(s)
+        model = knee_swing.swing_model(s)
         system = jaxmbd.constraint_system(model, model.q0, model.qd0, 0.0)
         assert float(jnp.max(jnp.abs(system.phi))) < 1e-12
         assert float(jnp.max(jnp.abs(system.jac @ model.qd0.reshape(-1) + system.phi_t))) < 1e-10
@@ -38,12 +38,12 @@ def test_initial_state_satisfies_the_constraints(swings):
 
 def test_replay_is_exact_on_itself(swings):
     train, _ = swings
-    np.testing.assert_allclose(swing_data.replay(train, train), train.knee, atol=1e-15)
+    np.testing.assert_allclose(knee_swing_data.replay(train, train), train.knee, atol=1e-15)
 
 
 def _synthetic(train, noise_deg, seed=0):
-    model = swing.swing_model(train, k=TRUE["forces.knee.k"], c=TRUE["forces.knee.c"], theta0=TRUE["forces.knee.theta0"])
-    knee, status = swing.simulate_knee(model, train)
+    model = knee_swing.swing_model(train, k=TRUE["forces.knee.k"], c=TRUE["forces.knee.c"], theta0=TRUE["forces.knee.theta0"])
+    knee, status = knee_swing.simulate_knee(model, train)
     assert int(status) == 0
     rng = np.random.default_rng(seed)
     return np.asarray(knee) + np.deg2rad(noise_deg) * rng.normal(size=knee.shape)
@@ -53,8 +53,8 @@ def _synthetic(train, noise_deg, seed=0):
 def spring_problem(swings):
     """The knee spring-damper alone free (segments known), one compiled residual (z, data)."""
     train, _ = swings
-    params = ParameterSet(swing.swing_model(train), swing.default_parameters(train, free=list(TRUE)))
-    residuals = jax.jit(lambda z, measured: angle_tracking(swing.simulate_knee(params.apply(None, z), train)[0][1:], measured[1:]))
+    params = ParameterSet(knee_swing.swing_model(train), knee_swing.default_parameters(train, free=list(TRUE)))
+    residuals = jax.jit(lambda z, measured: angle_tracking(knee_swing.simulate_knee(params.apply(None, z), train)[0][1:], measured[1:]))
     z0 = jnp.asarray([to_unconstrained(p.transform, 1.3 * TRUE[p.label], p.label) for p in params.parameters])
     return params, residuals, z0
 
@@ -85,9 +85,9 @@ def test_identifiability_flags_the_mass_scale(swings):
     train, _ = swings
     measured = _synthetic(train, 0.0)
     free = ["bodies.shank.mass", "bodies.shank.com_shift", "bodies.shank.inertia", *TRUE]
-    params = ParameterSet(swing.swing_model(train, **{k.split(".")[-1]: v for k, v in TRUE.items()}), swing.default_parameters(train, free=free))
+    params = ParameterSet(knee_swing.swing_model(train, **{k.split(".")[-1]: v for k, v in TRUE.items()}), knee_swing.default_parameters(train, free=free))
     residuals = lambda z: jnp.concatenate([
-        angle_tracking(swing.simulate_knee(params.apply(None, z), train)[0][1:], measured[1:]), params.prior_residuals(z)
+        angle_tracking(knee_swing.simulate_knee(params.apply(None, z), train)[0][1:], measured[1:]), params.prior_residuals(z)
     ])  # fmt: skip
     result = least_squares(residuals, params, max_iter=1, progress=False, data_rows=len(measured) - 1)
     flagged = " ".join(result.identifiability)

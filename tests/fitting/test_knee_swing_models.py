@@ -1,4 +1,4 @@
-"""Swing model classes (jaxmbd.fitting.problems.passive_knee, swing_models): the passive knee
+"""Swing model classes (jaxmbd.fitting.problems.passive_knee, knee_swing_models): the passive knee
 moment against Riener and Edrich's published formula and its own potential, the passive model
 with its extra terms off against the linear spring-damper, the energy balance with the moving
 rest angle, leave-one-swing-out folds that never see the held-out swing, and synthetic recovery."""
@@ -12,12 +12,12 @@ import pytest
 
 import jaxmbd
 from jaxmbd.fitting import Parameter, ParameterSet
-from jaxmbd.fitting.problems import passive_knee, swing, swing_data, swing_models
+from jaxmbd.fitting.problems import passive_knee, knee_swing, knee_swing_data, knee_swing_models
 
 
 @pytest.fixture(scope="module")
 def swings():
-    return swing_models.padded(swing_data.csu_swings())
+    return knee_swing_models.padded(knee_swing_data.csu_swings())
 
 
 def knee_force(coupling=True):
@@ -86,11 +86,11 @@ def test_passive_terms_off_is_the_linear_spring_damper(swings):
     """With k1 = k3 = 0 and no coupling the passive knee is the linear spring-damper: the same
     swing, simulated by the engine, to round-off."""
     s = swings[0]
-    linear = swing.swing_model(s, k=4.0, c=0.3, theta0=0.7)
+    linear = knee_swing.swing_model(s, k=4.0, c=0.3, theta0=0.7)
     passive = passive_knee.with_passive_knee(linear, "foot", exponential=False, coupling=False)
     assert isinstance(passive.forces[0], passive_knee.PassiveKnee)
-    a, _ = swing.simulate_knee(linear, s)
-    b, _ = swing.simulate_knee(passive, s)
+    a, _ = knee_swing.simulate_knee(linear, s)
+    b, _ = knee_swing.simulate_knee(passive, s)
     np.testing.assert_allclose(np.asarray(b), np.asarray(a), atol=1e-12)
 
 
@@ -98,21 +98,21 @@ def test_energy_balance_holds_with_the_moving_rest_angle(swings):
     """The engine's energy balance (kinetic + potential - work of drivers, damper and the moving
     rest angle) closes on a swing with every passive term on: status successful, not energy drift."""
     s = swings[0]
-    model = passive_knee.with_passive_knee(swing.swing_model(s, k=4.0, c=0.3, theta0=0.7), "foot", hip_ref=float(np.mean(s.thigh_angle)),
+    model = passive_knee.with_passive_knee(knee_swing.swing_model(s, k=4.0, c=0.3, theta0=0.7), "foot", hip_ref=float(np.mean(s.thigh_angle)),
                                            ankle_ref=float(np.mean(s.ankle)))  # fmt: skip
-    knee, status = swing.simulate_knee(model, s)
+    knee, status = knee_swing.simulate_knee(model, s)
     assert int(status) == jaxmbd.RESULTS.successful, jaxmbd.RESULTS.messages[int(status)]
     assert np.all(np.isfinite(np.asarray(knee)))
 
 
 def test_with_passive_knee_names_a_missing_spring(swings):
-    model = swing.swing_model(swings[0])
+    model = knee_swing.swing_model(swings[0])
     with pytest.raises(ValueError, match="no rotational spring-damper 'hip'"):
         passive_knee.with_passive_knee(model, "foot", name="hip")
 
 
 def test_padding_keeps_the_drivers(swings):
-    raw = swing_data.csu_swings()
+    raw = knee_swing_data.csu_swings()
     for s, p in zip(raw, swings):
         assert len(p.knots) == len(swings[0].knots)
         t = jnp.asarray(s.knots)
@@ -128,11 +128,11 @@ def test_leave_one_out_never_trains_on_the_held_out_swing(swings, monkeypatch):
         seen.append(tuple(s.label for s in train))
         return train
 
-    monkeypatch.setattr(swing_models, "fit_swings", fake_fit)
-    monkeypatch.setattr(swing_models, "heldout_figures", lambda fit, s: {"heldout": s.label, "train": [t.label for t in fit],
+    monkeypatch.setattr(knee_swing_models, "fit_swings", fake_fit)
+    monkeypatch.setattr(knee_swing_models, "heldout_figures", lambda fit, s: {"heldout": s.label, "train": [t.label for t in fit],
                         "rmse_deg": 0.0, "replay_rmse_deg": 0.0, "pendulum_rmse_deg": 0.0, "train_rmse_deg": 0.0})  # fmt: skip
     three = list(swings) + [dataclasses.replace(swings[0], label="third")]
-    cv = swing_models.leave_one_out(three, swing_models.MODEL_CLASSES["passive"])
+    cv = knee_swing_models.leave_one_out(three, knee_swing_models.MODEL_CLASSES["passive"])
     labels = [s.label for s in three]
     assert [f["heldout"] for f in cv["folds"]] == labels
     for fold, train in zip(cv["folds"], seen):
@@ -142,12 +142,12 @@ def test_leave_one_out_never_trains_on_the_held_out_swing(swings, monkeypatch):
 @pytest.mark.slow
 def test_heldout_data_do_not_change_the_fold(swings):
     """Changing the held-out swing's measured knee after toe-off leaves its fold's fit as it is."""
-    c = swing_models.MODEL_CLASSES["passive"]
+    c = knee_swing_models.MODEL_CLASSES["passive"]
     free = ["forces.knee.k", "forces.knee.c", "forces.knee.theta0"]
-    a = swing_models.fit_swings([swings[0]], c, free=free, max_iter=5, progress=False)
+    a = knee_swing_models.fit_swings([swings[0]], c, free=free, max_iter=5, progress=False)
     bent = dataclasses.replace(swings[1], knee=np.concatenate([swings[1].knee[:1], swings[1].knee[1:] + 0.2]))
-    cv = swing_models.leave_one_out([swings[0], bent], c, free=free, max_iter=5)
-    b = swing_models.fit_swings([swings[0]], c, free=free, max_iter=5, progress=False)
+    cv = knee_swing_models.leave_one_out([swings[0], bent], c, free=free, max_iter=5)
+    b = knee_swing_models.fit_swings([swings[0]], c, free=free, max_iter=5, progress=False)
     np.testing.assert_array_equal(a.result.z, b.result.z)
     assert cv["folds"][1]["rmse_deg"] > 5.0  # the bent swing is scored against its bent data
 
@@ -157,21 +157,21 @@ def test_synthetic_recovery_of_the_passive_knee(swings):
     """Knee angles made by the engine with the passive class (0.5 deg noise) on both CSU swings:
     every knee parameter the report does not flag as weakly determined comes back within 3
     standard errors."""
-    c = swing_models.MODEL_CLASSES["passive"]
-    refs = swing_models.References.of(swings)
+    c = knee_swing_models.MODEL_CLASSES["passive"]
+    refs = knee_swing_models.References.of(swings)
     truth = {"forces.knee.k": 6.0, "forces.knee.c": 0.25, "forces.knee.theta0": 0.8, "forces.knee.k1": 12.0, "forces.knee.k2": 7.0,
              "forces.knee.k3": 7.16, "forces.knee.k4": 2.84, "forces.knee.g_hip": 0.45, "forces.knee.g_ankle": 1.1}  # fmt: skip
     rng = np.random.default_rng(7)
     data = []
     for s in swings:
-        model = swing_models.class_model(s, c, refs)
+        model = knee_swing_models.class_model(s, c, refs)
         for path, value in truth.items():
             model = ParameterSet(model, [Parameter(path)]).apply(model, jnp.asarray([value]))
-        knee, status = swing.simulate_knee(model, s)
+        knee, status = knee_swing.simulate_knee(model, s)
         assert int(status) == jaxmbd.RESULTS.successful
         data.append(dataclasses.replace(s, knee=np.asarray(knee) + np.concatenate([[0.0], np.deg2rad(0.5) * rng.standard_normal(len(s.time) - 1)])))
     free = list(truth)
-    fit = swing_models.fit_swings(data, c, free=free, max_iter=60, progress=False)
+    fit = knee_swing_models.fit_swings(data, c, free=free, max_iter=60, progress=False)
     result = fit.result
     flagged = {n for w in result.identifiability if "weakly determined" in w for n in free if n in w}
     checked = [n for n in free if n not in flagged]

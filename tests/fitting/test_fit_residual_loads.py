@@ -1,4 +1,4 @@
-"""The residual-loads fit (jaxmbd.fitting.problems.residual): pelvis residuals of the 7-body gait model as a
+"""The residual-loads fit (jaxmbd.fitting.problems.residual_loads): pelvis residuals of the 7-body gait model as a
 differentiable function of segment parameters, and their fit.
 
 Truths: whole-body Newton-Euler (the ground reaction that the motion of the bodies needs, summed
@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from jaxmbd.fitting import ParameterSet
-from jaxmbd.fitting.problems import residual as R
+from jaxmbd.fitting.problems import residual_loads as R
 
 import jaxmbd
 from jaxmbd.biomech import gait7_trial

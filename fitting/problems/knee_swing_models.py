@@ -1,7 +1,7 @@
 """Swing-knee model classes fitted to several swings at once, and leave-one-swing-out
 cross-validation over all swings of a trial.
 
-A model class says which terms the swing model (`swing.swing_model`: thigh prescribed, shank and
+A model class says which terms the swing model (`knee_swing.swing_model`: thigh prescribed, shank and
 foot free about the knee) has:
 
 - `own_initial_state`: each swing starts from its own measured knee angle and rate at toe-off
@@ -31,9 +31,9 @@ from jaxmbd import Spline
 from ..optimize import least_squares
 from ..params import Parameter, ParameterSet
 from ..result import FitResult
-from . import swing
+from . import knee_swing
 from .passive_knee import RIENER_EDRICH, PassiveKnee, with_passive_knee
-from .swing_data import Swing, replay, rms_deg
+from .knee_swing_data import Swing, replay, rms_deg
 
 #: Prior standard deviation of the joint-limit terms (fraction of the published value) and of
 #: the rest-angle couplings (rad/rad): R&E's ten subjects spread about this much.
@@ -98,7 +98,7 @@ def class_model(s: Swing, model_class: SwingModelClass, refs: References) -> jax
         s = dataclasses.replace(s, knee=np.concatenate([[refs.knee0], s.knee[1:]]), knee_rate0=refs.rate0)
     if not model_class.ankle:
         s = dataclasses.replace(s, ankle=np.full_like(s.ankle, refs.ankle))
-    model = swing.swing_model(s, k=1.0, c=0.1, theta0=refs.knee)
+    model = knee_swing.swing_model(s, k=1.0, c=0.1, theta0=refs.knee)
     if model_class.exponential or model_class.coupling:
         model = with_passive_knee(model, "foot", exponential=model_class.exponential, coupling=model_class.coupling,
                                   hip_ref=refs.thigh, ankle_ref=refs.ankle)  # fmt: skip
@@ -106,10 +106,10 @@ def class_model(s: Swing, model_class: SwingModelClass, refs: References) -> jax
 
 
 def class_parameters(s: Swing, model_class: SwingModelClass, free=None) -> list[Parameter]:
-    """`swing.default_parameters` (segments with priors, k, c, theta0) and, for the passive
+    """`knee_swing.default_parameters` (segments with priors, k, c, theta0) and, for the passive
     terms, k1..k4 (log, prior: the published value, sd `LIMIT_PRIOR_SD` of it) and the couplings
     g_hip, g_ankle (prior: published, sd `COUPLING_PRIOR_SD`); `free` keeps only the named."""
-    params = swing.default_parameters(s)
+    params = knee_swing.default_parameters(s)
     if model_class.exponential:
         for key in ("k1", "k2", "k3", "k4"):
             value, unit = RIENER_EDRICH[key]
@@ -118,7 +118,7 @@ def class_parameters(s: Swing, model_class: SwingModelClass, free=None) -> list[
         for key in ("g_hip", "g_ankle"):
             value, unit = RIENER_EDRICH[key]
             params.append(Parameter(f"forces.knee.{key}", unit=unit, prior=(value, COUPLING_PRIOR_SD)))
-    return swing.select_free(params, free, f"the {model_class.name} swing model")
+    return knee_swing.select_free(params, free, f"the {model_class.name} swing model")
 
 
 def padded(swings) -> list[Swing]:
@@ -167,7 +167,7 @@ def program(params: ParameterSet, nsamples: int, dt: float) -> Program:
         t1 = (nsamples - 1) * dt
 
         def knee(model):
-            sol = jaxmbd.simulate(model, t1, dt / swing.SUBSTEPS, save_every=swing.SUBSTEPS, throw=False)
+            sol = jaxmbd.simulate(model, t1, dt / knee_swing.SUBSTEPS, save_every=knee_swing.SUBSTEPS, throw=False)
             return sol.q[:, 0, 2] - sol.q[:, 1, 2], sol.status
 
         def residuals(z, models, measured, mask):
@@ -221,13 +221,13 @@ class MultiSwingFit:
         knee = np.concatenate([[first[0, 2] - first[1, 2]], np.deg2rad(r[: n - 1])])[: len(s.time)]
         if np.all(np.isfinite(knee)):
             return knee, int(jaxmbd.RESULTS.successful)
-        _, status = swing.simulate_knee(self.params.apply(model, z), s)  # the failure's own status
+        _, status = knee_swing.simulate_knee(self.params.apply(model, z), s)  # the failure's own status
         return knee, int(status)
 
     def pendulum(self, s: Swing):
         """The unfitted pendulum's knee flexion (n,) rad on `s`: anthropometric segments, no
         knee moment."""
-        model = swing.swing_model(s, k=0.0, c=0.0)
+        model = knee_swing.swing_model(s, k=0.0, c=0.0)
         if any(isinstance(f, PassiveKnee) for f in class_model(s, self.model_class, self.refs).forces):
             model = with_passive_knee(model, "foot", exponential=False, coupling=False)
         z = np.asarray(self.params.z0, float).copy()
@@ -241,7 +241,7 @@ class MultiSwingFit:
 def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, out=None, resume=False, progress=True, nsamples=None) -> MultiSwingFit:
     """Fit `model_class` to all `train` swings at once (shared parameters, each swing with its
     own drivers and initial state), Levenberg-Marquardt from the best knee spring-damper of
-    `swing.GRID`. Swings of one trial should be `padded` together first, so that every fold of
+    `knee_swing.GRID`. Swings of one trial should be `padded` together first, so that every fold of
     `leave_one_out` reuses one compiled program; `nsamples` (default: the longest training
     swing's) is how many samples it simulates, at least those of every swing it will predict."""
     train = tuple(train)
@@ -251,7 +251,7 @@ def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, o
     nsamples = max([len(s.time) for s in train] + [nsamples or 0])
     prog = program(params, nsamples, train[0].duration / (len(train[0].time) - 1))
     args = (_stack(models), *_data(train, nsamples))
-    z0 = None if resume else swing.grid_start(params, lambda z: prog.residuals(z, *args))
+    z0 = None if resume else knee_swing.grid_start(params, lambda z: prog.residuals(z, *args))
     rows = len(train) * (nsamples - 1)  # the data block, zero rows of the padding included
     result = least_squares(prog.residuals, params, args=args, z0=z0, max_iter=max_iter, out=out, resume=resume, progress=progress, data_rows=rows)
     return MultiSwingFit(result, params, model_class, refs, train, prog)
@@ -317,11 +317,11 @@ def ablation(swings, classes=ABLATION, *, max_iter=60) -> list[dict]:
 
 def main_figures(fit: MultiSwingFit, heldout: Swing) -> tuple[dict, dict]:
     """The report figures (deg) of the fit on its training swings and on `heldout`, with the
-    keys and goals of `swing.evaluate`, and the curves (rad) that `swing.plot_swings` draws."""
+    keys and goals of `knee_swing.evaluate`, and the curves (rad) that `knee_swing.plot_swings` draws."""
     curves = {}
     for tag, s in (("train", fit.train[0]), ("heldout", heldout)):
         knee, status = fit.predict(s)
         curves[tag] = {"time_s": s.time, "elapsed_s": s.elapsed, "measured": s.knee, "fitted": knee, "pendulum": fit.pendulum(s), "status": status}
     curves["heldout"]["replay"], _ = nearest_replay(fit.train, heldout)
     train_err = np.concatenate([fit.predict(s)[0] - s.knee for s in fit.train])
-    return swing.report_figures(curves, train_err, np.concatenate([fit.pendulum(s) - s.knee for s in fit.train])), curves
+    return knee_swing.report_figures(curves, train_err, np.concatenate([fit.pendulum(s) - s.knee for s in fit.train])), curves

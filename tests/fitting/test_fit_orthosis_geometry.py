@@ -1,4 +1,4 @@
-"""The orthosis-geometry fit (jaxmbd.fitting.problems.device): the orthosis hinge fitted to the healthy knee's
+"""The orthosis-geometry fit (jaxmbd.fitting.problems.orthosis_geometry): the orthosis hinge fitted to the healthy knee's
 tibia path against the closed-form linear least-squares hinge, synthetic recovery of a known
 hinge from noisy angles with a pair made unidentifiable on purpose, and (slow) the spring fit
 against the virtual-work regression and the example script."""
@@ -12,7 +12,7 @@ import pytest
 
 import jaxmbd
 from jaxmbd.fitting import Parameter, least_squares
-from jaxmbd.fitting.problems import device as dv
+from jaxmbd.fitting.problems import orthosis_geometry as og
 from jaxmbd.geometry import rotation_matrix
 from jaxmbd.models import orthosis_knee as ok
 
@@ -25,7 +25,7 @@ RECOVERY_RTOL = 0.01  # the issue's 1 %
 
 @pytest.fixture(scope="module")
 def stride():
-    return dv.stride_flexion()
+    return og.stride_flexion()
 
 
 def _healthy_translation(theta):
@@ -39,10 +39,10 @@ def test_hinge_fit_matches_closed_form_least_squares(stride):
     squares d ~ h_f - R h_t on the closed-form four-bar poses; the deviation measure falls from
     the seed-002 default's 6.2 % to that least-squares residual."""
     t, theta = stride
-    result, _, report, motions = dv.fit_geometry(t, theta, "pivot+attachment")
+    result, _, report, motions = og.fit_geometry(t, theta, "pivot+attachment")
     assert result.status == "converged"
-    femur, tibia = dv.closed_form_hinge(theta, _healthy_translation(theta))
-    np.testing.assert_allclose(dv.hinge_points(result.values), (femur, tibia), atol=POINT_TOL)
+    femur, tibia = og.closed_form_hinge(theta, _healthy_translation(theta))
+    np.testing.assert_allclose(og.hinge_points(result.values), (femur, tibia), atol=POINT_TOL)
     # the default hinge: the number examples/seed002_orthosis_knee.py reports
     assert report["before"]["deviation"] == pytest.approx(0.0624, abs=5e-4)
     rot = np.array([rotation_matrix(-x) for x in theta])
@@ -50,7 +50,7 @@ def test_hinge_fit_matches_closed_form_least_squares(stride):
     assert report["after"]["max_distance_mm"] == pytest.approx(1e3 * gap.max(), abs=1e-4)
     assert report["after"]["deviation"] < 0.1 * report["before"]["deviation"]
     # the fitted motion is a rotation about the hinge: every tibia point keeps its distance
-    q, (fitted_femur, fitted_tibia) = motions["after"], dv.hinge_points(result.values)
+    q, (fitted_femur, fitted_tibia) = motions["after"], og.hinge_points(result.values)
     for p in (ok.KNEE.ankle, ok.KNEE.tuberosity):
         r = np.linalg.norm(ok.tibia_point(q, ok.KNEE, p) - fitted_femur, axis=1)
         np.testing.assert_allclose(r, np.linalg.norm(np.asarray(p) - fitted_tibia), atol=1e-9)
@@ -65,14 +65,14 @@ def test_synthetic_hinge_recovery_and_unidentifiable_pair(stride):
     t, theta = stride
     truth = {"hinge_femur": (-0.012, -0.024), "hinge_tibia": (-0.010, -0.028)}
     strap_truth = -0.08  # the default weld point (tibia frame x, m): 8 cm proximal of the tibia's centre
-    exact = dv.geometry_parameters(dv.motion_model(t, theta), start=truth)
+    exact = og.geometry_parameters(og.motion_model(t, theta), start=truth)
     plateau = ok.KNEE.tibia_top  # the marker next to the knee, least moved by angle noise
-    target = np.asarray(dv.tibia_points(jnp.asarray(dv.orthosis_motion(exact, exact.z0, t)), plateau))
+    target = np.asarray(og.tibia_points(jnp.asarray(og.orthosis_motion(exact, exact.z0, t)), plateau))
     noisy = theta + NOISE * np.random.default_rng(0).standard_normal(theta.shape)
     strap = Parameter("joints.strap.points_i[0]", initial=1.3 * strap_truth, unit="m", transform=("box", -0.2, 0.0))
     start = {k: 1.3 * np.asarray(v) for k, v in truth.items()}
-    params = dv.geometry_parameters(dv.motion_model(t, noisy), start=start, extra=[strap])
-    result = least_squares(dv.path_residuals(params, t, target, point=plateau), params, progress=False)
+    params = og.geometry_parameters(og.motion_model(t, noisy), start=start, extra=[strap])
+    result = least_squares(og.path_residuals(params, t, target, point=plateau), params, progress=False)
     v = result.values
     for name, value in (("hinge_femur[0]", -0.012), ("hinge_femur[1]", -0.024), ("hinge_tibia[0]", -0.010)):
         assert v[name] == pytest.approx(value, rel=RECOVERY_RTOL), name
@@ -93,20 +93,20 @@ _energy_rate = mechanical_energy_rate
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("spring", dv.SPRINGS)
+@pytest.mark.parametrize("spring", og.SPRINGS)
 def test_spring_fit_matches_virtual_work_regression(stride, spring):
     """With the closed-form hinge, the unsprung screw force balances the rate of mechanical energy
     (F dL/dt = dE/dt); by virtual work a spring adds k (theta - rest) / (dL/dtheta) or k (L - rest)
     (closed-form slider-crank), so the RMS-optimal spring is a linear regression: LM on inverse
     dynamics finds it, and the sprung force equals the unsprung one plus that term."""
     t, theta = stride
-    femur, tibia = dv.closed_form_hinge(theta, _healthy_translation(theta))
-    geometry = dv.geometry_parameters(dv.motion_model(t, theta), start={"hinge_femur": femur, "hinge_tibia": tibia})
-    result, _, report, forces = dv.fit_spring(geometry, geometry.z0, t, theta, spring)
-    lengths, dl = ok.screw_length(dv.chain_geometry(femur, tibia), theta)
+    femur, tibia = og.closed_form_hinge(theta, _healthy_translation(theta))
+    geometry = og.geometry_parameters(og.motion_model(t, theta), start={"hinge_femur": femur, "hinge_tibia": tibia})
+    result, _, report, forces = og.fit_spring(geometry, geometry.z0, t, theta, spring)
+    lengths, dl = ok.screw_length(og.chain_geometry(femur, tibia), theta)
     np.testing.assert_allclose(forces["lengths"], lengths, atol=1e-15)
 
-    bare, _ = dv.screw_model(geometry, geometry.z0, t, theta)
+    bare, _ = og.screw_model(geometry, geometry.z0, t, theta)
     sol = jaxmbd.kinematics(bare, float(t[-1]), float(t[1] - t[0]))
     np.testing.assert_allclose(ok.knee_flexion(np.asarray(sol.q[:, 0])), theta, atol=1e-9)
     f0 = forces["without"]
@@ -115,7 +115,7 @@ def test_spring_fit_matches_virtual_work_regression(stride, spring):
     power = f0 * ldot
     np.testing.assert_allclose(power, _energy_rate(bare, sol), atol=1e-8 * np.abs(power).max())
 
-    k, rest = dv.closed_form_spring(f0, theta, lengths, dl, spring)
+    k, rest = og.closed_form_spring(f0, theta, lengths, dl, spring)
     name = "rest_flexion" if spring == "rotational" else "rest_length"
     assert result.values["k"] == pytest.approx(k, rel=1e-6)
     assert result.values[name] == pytest.approx(rest, rel=1e-6)
