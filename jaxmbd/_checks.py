@@ -9,6 +9,7 @@ import jax
 import jax.core
 import numpy as np
 
+from ._custom_types import ArrayLike, Float
 from ._errors import ModelError
 from ._model import Model
 from ._validate import PHYSICAL_BOUNDS, check_quantity
@@ -27,7 +28,7 @@ def _concrete(tree) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
-def check_constraint_rank(model: Model, q, t: float, analysis: str):
+def check_constraint_rank(model: Model, q: Float[ArrayLike, "nbody 3"], t: float, analysis: str) -> None:
     """Raise `ModelError` naming the redundant constraints if Phi_q at (q, t) lacks full row rank.
 
     Skipped when the model or q are traced (inside a user's jit/vmap/grad)."""
@@ -52,7 +53,7 @@ def check_constraint_rank(model: Model, q, t: float, analysis: str):
         )
 
 
-def check_fully_driven(model: Model, analysis: str):
+def check_fully_driven(model: Model, analysis: str) -> None:
     """Raise `ModelError` unless the model has zero degrees of freedom (as many independent
     constraint equations as coordinates), as a kinematic analysis needs. A structure check: it
     runs on traced models too."""
@@ -90,7 +91,7 @@ def check_model_values(model: Model, analysis: str):
             raise ModelError(f"{analysis}: Baumgarte {field} must be >= 0 (1/s), got {value}: a negative value destabilises the constraints")
 
 
-def check_time_grid(t0, t1, dt, analysis: str, *, save_every: int = 1, allow_empty: bool = False) -> int:
+def check_time_grid(t0: float, t1: float, dt: float, analysis: str, *, save_every: int = 1, allow_empty: bool = False) -> int:
     """The number of steps of the grid t0, t0 + dt, ..., t1 (s, Python floats); `ValueError`
     naming the argument unless all are finite, dt > 0, t1 > t0 (or t1 == t0 with
     `allow_empty`), (t1 - t0)/dt whole and divisible by `save_every`."""

@@ -16,6 +16,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._custom_types import Array, AugmentedBodyArray, Float, RealScalarLike
 from ._forces import AbstractForce, point_load
 from ._math import perp, rotate, safe_norm
 from ._model import Model
@@ -132,31 +133,31 @@ class AbstractContact(AbstractForce):
     def needs_memory(self) -> bool:
         return self.law in NEEDS_APPROACH
 
-    def kinematics(self, q, qd) -> ContactKinematics:
+    def kinematics(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> ContactKinematics:
         raise NotImplementedError
 
-    def forces(self, q, qd):
+    def forces(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> tuple[ContactKinematics, Float[Array, ""], Float[Array, ""]]:
         """(ContactKinematics, N normal force N, F_t tangential force N) at augmented q, qd."""
         k = self.kinematics(q, qd)
         n = normal_force(self.law, k.depth, k.rate, self.stiffness, self.exponent, self.damping, self.approach_velocity)
         return k, n, friction_force(k.slip, n, self.mu, self.smoothing, self.friction)
 
-    def force_on_body(self, q, qd):
+    def force_on_body(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> tuple[Float[Array, "2"], Float[Array, "2"]]:
         """Force (2,) N on the contacting body j, global frame, and the contact point (2,) m."""
         k, n, ft = self.forces(q, qd)
         return n * k.normal + ft * k.tangent, k.point
 
-    def generalized(self, q, qd, t):
+    def generalized(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> AugmentedBodyArray:
         force, point = self.force_on_body(q, qd)
         rows = q.shape[0]
         on_j = point_load(rows, self.body_j, point - q[self.body_j, :2], force)
         return on_j + point_load(rows, self.body_i, point - q[self.body_i, :2], -force)
 
-    def potential(self, q):
+    def potential(self, q: AugmentedBodyArray) -> Float[Array, ""]:
         d = self.kinematics(q, jnp.zeros_like(q)).depth
         return self.stiffness * _positive_power(d, self.exponent + 1.0) / (self.exponent + 1.0)
 
-    def power_nonconservative(self, q, qd, t):
+    def power_nonconservative(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> Float[Array, ""]:
         # Power of the contact forces, -N ddot + F_t slip, less the elastic part -K d^n ddot.
         k, n, ft = self.forces(q, qd)
         return (self.stiffness * _positive_power(k.depth, self.exponent) - n) * k.rate + ft * k.slip
@@ -173,7 +174,7 @@ class GroundContact(AbstractContact):
     ground_height: jax.Array
     ground_angle: jax.Array
 
-    def kinematics(self, q, qd):
+    def kinematics(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> ContactKinematics:
         j = self.body_j
         centre = q[j, :2] + rotate(q[j, 2], self.point)
         tangent = jnp.stack([jnp.cos(self.ground_angle), jnp.sin(self.ground_angle)])
@@ -195,7 +196,7 @@ class CircleContact(AbstractContact):
     radius_i: jax.Array
     radius_j: jax.Array
 
-    def kinematics(self, q, qd):
+    def kinematics(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> ContactKinematics:
         ci = q[self.body_i, :2] + rotate(q[self.body_i, 2], self.point_i)
         cj = q[self.body_j, :2] + rotate(q[self.body_j, 2], self.point_j)
         distance = safe_norm(cj - ci)

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._custom_types import Array, BodyArray, Float, RealScalarLike
 from ._model import Model
 from ._solution import Solution
 from ._square import inverse, singular_start
@@ -18,7 +19,7 @@ START_ITERATIONS, STEP_ITERATIONS = 30, 6
 
 
 @jax.jit
-def energy(model: Model, solution: Solution):
+def energy(model: Model, solution: Solution) -> dict[str, Float[Array, " n_t"]]:
     """Energies along a solution, each (ns,) J.
 
     `kinetic` 1/2 (m v^2 + J phid^2); `gravity` -m g . r; `elastic` the springs' potential;
@@ -29,7 +30,7 @@ def energy(model: Model, solution: Solution):
     kinetic = 0.5 * jnp.sum(model.mass_diagonal()[None, :] * solution.qd.reshape(solution.qd.shape[0], -1) ** 2, axis=1)
     gravity = -jnp.sum(model.mass[None, :] * jnp.einsum("sbi,i->sb", solution.q[:, :, :2], model.gravity), axis=1)
     if model.forces:
-        elastic = jax.vmap(lambda q: sum(f.potential(augment(q)) for f in model.forces))(solution.q)
+        elastic = jax.vmap(lambda q: sum((f.potential(augment(q)) for f in model.forces), jnp.zeros(())))(solution.q)
     else:
         elastic = jnp.zeros_like(kinetic)
     total = kinetic + gravity + elastic
@@ -45,7 +46,7 @@ def energy(model: Model, solution: Solution):
 
 
 @functools.partial(jax.jit, static_argnames="threshold")
-def singularity(model: Model, solution: Solution, threshold: float = 1e-3):
+def singularity(model: Model, solution: Solution, threshold: float = 1e-3) -> dict[str, Float[Array, " n_t"] | Float[Array, ""]]:
     """Smallest singular value and condition number of Phi_q (m, n), m <= n, along a solution.
 
     For a driven model Phi_q is square and a singular posture (a locking configuration, seed 001
@@ -65,13 +66,15 @@ def singularity(model: Model, solution: Solution, threshold: float = 1e-3):
     return {"sigma_min": smin, "condition": cond, "first_below": first}
 
 
-def jacobian_singular_values(model: Model, q, t):
+def jacobian_singular_values(model: Model, q: BodyArray, t: RealScalarLike) -> Float[Array, " m"]:
     """Singular values (m,) of Phi_q (m, 3 nbody), m <= 3 nbody, at q (nbody, 3) and time t
     (s), largest first; differentiable (ds_i = u_i^T dPhi_q v_i). Traceable and vmappable. A
     model with splines is best passed as `model.prepared()`."""
     return svd_jacobi(constraint_system(model, q, jnp.zeros_like(q), t).jac.T)[0]
+
+
 @jax.jit
-def smallest_singular_values(model: Model, t, q):
+def smallest_singular_values(model: Model, t: Float[Array, " n_t"], q: Float[Array, "n_t nbody 3"]) -> Float[Array, " n_t"]:
     """Smallest singular value of Phi_q (m, n), m <= n, at each of the times t (ns,) s and
     postures q (ns, nbody, 3): the singularity margin of a run (Phi_q entries are 1 or m).
 

@@ -14,6 +14,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._custom_types import Array, AugmentedBodyArray, Float, RealScalarLike
 from ._functions import AbstractFunction
 from ._math import cross, perp, rotate, safe_norm
 
@@ -32,13 +33,13 @@ class AbstractForce(eqx.Module):
     #: (2,) m (see `AbstractConstraint.point_sides`).
     point_sides: ClassVar[tuple[str, ...]] = ()
 
-    def generalized(self, q, qd, t):
+    def generalized(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> AugmentedBodyArray:
         raise NotImplementedError
 
-    def potential(self, q):
+    def potential(self, q: AugmentedBodyArray) -> Float[Array, ""]:
         return jnp.zeros(())
 
-    def power_nonconservative(self, q, qd, t):
+    def power_nonconservative(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> Float[Array, ""]:
         return jnp.zeros(())
 
 
@@ -68,17 +69,17 @@ class SpringDamper(AbstractForce):
         u = d / length
         return ai, aj, length, u, jnp.dot(u, vd)
 
-    def generalized(self, q, qd, t):
+    def generalized(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> AugmentedBodyArray:
         ai, aj, length, u, ldot = self._geometry(q, qd)
         f = -self.k * (length - self.l0) - self.c * ldot + self.fa
         n = q.shape[0]
         return point_load(n, self.body_j, aj, f * u) + point_load(n, self.body_i, ai, -f * u)
 
-    def potential(self, q):
+    def potential(self, q: AugmentedBodyArray) -> Float[Array, ""]:
         _, _, length, _, _ = self._geometry(q, jnp.zeros_like(q))
         return 0.5 * self.k * (length - self.l0) ** 2
 
-    def power_nonconservative(self, q, qd, t):
+    def power_nonconservative(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> Float[Array, ""]:
         _, _, _, _, ldot = self._geometry(q, qd)
         return (-self.c * ldot + self.fa) * ldot
 
@@ -97,16 +98,16 @@ class RotationalSpringDamper(AbstractForce):
     def _angle(self, q, qd):
         return q[self.body_i, 2] - q[self.body_j, 2], qd[self.body_i, 2] - qd[self.body_j, 2]
 
-    def generalized(self, q, qd, t):
+    def generalized(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> AugmentedBodyArray:
         theta, thetadot = self._angle(q, qd)
         tau = -self.k * (theta - self.theta0) - self.c * thetadot + self.torque
         return jnp.zeros((q.shape[0], 3)).at[self.body_i, 2].add(tau).at[self.body_j, 2].add(-tau)
 
-    def potential(self, q):
+    def potential(self, q: AugmentedBodyArray) -> Float[Array, ""]:
         theta, _ = self._angle(q, q)
         return 0.5 * self.k * (theta - self.theta0) ** 2
 
-    def power_nonconservative(self, q, qd, t):
+    def power_nonconservative(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> Float[Array, ""]:
         _, thetadot = self._angle(q, qd)
         return (-self.c * thetadot + self.torque) * thetadot
 
@@ -138,11 +139,11 @@ class AppliedLoad(AbstractForce):
             arm = rotate(q[self.body, 2], point)
         return arm, force
 
-    def generalized(self, q, qd, t):
+    def generalized(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> AugmentedBodyArray:
         arm, force = self._arm_force(q, t)
         return point_load(q.shape[0], self.body, arm, force).at[self.body, 2].add(self._value(self.tz, t))
 
-    def power_nonconservative(self, q, qd, t):
+    def power_nonconservative(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> Float[Array, ""]:
         gen = self.generalized(q, qd, t)
         return jnp.sum(gen * qd)
 
@@ -154,9 +155,9 @@ class GeneralizedForce(AbstractForce):
 
     fn: Callable = eqx.field(static=True)
 
-    def generalized(self, q, qd, t):
+    def generalized(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> AugmentedBodyArray:
         gen = self.fn(t, q[1:], qd[1:])
         return jnp.concatenate([jnp.zeros((1, 3)), jnp.asarray(gen)])
 
-    def power_nonconservative(self, q, qd, t):
+    def power_nonconservative(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> Float[Array, ""]:
         return jnp.sum(self.generalized(q, qd, t) * qd)

@@ -12,11 +12,13 @@ import jax.numpy as jnp
 from jax.typing import ArrayLike
 import numpy as np
 
+from ._custom_types import RealScalarLike
+
 
 class AbstractFunction(eqx.Module):
     """A scalar function of time with exact derivatives."""
 
-    def __call__(self, t) -> tuple[jax.Array, jax.Array, jax.Array]:
+    def __call__(self, t: RealScalarLike) -> tuple[jax.Array, jax.Array, jax.Array]:
         """(f, df/dt, d2f/dt2) at time t (s); each (k,) for a stacked batch of k functions."""
         raise NotImplementedError
 
@@ -33,7 +35,7 @@ class Constant(AbstractFunction):
     def __init__(self, value: ArrayLike = 0.0):
         self.value = jnp.asarray(value, dtype=float)
 
-    def __call__(self, t):
+    def __call__(self, t: RealScalarLike) -> tuple[jax.Array, jax.Array, jax.Array]:
         zero = jnp.zeros_like(self.value)
         return self.value + 0.0 * t, zero, zero
 
@@ -48,7 +50,7 @@ class Linear(AbstractFunction):
         self.value = jnp.asarray(value, dtype=float)
         self.rate = jnp.asarray(rate, dtype=float)
 
-    def __call__(self, t):
+    def __call__(self, t: RealScalarLike) -> tuple[jax.Array, jax.Array, jax.Array]:
         return self.value + self.rate * t, self.rate + 0.0 * t, jnp.zeros_like(self.rate * t)
 
 
@@ -66,7 +68,7 @@ class Sine(AbstractFunction):
         self.phase = jnp.asarray(phase, dtype=float)
         self.offset = jnp.asarray(offset, dtype=float)
 
-    def __call__(self, t):
+    def __call__(self, t: RealScalarLike) -> tuple[jax.Array, jax.Array, jax.Array]:
         arg = self.omega * t + self.phase
         s, c = jnp.sin(arg), jnp.cos(arg)
         a, w = self.amplitude, self.omega
@@ -150,7 +152,7 @@ class Spline(AbstractFunction):
             m2 = _not_a_knot_second_derivatives(self.t, self.values)
         return Spline(self.t, self.values, m2)
 
-    def __call__(self, t):
+    def __call__(self, t: RealScalarLike) -> tuple[jax.Array, jax.Array, jax.Array]:
         spline = self if self.m2 is not None else self.prepared()
         if spline.values.ndim == 2:
             return jax.vmap(_evaluate_spline, in_axes=(0, 0, 0, None))(spline.t, spline.values, spline.m2, t)
@@ -184,7 +186,7 @@ class PiecewiseLinear(AbstractFunction):
         self.t = jnp.asarray(t, dtype=float)
         self.values = jnp.asarray(values, dtype=float)
 
-    def __call__(self, t):
+    def __call__(self, t: RealScalarLike) -> tuple[jax.Array, jax.Array, jax.Array]:
         f = jnp.interp(t, self.t, self.values)
         i = jnp.clip(jnp.searchsorted(self.t, t, side="right") - 1, 0, self.t.shape[0] - 2)
         slope = (self.values[i + 1] - self.values[i]) / (self.t[i + 1] - self.t[i])

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 
+from ._custom_types import Array, Float
 from ._linalg import solve_spd
 from ._model import Model
 from ._reactions import driver_reactions, split_reactions
@@ -23,7 +24,9 @@ def multipliers(model: Model, q, qd, qdd, t, system=None):
 
 
 @jax.jit
-def inverse_dynamics(model: Model, t, q, qd, qdd):
+def inverse_dynamics(
+    model: Model, t: Float[Array, " n_t"], q: Float[Array, "n_t nbody 3"], qd: Float[Array, "n_t nbody 3"], qdd: Float[Array, "n_t nbody 3"]
+) -> dict[str, Array]:
     """Reactions along a motion t (ns,), q, qd, qdd (ns, nbody, 3) of a driven model.
 
     **Returns:** dict with `lam` (ns, m), `reactions` (ns, nconstraint, 2, 3) global frame

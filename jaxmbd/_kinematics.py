@@ -7,11 +7,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._custom_types import ArrayLike, BodyArray, BoolScalar, Float, RealScalarLike
 from ._checks import check_constraint_rank, check_fully_driven, check_history_size, check_model_values, check_positive, check_time_grid
 from ._linalg import min_norm_correction
 from ._model import Model
 from ._reactions import instant_outputs, make_solution
-from ._solution import RESULTS, finish, first_failure
+from ._solution import RESULTS, Solution, finish, first_failure
 from ._square import inverse, singular_start, smallest_singular_estimate, solve_square, solve_with_inverse
 from ._system import constraint_system, generalized_forces, gravity_forces
 
@@ -40,14 +41,16 @@ def _newton(residual_and_jac, q0, tol, max_iter, least_norm):
     return q, err < tol
 
 
-def solve_position(model: Model, t, q_guess, *, tol=1e-12, max_iter=50):
+def solve_position(
+    model: Model, t: RealScalarLike, q_guess: Float[ArrayLike, "nbody 3"], *, tol: float = 1e-12, max_iter: int = 50
+) -> tuple[BodyArray, BoolScalar]:
     """Solve Phi(q, t) = 0 for a zero-dof model from q_guess (nbody, 3); returns (q, converged).
 
     Gradients with respect to model parameters and t follow the implicit function theorem
     dq = -Phi_q^-1 dPhi, applied through one differentiable Newton correction at the converged
     point; the iterations themselves are not differentiated.
     """
-    q_guess = jax.lax.stop_gradient(q_guess)
+    q_guess = jax.lax.stop_gradient(jnp.asarray(q_guess, dtype=float))
     static_model = jax.lax.stop_gradient(model)
     t_static = jax.lax.stop_gradient(t)
 
@@ -62,19 +65,27 @@ def solve_position(model: Model, t, q_guess, *, tol=1e-12, max_iter=50):
     return q_star - solve_square(jac, phi).reshape(q_star.shape), converged
 
 
-def solve_velocity(model: Model, q, t):
+def solve_velocity(model: Model, q: BodyArray, t: RealScalarLike) -> BodyArray:
     """qd (nbody, 3) from Phi_q qd = -Phi_t (zero-dof model)."""
     sys = constraint_system(model, q, jnp.zeros_like(q), t)
     return solve_square(sys.jac, -sys.phi_t).reshape(q.shape)
 
 
-def solve_acceleration(model: Model, q, qd, t):
+def solve_acceleration(model: Model, q: BodyArray, qd: BodyArray, t: RealScalarLike) -> BodyArray:
     """qdd (nbody, 3) from Phi_q qdd = gamma (zero-dof model)."""
     sys = constraint_system(model, q, qd, t)
     return solve_square(sys.jac, sys.gamma).reshape(q.shape)
 
 
-def assemble(model: Model, t=0.0, *, q=None, qd=None, tol=1e-12, max_iter=50):
+def assemble(
+    model: Model,
+    t: RealScalarLike = 0.0,
+    *,
+    q: Float[ArrayLike, "nbody 3"] | None = None,
+    qd: Float[ArrayLike, "nbody 3"] | None = None,
+    tol: float = 1e-12,
+    max_iter: int = 50,
+) -> tuple[BodyArray, BodyArray, BoolScalar]:
     """Consistent initial conditions near a rough guess, for any number of degrees of freedom.
 
     Least-norm Gauss-Newton corrections bring q (default `model.q0`) onto Phi(q, t) = 0, then qd
@@ -102,7 +113,17 @@ def _assemble(model, t, q, qd, *, tol, max_iter):
     return q, qd - dqd.reshape(q.shape), converged
 
 
-def kinematics(model: Model, t1: float, dt: float, *, t0: float = 0.0, q_guess=None, tol=1e-12, max_iter=50, throw=True):
+def kinematics(
+    model: Model,
+    t1: float,
+    dt: float,
+    *,
+    t0: float = 0.0,
+    q_guess: Float[ArrayLike, "nbody 3"] | None = None,
+    tol: float = 1e-12,
+    max_iter: int = 50,
+    throw: bool = True,
+) -> Solution:
     """Kinematic analysis of a zero-dof (fully driven) model on t0, t0 + dt, ..., t1.
 
     Position by Newton-Raphson from the previous time's solution (the first from `q_guess`,

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._constraints import AbstractConstraint, AbstractDriver
+from ._custom_types import Array, Float
 from ._errors import ModelError
 from ._forces import AbstractForce
 from ._functions import prepare_functions
@@ -109,7 +110,7 @@ class Model(eqx.Module):
         """Name of the constraint owning each scalar row of Phi (length nconstraints)."""
         return [name for name, *_, neq in self.constraint_rows() for _ in range(neq)]
 
-    def mass_diagonal(self):
+    def mass_diagonal(self) -> Float[Array, "3*nbody"]:
         """Diagonal of M, (3 nbody,): [m_1, m_1, J_1, m_2, ...]."""
         return jnp.stack([self.mass, self.mass, self.inertia], -1).reshape(-1)
 

@@ -1,10 +1,11 @@
 """Solution of an analysis and the status codes of runs that can fail."""
 
 import csv
+import os
 import pathlib
 import warnings
 from collections.abc import Callable
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import equinox as eqx
 import jax
@@ -12,8 +13,14 @@ import jax.core
 import jax.numpy as jnp
 import numpy as np
 
+from ._custom_types import Array, ArrayLike, Bool
 from ._errors import SimulationError, SimulationWarning
 from ._state import State
+
+if TYPE_CHECKING:
+    import pandas
+
+    from ._model import Model
 
 
 class RESULTS:
@@ -115,16 +122,16 @@ class Solution(eqx.Module):
         return jax.tree.map(lambda x: x[last], self.state)
 
     @property
-    def ok(self):
+    def ok(self) -> Bool[Array, "*batch"]:
         """True where the run succeeded with no warning."""
         return self.status == RESULTS.successful
 
     @property
-    def failed(self):
+    def failed(self) -> Bool[Array, "*batch"] | np.ndarray:
         """True where the run failed (a warning status is not a failure)."""
         return is_failure(self.status)
 
-    def raise_for_status(self):
+    def raise_for_status(self) -> "Solution":
         """Raise `SimulationError` with the time and constraint of the first failure, if any, and
         warn (`SimulationWarning`) for runs with a warning status (host side; with a batch, for
         every such element)."""
@@ -171,7 +178,7 @@ class Solution(eqx.Module):
             f"{_count(len(self.reaction_names), 'constraint')}, {_count(len(self.driver_names), 'driver')}\n  status: {message}"
         )
 
-    def table(self, model=None) -> dict[str, np.ndarray]:
+    def table(self, model: "Model | None" = None) -> dict[str, np.ndarray]:
         """Tidy columns {name: (ns,) float64}, units in the names: `t_s`; per body `<b>.x_m`,
         `<b>.y_m`, `<b>.phi_rad`, rates `<b>.xd_m_per_s`, `<b>.yd_m_per_s`, `<b>.phid_rad_per_s`
         and accelerations `<b>.xdd_m_per_s2`, ...; per constraint its global-frame reaction on
@@ -198,7 +205,7 @@ class Solution(eqx.Module):
         cols["work_J"] = np.asarray(self.work, dtype=np.float64)
         return cols
 
-    def to_pandas(self, model=None):
+    def to_pandas(self, model: "Model | None" = None) -> "pandas.DataFrame":
         """`pandas.DataFrame` of `table(model)`: one row per saved time, units in column names."""
         try:
             import pandas as pd
@@ -206,7 +213,7 @@ class Solution(eqx.Module):
             raise ImportError("Solution.to_pandas needs pandas: pip install pandas (Solution.to_csv works without it)") from None
         return pd.DataFrame(self.table(model))
 
-    def to_csv(self, path, model=None):
+    def to_csv(self, path: str | os.PathLike[str], model: "Model | None" = None) -> pathlib.Path:
         """Write `table(model)` as CSV to `path` (header row, one row per time, floats written
         exactly: shortest strings that round-trip float64). Needs no pandas. Returns the path."""
         cols = self.table(model)
@@ -231,7 +238,7 @@ def driver_unit(model, name):
     return "Nm" if family in ("angle-driver", "relative-angle-driver") else "N"
 
 
-def is_failure(status):
+def is_failure(status: ArrayLike) -> Bool[Array, "*batch"] | np.ndarray:
     """True where a status code is a failure (not successful, not a warning); NumPy in, NumPy
     out (sweep tables), JAX otherwise. Also `RESULTS.is_failure`."""
     xp = np if isinstance(status, (np.ndarray, np.generic, int)) else jnp

@@ -8,6 +8,7 @@ solver value (they are static under `jax.jit`), and two equal solvers share the 
 
 import abc
 import math
+from collections.abc import Callable
 from typing import Any
 
 import diffrax
@@ -16,6 +17,12 @@ import jax
 import optimistix
 
 from ._checks import check_positive
+from ._custom_types import RealScalarLike
+
+#: A state pytree (arrays of any shape), or the diagnostics an integrator passes through.
+PyTree = Any
+#: The right-hand side of the state equation: rhs(t, y) -> (dy/dt, diagnostics).
+Rhs = Callable[[RealScalarLike, PyTree], tuple[PyTree, PyTree]]
 
 _S2 = math.sqrt(0.5)
 # Newton tolerance of implicit (stiff) solvers, relative to the step's rtol and atol.
@@ -51,7 +58,7 @@ class AbstractFixedStep(AbstractSolver):
             raise ValueError(f"{type(self).__name__}: unroll must be a positive integer, got {self.unroll!r}")
 
     @abc.abstractmethod
-    def step(self, rhs, t, y, h) -> tuple[Any, Any]:
+    def step(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
         """(y after one step of h s from (t, y), the diagnostics of `rhs` at (t, y)), with
         rhs(t, y) -> (dy/dt, diagnostics) over pytree states y."""
 
@@ -63,7 +70,7 @@ class RK4(AbstractFixedStep):
     checkpoint: bool = True
     unroll: int = 1
 
-    def step(self, rhs, t, y, h):
+    def step(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
         k1, diagnostics = rhs(t, y)
         k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
         k3, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k2))
@@ -78,7 +85,7 @@ class Gill(AbstractFixedStep):
     checkpoint: bool = True
     unroll: int = 1
 
-    def step(self, rhs, t, y, h):
+    def step(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
         k1, diagnostics = rhs(t, y)
         k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
         k3, _ = rhs(t + h / 2, _tree(lambda a, b1, b2: a + h * ((-0.5 + _S2) * b1 + (1 - _S2) * b2), y, k1, k2))

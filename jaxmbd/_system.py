@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._custom_types import BodyArray, RealScalarLike
 from ._model import Model
 
 
@@ -40,7 +41,7 @@ def take_rows(x, indices):
     return jnp.concatenate([x[int(i) : int(i) + 1] for i in idx]) if idx.size else x[:0]
 
 
-def constraint_system(model: Model, q, qd, t) -> ConstraintSystem:
+def constraint_system(model: Model, q: BodyArray, qd: BodyArray, t: RealScalarLike) -> ConstraintSystem:
     """Phi, Phi_q, Phi_t and gamma for q, qd (nbody, 3) at time t (s)."""
     n = model.nbody
     families = model.constraint_families
@@ -79,7 +80,7 @@ def gravity_forces(model: Model):
     return jnp.concatenate([weight, jnp.zeros((model.nbody, 1), weight.dtype)], axis=1)
 
 
-def generalized_forces(model: Model, q, qd, t, weight=None):
+def generalized_forces(model: Model, q: BodyArray, qd: BodyArray, t: RealScalarLike, weight: BodyArray | None = None) -> BodyArray:
     """Q (nbody, 3): gravity and all force elements, [Fx N, Fy N, torque N m about the centre].
     `weight` may pass `gravity_forces(model)` computed once outside a time loop."""
     total = gravity_forces(model) if weight is None else weight

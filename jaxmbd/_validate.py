@@ -5,6 +5,7 @@ and, through the public `jaxmbd.PHYSICAL_BOUNDS`, the design sweeps and the Open
 from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from ._errors import ModelError
 
@@ -15,7 +16,7 @@ class Bound(NamedTuple):
     lower: float
     strict: bool
 
-    def admits(self, value) -> np.ndarray:
+    def admits(self, value: npt.ArrayLike) -> np.ndarray:
         """Whether each of `value` (scalar or array) is finite and within the bound (NaN is not)."""
         x = np.asarray(value, dtype=float)
         inside = (x > self.lower) if self.strict else (x >= self.lower)
@@ -26,7 +27,7 @@ class Bound(NamedTuple):
         """"> 0", ">= 0", ...: the bound as a comparison."""
         return f"{'>' if self.strict else '>='} {self.lower:g}"
 
-    def violation(self, value) -> str | None:
+    def violation(self, value: float) -> str | None:
         """None if `value` (scalar) is admitted, else "must be positive, got -1.0" (or similar)."""
         if bool(self.admits(value)):
             return None

@@ -11,6 +11,7 @@ from typing import ClassVar, NamedTuple
 import equinox as eqx
 import jax
 
+from .._custom_types import Array, FamilyBodies, Float, RealScalarLike
 from .._functions import AbstractFunction
 from .._math import perp, rotate
 
@@ -63,7 +64,7 @@ class AbstractConstraint(eqx.Module):
     #: (k, 2) m, in the frames of `body_i` / `body_j`: what moves with a body's centre of mass.
     point_sides: ClassVar[tuple[str, ...]] = ()
 
-    def terms(self, qi, qdi, qj, qdj, t) -> ConstraintTerms:
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         """Residual, Jacobian blocks, Phi_t and gamma for bodies qi, qj (k, 3) at time t (s)."""
         raise NotImplementedError
 
@@ -80,6 +81,6 @@ class AbstractDriver(AbstractConstraint):
 
     function: eqx.AbstractVar[AbstractFunction]
 
-    def force_direction(self, qi, qj, t):
+    def force_direction(self, qi: FamilyBodies, qj: FamilyBodies, t: RealScalarLike) -> Float[Array, "k nc"]:
         """d phi / d f, shape (k, nc): the driver's reaction is lambda . (d phi / d f)."""
         raise NotImplementedError

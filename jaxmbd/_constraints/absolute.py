@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._custom_types import FamilyBodies, RealScalarLike
 from ._base import AbstractConstraint, ConstraintTerms
 
 COMPONENTS = {"x": 0, "y": 1, "phi": 2}
@@ -19,7 +20,7 @@ class Absolute(AbstractConstraint):
     family = "absolute"
     nequations = 1
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         comp = np.asarray(self.component)
         onehot = jnp.asarray(np.eye(3)[comp])[:, None, :]
         phi = (qi[np.arange(len(comp)), comp] - self.value)[:, None]

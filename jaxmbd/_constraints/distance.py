@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 
+from .._custom_types import FamilyBodies, RealScalarLike
 from .._math import perp, safe_norm
 from ._base import AbstractConstraint, ConstraintTerms, body_point
 
@@ -34,7 +35,7 @@ class Distance(AbstractConstraint):
     nequations = 1
     point_sides = ("i", "j")
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         dist, jac_i, jac_j, dist_tt, _ = distance_terms(qi, qdi, qj, qdj, self.points_i, self.points_j)
         phi = (dist - self.length)[:, None]
         return ConstraintTerms(phi, jac_i, jac_j, jnp.zeros_like(phi), -dist_tt[:, None])

@@ -11,6 +11,7 @@ import numpy as np
 
 import equinox as eqx
 
+from .._custom_types import Array, FamilyBodies, Float, RealScalarLike
 from .._functions import AbstractFunction
 from .._math import perp, rotate
 from ._base import AbstractDriver, ConstraintTerms, body_point, point_jacobian
@@ -29,13 +30,13 @@ class AngleDriver(AbstractDriver):
     family = "angle-driver"
     nequations = 1
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         f, fd, fdd = self.function(t)
         jac_i, _ = angle_jacobians(len(self))
         phi = (qi[:, 2] - f)[:, None]
         return ConstraintTerms(phi, jac_i, jnp.zeros_like(jac_i), -fd[:, None], fdd[:, None])
 
-    def force_direction(self, qi, qj, t):
+    def force_direction(self, qi: FamilyBodies, qj: FamilyBodies, t: RealScalarLike) -> Float[Array, "k nc"]:
         return _minus_ones(len(self))
 
 
@@ -46,13 +47,13 @@ class RelativeAngleDriver(AbstractDriver):
     family = "relative-angle-driver"
     nequations = 1
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         f, fd, fdd = self.function(t)
         jac_i, jac_j = angle_jacobians(len(self))
         phi = (qi[:, 2] - qj[:, 2] - f)[:, None]
         return ConstraintTerms(phi, jac_i, jac_j, -fd[:, None], fdd[:, None])
 
-    def force_direction(self, qi, qj, t):
+    def force_direction(self, qi: FamilyBodies, qj: FamilyBodies, t: RealScalarLike) -> Float[Array, "k nc"]:
         return _minus_ones(len(self))
 
 
@@ -66,7 +67,7 @@ class CoordinateDriver(AbstractDriver):
     nequations = 1
     point_sides = ("i",)
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         f, fd, fdd = self.function(t)
         p = body_point(qi, qdi, self.points_i)
         rows = np.arange(len(self))
@@ -76,7 +77,7 @@ class CoordinateDriver(AbstractDriver):
         gamma = (p.arm[rows, axis] * qdi[:, 2] ** 2 + fdd)[:, None]
         return ConstraintTerms(phi, jac_i, jnp.zeros_like(jac_i), -fd[:, None], gamma)
 
-    def force_direction(self, qi, qj, t):
+    def force_direction(self, qi: FamilyBodies, qj: FamilyBodies, t: RealScalarLike) -> Float[Array, "k nc"]:
         return _minus_ones(len(self))
 
 
@@ -98,7 +99,7 @@ class RelativeCoordinateDriver(AbstractDriver):
         local = jnp.eye(2)[np.asarray(self.coordinate)]
         return rotate(qi[:, 2], local)
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         f, fd, fdd = self.function(t)
         pi = body_point(qi, qdi, self.points_i)
         pj = body_point(qj, qdj, self.points_j)
@@ -112,7 +113,7 @@ class RelativeCoordinateDriver(AbstractDriver):
         accel = -(wi**2) * dot(g, d) + 2 * wi * dot(perp(g), dd) + dot(g, pi.arm * wi[:, None] ** 2 - pj.arm * wj[:, None] ** 2)
         return ConstraintTerms(phi, jac_i, jac_j, -fd[:, None], (fdd - accel)[:, None])
 
-    def force_direction(self, qi, qj, t):
+    def force_direction(self, qi: FamilyBodies, qj: FamilyBodies, t: RealScalarLike) -> Float[Array, "k nc"]:
         return _minus_ones(len(self))
 
 
@@ -126,13 +127,13 @@ class DistanceDriver(AbstractDriver):
     nequations = 1
     point_sides = ("i", "j")
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         f, fd, fdd = self.function(t)
         dist, jac_i, jac_j, dist_tt, _ = distance_terms(qi, qdi, qj, qdj, self.points_i, self.points_j)
         phi = (dist - f)[:, None]
         return ConstraintTerms(phi, jac_i, jac_j, -fd[:, None], (fdd - dist_tt)[:, None])
 
-    def force_direction(self, qi, qj, t):
+    def force_direction(self, qi: FamilyBodies, qj: FamilyBodies, t: RealScalarLike) -> Float[Array, "k nc"]:
         return _minus_ones(len(self))
 
 
@@ -152,7 +153,7 @@ class PointOffsetDriver(AbstractDriver):
     def _unit(self):
         return self.direction / jnp.linalg.norm(self.direction, axis=-1, keepdims=True)
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         f, fd, fdd = self.function(t)
         u_local = self._unit()
         offset = self.points_i + u_local * f[:, None]
@@ -165,5 +166,5 @@ class PointOffsetDriver(AbstractDriver):
         gamma = pj.arm * wj**2 - pi.arm * wi**2 + 2 * perp(u) * fd[:, None] * wi + u * fdd[:, None]
         return ConstraintTerms(phi, -point_jacobian(pi.arm), point_jacobian(pj.arm), phi_t, gamma)
 
-    def force_direction(self, qi, qj, t):
+    def force_direction(self, qi: FamilyBodies, qj: FamilyBodies, t: RealScalarLike) -> Float[Array, "k nc"]:
         return -rotate(qi[:, 2], self._unit())

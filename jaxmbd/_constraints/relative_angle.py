@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 
+from .._custom_types import FamilyBodies, RealScalarLike
 from ._base import AbstractConstraint, ConstraintTerms
 
 
@@ -19,7 +20,7 @@ class RelativeAngle(AbstractConstraint):
     family = "relative-angle"
     nequations = 1
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         phi = (qi[:, 2] - qj[:, 2] - self.angle)[:, None]
         jac_i, jac_j = angle_jacobians(len(self))
         zero = jnp.zeros_like(phi)

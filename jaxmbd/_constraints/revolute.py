@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 
+from .._custom_types import FamilyBodies, RealScalarLike
 from ._base import AbstractConstraint, ConstraintTerms, body_point, point_jacobian
 
 
@@ -15,7 +16,7 @@ class Revolute(AbstractConstraint):
     nequations = 2
     point_sides = ("i", "j")
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         pi = body_point(qi, qdi, self.points_i)
         pj = body_point(qj, qdj, self.points_j)
         phi = pi.position - pj.position

@@ -5,6 +5,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from .._custom_types import FamilyBodies, RealScalarLike
 from ._base import AbstractConstraint, ConstraintTerms
 from .relative_angle import RelativeAngle
 from .revolute import Revolute
@@ -20,7 +21,7 @@ class Rigid(AbstractConstraint):
     nequations = 3
     point_sides = ("i", "j")
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         ids: dict[str, Any] = dict(names=self.names, body_i=self.body_i, body_j=self.body_j)
         pin = Revolute(points_i=self.points_i, points_j=self.points_j, **ids).terms(qi, qdi, qj, qdj, t)
         rot = RelativeAngle(angle=self.angle, **ids).terms(qi, qdi, qj, qdj, t)

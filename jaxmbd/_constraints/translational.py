@@ -4,6 +4,7 @@ relative angle is fixed (2 equations)."""
 import jax
 import jax.numpy as jnp
 
+from .._custom_types import FamilyBodies, RealScalarLike
 from .._math import perp, rotate
 from ._base import AbstractConstraint, ConstraintTerms, body_point
 from .relative_angle import angle_jacobians
@@ -25,7 +26,7 @@ class Translational(AbstractConstraint):
     nequations = 2
     point_sides = ("i", "j")
 
-    def terms(self, qi, qdi, qj, qdj, t):
+    def terms(self, qi: FamilyBodies, qdi: FamilyBodies, qj: FamilyBodies, qdj: FamilyBodies, t: RealScalarLike) -> ConstraintTerms:
         pi = body_point(qi, qdi, self.points_i)
         pj = body_point(qj, qdj, self.points_j)
         normal_local = perp(self.axis) / jnp.linalg.norm(self.axis, axis=-1, keepdims=True)

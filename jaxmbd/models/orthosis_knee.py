@@ -60,18 +60,18 @@ class KneeGeometry:
     quadriceps_origin: Point = (0.03, 0.30)
 
     @property
-    def track(self):
+    def track(self) -> float:
         """Distance trochlear centre -> patella centre (m)."""
         h = self.patella_thickness_ratio * self.patella_radius
         return self.condyle_radius + 0.5 * h if self.patella_track is None else self.patella_track
 
     @property
-    def tibia_top(self):
+    def tibia_top(self) -> np.ndarray:
         """Tibial plateau centre at extension (the tibia's proximal end), (2,)."""
         return np.array([0.0, -self.condyle_radius])
 
     @property
-    def ankle(self):
+    def ankle(self) -> np.ndarray:
         """Distal end of the tibia at extension, (2,)."""
         return np.array([0.0, -self.condyle_radius - self.tibia_length])
 
