@@ -9,7 +9,7 @@ class _Located(Exception):
     """A message about a place in a data file: ``path`` (str), ``line`` (1-based int, or None
     where no line applies), ``field`` (column, header key or element, or None), ``reason``."""
 
-    def __init__(self, path, line: int | None, field: str | None, reason: str):
+    def __init__(self, path: str | os.PathLike[str] | None, line: int | None, field: str | None, reason: str):
         self.path = os.fspath(path) if path is not None else "<unknown>"
         self.line = line
         self.field = field
@@ -36,7 +36,7 @@ class DataFormatError(_Located, ValueError):
 class ChecksumError(ValueError):
     """A fetched or mirrored file whose sha256 differs from the registry's: names the file."""
 
-    def __init__(self, path, expected: str, actual: str, url: str | None = None):
+    def __init__(self, path: str | os.PathLike[str], expected: str, actual: str, url: str | None = None):
         self.path = os.fspath(path)
         self.expected = expected
         self.actual = actual

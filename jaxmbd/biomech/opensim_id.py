@@ -22,7 +22,8 @@ import os
 import pathlib
 import time as _time
 import warnings
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import equinox as eqx
 import numpy as np
@@ -61,6 +62,9 @@ OUT_OF_PLANE_MOTION_DEG = 5.0
 #: inertia (kg m^2), which changes the moments by less than 1e-7 N m.
 MASSLESS = 1e-9
 
+#: A file path.
+StrPath = str | os.PathLike[str]
+
 
 class AnalysisWarning(UserWarning):
     """Something in a gait analysis a user should check; also listed in the report."""
@@ -92,7 +96,7 @@ class InverseDynamicsResult:
         except ValueError:
             raise KeyError(f"no column {name!r}; columns are {list(self.columns)}") from None
 
-    def write(self, folder, stem: str = "inverse_dynamics") -> list[str]:
+    def write(self, folder: str | os.PathLike[str], stem: str = "inverse_dynamics") -> list[str]:
         """`stem`.sto (OpenSim storage) and `stem`.csv (units in the column names) in `folder`."""
         folder = pathlib.Path(folder)
         checks.check_finite_output(folder / f"{stem}.sto", self.columns, np.column_stack([self.time, self.values])[:, 1:])
@@ -103,7 +107,7 @@ class InverseDynamicsResult:
                    header=",".join(["time_s", *units]), comments="", fmt="%.10g")  # fmt: skip
         return [f"{stem}.sto", f"{stem}.csv"]
 
-    def compare(self, reference) -> dict:
+    def compare(self, reference: str | os.PathLike[str]) -> dict:
         """Pearson r, RMS difference (N m or N) and RMS as a fraction of the reference's peak per
         column shared with a reference storage (OpenSim's ID result), at its nearest times."""
         ref = read_storage(reference)
@@ -137,8 +141,9 @@ def _existing(path, what: str) -> str:
     return os.fspath(path)
 
 
-def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=None, grf=None, setup=None, t0=None, t1=None,
-                             cutoff=None, in_degrees=None, mass=None) -> InverseDynamicsResult:  # fmt: skip
+def opensim_inverse_dynamics(model: StrPath | None = None, coordinates: StrPath | None = None, *, external_loads: StrPath | None = None,
+                             grf: StrPath | None = None, setup: StrPath | None = None, t0: float | None = None, t1: float | None = None,
+                             cutoff: float | None = None, in_degrees: bool | None = None, mass: float | None = None) -> InverseDynamicsResult:  # fmt: skip
     """Net joint moments of an OpenSim trial (see the module docstring).
 
     **Arguments:** `model` (.osim of any generation), `coordinates` (IK .mot or states .sto),
@@ -160,7 +165,7 @@ def opensim_inverse_dynamics(model=None, coordinates=None, *, external_loads=Non
     )])[0]  # fmt: skip
 
 
-def opensim_inverse_dynamics_batch(trials) -> list[InverseDynamicsResult]:
+def opensim_inverse_dynamics_batch(trials: Sequence[StrPath | dict[str, Any]]) -> list[InverseDynamicsResult]:
     """`opensim_inverse_dynamics` of many trials (strides, subjects' sessions) at once: each
     trial is a setup path or a dict of that function's keyword arguments. Each model file is read
     once; trials whose sagittal models share a structure (the same model, the same kinds of

@@ -25,11 +25,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from jaxmbd import Model, ModelBuilder
+from jaxmbd import AbstractFunction, Model, ModelBuilder
 from jaxmbd.datasets.osim import ROTATIONAL, OsimModel
 from jaxmbd.geometry import rotate
 
@@ -190,7 +191,9 @@ class SagittalModel:
         """
         return self.states_of_trials([spline], [times])[0]
 
-    def states_of_trials(self, splines, times) -> list[tuple[PlanarStates, np.ndarray]]:
+    def states_of_trials(
+        self, splines: Sequence[Callable[[np.ndarray], np.ndarray]], times: Sequence[npt.ArrayLike]
+    ) -> list[tuple[PlanarStates, np.ndarray]]:
         """`states` of many trials of this model (`splines[i]` at `times[i]`) in one forward-kinematics pass."""
         h = TIME_STEP
         t = [np.asarray(ti, dtype=float) for ti in times]
@@ -221,7 +224,14 @@ class SagittalModel:
         """Names of the three drivers of `body`'s joint: x, y and angle."""
         return (f"{body.joint}.x", f"{body.joint}.y", f"{body.joint}.angle")
 
-    def build(self, functions, q0, loads=(), gravity=None, massless_floor: float = 0.0) -> Model:
+    def build(
+        self,
+        functions: Sequence[Sequence[AbstractFunction]],
+        q0: npt.ArrayLike,
+        loads: Sequence[tuple[str, dict[str, Any]]] = (),
+        gravity: npt.ArrayLike | None = None,
+        massless_floor: float = 0.0,
+    ) -> Model:
         """The engine model driven by `functions` (njoint, 3) of time (x, y, angle per joint,
         e.g. `jaxmbd.Spline`s through `PlanarStates.g`), starting at `q0` (nbody, 3).
 
@@ -230,7 +240,7 @@ class SagittalModel:
         Bodies without mass or inertia get `massless_floor` kg and kg m^2 (the engine needs
         positive values; inverse dynamics is unchanged to that order).
         """
-        g = self.osim.gravity[:2] if gravity is None else gravity
+        g = self.osim.gravity[:2] if gravity is None else np.asarray(gravity, float)
         mb = ModelBuilder(gravity=tuple(float(x) for x in g))
         for body, q in zip(self.bodies, np.asarray(q0)):
             mb.body(body.name, max(body.mass, massless_floor), max(body.izz, massless_floor), q)
