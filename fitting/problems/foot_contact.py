@@ -23,21 +23,29 @@ kinematics alone.
 import dataclasses
 import math
 import os
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jaxtyping import Array, ArrayLike, Float
 from scipy.interpolate import CubicSpline
 
-from jaxmbd import GroundContact, ModelBuilder
+from jaxmbd import GroundContact, Model, ModelBuilder
 from jaxmbd.datasets import gait_events, lowpass, read_storage
-from jaxmbd.datasets import read_osim
+from jaxmbd.datasets import OsimModel, read_osim
 from jaxmbd.biomech.gait7 import COORDINATES, Segment, segments_from_osim
 from jaxmbd.geometry import rotate
 
 from ..optimize import least_squares
 from ..params import Parameter, ParameterSet
+from ..result import FitResult
+
+#: Sphere centres {name: (x, y) m} in the foot's segment frame.
+Spheres = Mapping[str, tuple[float, float]]
 
 G = 9.80665
 # Normal force law and IK low-pass cutoff (Hz) of the default fit: chosen on the training stance
@@ -100,21 +108,21 @@ class Stance:
     foot: Segment
 
     @property
-    def com(self):
+    def com(self) -> np.ndarray:
         """(2,) m: the foot's centre of mass in its segment frame."""
         return np.asarray(self.foot.com, float)
 
     @property
-    def in_stance(self):
+    def in_stance(self) -> np.ndarray:
         """(n,) bool: between heel strike and toe-off."""
         return (self.time >= self.heel_strike) & (self.time <= self.toe_off)
 
-    def lab_x(self, x):
+    def lab_x(self, x: Float[ArrayLike, " n"]) -> Float[Array, " n"] | np.ndarray:
         """Lab-frame x (n,) m of belt-frame x (n,) m."""
         return x + self.belt_velocity * (self.time - self.time[0])
 
 
-def coordinate_splines(ik_path, cutoff=6.0, order=4):
+def coordinate_splines(ik_path: str | os.PathLike[str], cutoff: float = 6.0, order: int = 4) -> dict[str, CubicSpline]:
     """Cubic splines of the IK coordinates (rad, m), zero-lag Butterworth filtered at `cutoff` Hz."""
     ik = read_storage(ik_path)
     rate = 1.0 / float(np.mean(np.diff(ik.time)))
@@ -127,7 +135,7 @@ def coordinate_splines(ik_path, cutoff=6.0, order=4):
     return out
 
 
-def foot_pose(osim, splines, side, t):
+def foot_pose(osim: OsimModel, splines: Mapping[str, CubicSpline], side: str, t: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """Ankle position (n, 2) m and foot angle (n,) rad at times t (n,) through the sagittal chain
     of `osim` with its moving knee centre."""
     c = {k: splines[k](t) for k in COORDINATES}
@@ -143,7 +151,9 @@ def foot_pose(osim, splines, side, t):
     return ankle - ankle_j.child.translation[:2], a_shank + c[f"ankle_angle_{side}"]
 
 
-def foot_state(osim, splines, side, t, com):
+def foot_state(
+    osim: OsimModel, splines: Mapping[str, CubicSpline], side: str, t: np.ndarray, com: npt.ArrayLike
+) -> tuple[np.ndarray, np.ndarray]:
     """Centre-of-mass pose q (n, 3) and velocity qd (n, 3) of the foot (central differences of
     step `FD_STEP` of the spline chain) in the lab frame."""
     def pose(s):
@@ -153,7 +163,9 @@ def foot_state(osim, splines, side, t, com):
     return pose(t), (pose(t + FD_STEP) - pose(t - FD_STEP)) / (2 * FD_STEP)
 
 
-def load_trial(folder, *, cutoff=CUTOFF, order=4, rate=RATE, margin=MARGIN):
+def load_trial(
+    folder: str | os.PathLike[str], *, cutoff: float = CUTOFF, order: int = 4, rate: float = RATE, margin: float = MARGIN
+) -> dict[str, list[Stance]]:
     """The complete stances of both feet in OpenSim's subject01 walk (or a folder with the same
     files): {"r": [Stance, ...], "l": [...]}, each from heel strike - margin to toe-off + margin."""
     osim = read_osim(os.path.join(folder, "subject01.osim"))
@@ -188,7 +200,7 @@ def load_trial(folder, *, cutoff=CUTOFF, order=4, rate=RATE, margin=MARGIN):
     return out
 
 
-def contacts(model):
+def contacts(model: Model) -> list[GroundContact]:
     """The model's `GroundContact` elements, in order."""
     return [f for f in model.forces if isinstance(f, GroundContact)]
 
@@ -202,13 +214,21 @@ def _along(method, q, qd):
     return jax.vmap(lambda a, b: method(_augmented(a), _augmented(b)))(q, qd)
 
 
-def contact_states(model, stance: Stance):
+def contact_states(model: Model, stance: Stance) -> list[Any]:
     """Per contact: `ContactKinematics` with (n,)-leading leaves along the prescribed motion."""
     q, qd = jnp.asarray(stance.q), jnp.asarray(stance.qd)
     return [_along(f.kinematics, q, qd) for f in contacts(model)]
 
 
-def foot_model(stance: Stance, spheres=None, *, radius=RADIUS, law=LAW, friction="tanh", start=None):
+def foot_model(
+    stance: Stance,
+    spheres: Spheres | None = None,
+    *,
+    radius: float = RADIUS,
+    law: str = LAW,
+    friction: str = "tanh",
+    start: Mapping[str, float] | None = None,
+) -> tuple[Model, dict[str, float]]:
     """The stance's foot as one free body with a `GroundContact` per sphere {name: (x, y) m in the segment frame}
     (default `SPHERES`), each sphere's height set so that it sinks `start["depth"]` at its lowest
     in `stance`. Returns (model, touch {name: y m from the centre of mass at which it would just
@@ -230,7 +250,7 @@ def foot_model(stance: Stance, spheres=None, *, radius=RADIUS, law=LAW, friction
     return mb.build(), touch
 
 
-def approach_velocity(depth, rate):
+def approach_velocity(depth: Float[Array, " n"], rate: Float[Array, " n"]) -> Float[Array, ""]:
     """Penetration rate () m/s when `depth` (n,) first crosses zero, linearly interpolated between
     the two samples around the crossing (differentiable in depth and rate); 0 if never."""
     inside = depth > 0
@@ -240,7 +260,7 @@ def approach_velocity(depth, rate):
     return jnp.where(jnp.any(inside), rate[i - 1] + w * (rate[i] - rate[i - 1]), 0.0)
 
 
-def predict(model, stance: Stance):
+def predict(model: Model, stance: Stance) -> dict[str, Array | np.ndarray]:
     """Predicted GRF along the stance: dict `fy`, `fx` (n,) N, `cop` (n,) m lab frame (meaningful
     where fy > 0) and `normal` (n, ncontact) N. LN and Flores contacts get the approach velocity
     of their first touch in the prescribed motion."""
@@ -266,7 +286,9 @@ def _shared(field):
     return set_
 
 
-def default_parameters(model, touch, free=None, shared_stiffness=False):
+def default_parameters(
+    model: Model, touch: Mapping[str, float], free: Sequence[str] | None = None, shared_stiffness: bool = False
+) -> list[Parameter]:
     """The free parameters: per contact the point's x (m, prior sd `POSITION_SD` about the
     start), y (m, box `SINK_BOX` about its touching height) and stiffness (log); shared by all
     contacts the exponent, damping (log; restitution in a (0, 1) box), mu, smoothing and ground
@@ -298,21 +320,21 @@ def default_parameters(model, touch, free=None, shared_stiffness=False):
     return [p for p in params if p.label in free]
 
 
-def metrics(predicted, measured, body_weight):
+def metrics(predicted: npt.ArrayLike, measured: npt.ArrayLike, body_weight: float) -> dict[str, float]:
     """Pearson r and RMS difference (% body weight) of two force curves (n,)."""
     predicted, measured = np.asarray(predicted), np.asarray(measured)
     rms = float(np.sqrt(np.mean((predicted - measured) ** 2)))
     return {"r": float(np.corrcoef(predicted, measured)[0, 1]), "rms_bw_pct": 100.0 * rms / body_weight}
 
 
-def grf_residuals(model, stance: Stance, ap_weight=1.0):
+def grf_residuals(model: Model, stance: Stance, ap_weight: float = 1.0) -> Float[Array, " 2n"]:
     """(2n,) vertical and weighted AP force errors / body weight / sqrt(n)."""
     p = predict(model, stance)
     scale = stance.body_weight * math.sqrt(stance.time.shape[0])
     return jnp.concatenate([(p["fy"] - stance.fy) / scale, ap_weight * (p["fx"] - stance.fx) / scale])
 
 
-def level(stance: Stance, reference: Stance, model, rotate=False):
+def level(stance: Stance, reference: Stance, model: Model, rotate: bool = False) -> Stance:
     """`stance` with its foot raised by the mean difference (m) of the contacts' deepest
     penetration in stance between it and `reference`: the foot height calibrated from the
     kinematics alone (no force data). With `rotate` (and >= 2 contacts) the foot is also turned
@@ -338,7 +360,7 @@ def level(stance: Stance, reference: Stance, model, rotate=False):
     return dataclasses.replace(stance, q=q)
 
 
-def evaluate(model, train: Stance, heldout: Stance):
+def evaluate(model: Model, train: Stance, heldout: Stance) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
     """Predicted curves {tag: predict(...)} and {train|heldout: {vertical|ap: metrics, cop_rms_m}}
     (centre of pressure RMS over the samples with measured fy > 20 % body weight)."""
     curves, report = {}, {}
@@ -356,16 +378,32 @@ class GrfFit:
     """`result` (`FitResult`), `params` (`ParameterSet`), the fitted foot `model`, the `train`
     and (levelled) `heldout` stances, the predicted `curves` and the `report` (see `evaluate`)."""
 
-    result: object
+    result: FitResult
     params: ParameterSet
-    model: object
+    model: Model
     train: Stance
     heldout: Stance
     curves: dict
     report: dict
 
 
-def fit_grf(train: Stance, heldout: Stance, *, spheres=None, radius=None, law=LAW, friction="tanh", start=None, free=None, ap_weight=1.0, max_iter=150, levelled=True, rotate=False, shared_stiffness=False, progress=False):
+def fit_grf(
+    train: Stance,
+    heldout: Stance,
+    *,
+    spheres: Spheres | None = None,
+    radius: float | None = None,
+    law: str = LAW,
+    friction: str = "tanh",
+    start: dict[str, float] | Sequence[Mapping[str, float]] | None = None,
+    free: Sequence[str] | None = None,
+    ap_weight: float = 1.0,
+    max_iter: int = 150,
+    levelled: bool = True,
+    rotate: bool = False,
+    shared_stiffness: bool = False,
+    progress: bool = False,
+) -> GrfFit:
     """Fit the foot contacts to `train`'s measured vertical and AP GRF (Levenberg-Marquardt with
     the position priors) from `foot_model(train, spheres, ...)` and evaluate them on `heldout`
     (levelled to `train` first unless `levelled` is False; `rotate`: see `level`).

@@ -16,11 +16,14 @@ and k / I_knee: the priors hold the scale and the identifiability report names t
 
 import dataclasses
 import itertools
-from typing import Any
+import os
+from collections.abc import Callable, Sequence
+from typing import Any, BinaryIO
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int
 
 import jaxmbd
 from jaxmbd import ModelBuilder, Spline
@@ -43,7 +46,7 @@ PRIOR_SD = 0.25
 COM_PRIOR_SD = 0.1
 
 
-def initial_state(swing: Swing):
+def initial_state(swing: Swing) -> tuple[np.ndarray, np.ndarray]:
     """q0, qd0 (3, 3) of thigh, shank, foot at toe-off from the measured angles and rates."""
     t0 = 0.0
     splines = {k: Spline(swing.knots, v) for k, v in (("x", swing.hip[:, 0]), ("y", swing.hip[:, 1]), ("thigh", swing.thigh_angle), ("ankle", swing.ankle))}
@@ -62,7 +65,7 @@ def initial_state(swing: Swing):
     return np.array(q), np.array(qd)
 
 
-def swing_model(swing: Swing, *, k=1.0, c=0.1, theta0=None, torque=0.0) -> jaxmbd.Model:
+def swing_model(swing: Swing, *, k: float = 1.0, c: float = 0.1, theta0: float | None = None, torque: float = 0.0) -> jaxmbd.Model:
     """The driven thigh, free shank and foot (ankle angle driven) with the knee spring-damper
     `knee` (k N m/rad, c N m s/rad, theta0 rad, default the mean measured flexion, torque N m)."""
     theta0 = float(np.mean(swing.knee)) if theta0 is None else theta0
@@ -83,7 +86,7 @@ def swing_model(swing: Swing, *, k=1.0, c=0.1, theta0=None, torque=0.0) -> jaxmb
     return mb.build()
 
 
-def simulate_knee(model: jaxmbd.Model, swing: Swing, substeps=SUBSTEPS):
+def simulate_knee(model: jaxmbd.Model, swing: Swing, substeps: int = SUBSTEPS) -> tuple[Float[Array, " n"], Int[Array, ""]]:
     """Simulated knee flexion (n,) rad at the swing's samples and the solution's status."""
     dt = swing.duration / (len(swing.time) - 1)
     sol = jaxmbd.simulate(model, swing.duration, dt / substeps, save_every=substeps, throw=False)
@@ -95,7 +98,7 @@ def _axis(segment):
     return int(np.argmax(np.abs(segment.distal)))
 
 
-def default_parameters(swing: Swing, free=None, offset_torque=False):
+def default_parameters(swing: Swing, free: Sequence[str] | None = None, offset_torque: bool = False) -> list[Parameter]:
     """The free parameters of the swing fit: shank and foot mass, centre-of-mass shift along the
     segment and inertia (log, or a shift, with priors on the anthropometric values), knee spring
     k, rest angle theta0 and damper c (no priors); `offset_torque` adds a constant knee torque
@@ -116,7 +119,7 @@ def default_parameters(swing: Swing, free=None, offset_torque=False):
     return select_free(params, free, "the swing problem")
 
 
-def select_free(params: list[Parameter], free, owner: str) -> list[Parameter]:
+def select_free(params: list[Parameter], free: Sequence[str] | None, owner: str) -> list[Parameter]:
     """The parameters whose labels are in `free` (all of them when None); an unknown label is
     a ValueError listing what `owner` (e.g. "the swing problem") has."""
     if free is None:
@@ -142,7 +145,18 @@ class SwingFit:
     report: dict
 
 
-def fit_swing(train: Swing, heldout: Swing, *, free=None, offset_torque=False, optimizer="lm", max_iter=60, out=None, resume=False, progress=True):
+def fit_swing(
+    train: Swing,
+    heldout: Swing,
+    *,
+    free: Sequence[str] | None = None,
+    offset_torque: bool = False,
+    optimizer: str = "lm",
+    max_iter: int = 60,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> "SwingFit":
     """Fit the swing model to `train` and evaluate it on `heldout`.
 
     Knee-angle residuals in degrees at the training samples after toe-off, plus the priors;
@@ -169,7 +183,7 @@ def fit_swing(train: Swing, heldout: Swing, *, free=None, offset_torque=False, o
     return SwingFit(result, params, train, heldout, curves, report)
 
 
-def grid_start(params: ParameterSet, residuals):
+def grid_start(params: ParameterSet, residuals: Callable[[Float[Array, " p"]], Float[Array, " n"]]) -> Float[Array, " p"]:
     """The start vector: `params.z0` with the free knee parameters set to the best point of
     `GRID`, each evaluated with the (compiled) `residuals`."""
     names = [n for n in GRID if n in params.names]
@@ -188,12 +202,12 @@ def grid_start(params: ParameterSet, residuals):
     return best_z
 
 
-def transfer(params: ParameterSet, z, swing: Swing):
+def transfer(params: ParameterSet, z: Float[ArrayLike, " p"], swing: Swing) -> jaxmbd.Model:
     """The fitted model's values on another swing's data (its drivers and initial state)."""
-    return params.apply(swing_model(swing, k=1.0, c=0.1), z)
+    return params.apply(swing_model(swing, k=1.0, c=0.1), jnp.asarray(z))
 
 
-def evaluate(params: ParameterSet, z, train: Swing, heldout: Swing):
+def evaluate(params: ParameterSet, z: Float[ArrayLike, " p"], train: Swing, heldout: Swing) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """Error figures (deg) of the fitted model on both swings against the baselines."""
     curves = {}
     for tag, swing in (("train", train), ("heldout", heldout)):
@@ -206,7 +220,7 @@ def evaluate(params: ParameterSet, z, train: Swing, heldout: Swing):
     return report_figures(curves, train_err, curves["train"]["pendulum"] - train.knee), curves
 
 
-def report_figures(curves: dict, train_err, pendulum_train_err) -> dict[str, Any]:
+def report_figures(curves: dict, train_err: Float[ArrayLike, " n"], pendulum_train_err: Float[ArrayLike, " n"]) -> dict[str, Any]:
     """The report's error figures (deg) and goals from the held-out curves (rad) and the
     training errors (rad) of the fitted model and of the unfitted pendulum."""
     h = curves["heldout"]
@@ -230,7 +244,7 @@ def report_figures(curves: dict, train_err, pendulum_train_err) -> dict[str, Any
     return report
 
 
-def plot_swings(fit: SwingFit, path):
+def plot_swings(fit: SwingFit, path: str | os.PathLike[str] | BinaryIO) -> None:
     """Measured against fitted knee angle on both swings, with the baselines (PNG). Drawn on a
     `matplotlib.figure.Figure`, not pyplot: the caller's backend is left as it is."""
     from matplotlib.figure import Figure

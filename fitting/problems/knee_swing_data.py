@@ -12,11 +12,14 @@ else from the foot kinematics.
 
 import dataclasses
 import math
+import os
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from jaxmbd.biomech import SagittalModel, csu_leg
-from jaxmbd.datasets import gait_events, lowpass, read_coordinates, read_osim, read_storage
+from jaxmbd.datasets import PlanarGaitTrial, gait_events, lowpass, read_coordinates, read_osim, read_storage
 from jaxmbd.biomech.gait7 import Segment
 from jaxmbd.biomech.legs import Leg
 
@@ -74,12 +77,14 @@ def _window(time, start, stop, label):
     return inside, around
 
 
-def csu_swings(trial=None, windows=CSU_SWINGS, *, mass=67.2, cutoff=6.0):
+def csu_swings(
+    trial: PlanarGaitTrial | str | os.PathLike[str] | None = None, windows: Sequence[tuple[float, float]] | None = CSU_SWINGS, *, mass: float = 67.2, cutoff: float = 6.0
+) -> list["Swing"]:
     """`Swing`s of a CSU trial (default the embedded one) between (toe-off, heel strike) times
     (None: the first two of `csu_swing_windows`), markers filtered as `csu_leg.leg_kinematics`
     at `cutoff` Hz, Winter's segment fractions of `mass` kg (csu_leg.WINTER) on the mean marker
     distances."""
-    trial = csu_leg.load_trial(trial) if trial is None or isinstance(trial, str) else trial
+    trial = csu_leg.load_trial(trial) if trial is None or isinstance(trial, (str, os.PathLike)) else trial
     if windows is None:
         found = csu_swing_windows(trial)
         if len(found) < 2:
@@ -110,7 +115,7 @@ def csu_swings(trial=None, windows=CSU_SWINGS, *, mass=67.2, cutoff=6.0):
     return out
 
 
-def swings_from_force(time, vertical_force, threshold: float = 20.0) -> list[tuple[float, float]]:
+def swings_from_force(time: npt.ArrayLike, vertical_force: npt.ArrayLike, threshold: float = 20.0) -> list[tuple[float, float]]:
     """(toe-off, heel strike) s of every swing in a vertical ground reaction of one foot (N):
     contact where it exceeds `threshold` N (`jaxmbd.datasets.gait_events`)."""
     events = gait_events(np.asarray(time, float), np.asarray(vertical_force, float), threshold)
@@ -122,7 +127,7 @@ def swings_from_force(time, vertical_force, threshold: float = 20.0) -> list[tup
     return out
 
 
-def swings_from_kinematics(time, heel_x, toe_x, pelvis_x) -> list[tuple[float, float]]:
+def swings_from_kinematics(time: npt.ArrayLike, heel_x: np.ndarray, toe_x: np.ndarray, pelvis_x: np.ndarray) -> list[tuple[float, float]]:
     """(toe-off, heel strike) s from foot kinematics alone (Zeni et al. 2008): heel strike where
     the heel is farthest ahead of the pelvis, toe-off where the toe is farthest behind it, along
     the direction the pelvis travels (+x on a treadmill)."""
@@ -143,7 +148,7 @@ def swings_from_kinematics(time, heel_x, toe_x, pelvis_x) -> list[tuple[float, f
     return out
 
 
-def usable(windows, time) -> list[tuple[float, float]]:
+def usable(windows: Sequence[tuple[float, float]], time: npt.ArrayLike) -> list[tuple[float, float]]:
     """The swings that `_window` accepts: enough samples, `MARGIN` to spare at both ends."""
     out = []
     for start, stop in windows:
@@ -169,7 +174,9 @@ class OpenSimTrial:
     warnings: tuple[str, ...] = ()
 
 
-def opensim_trial(ik_path, osim_path, side="l", *, cutoff=6.0, in_degrees=None, mass=None) -> OpenSimTrial:
+def opensim_trial(
+    ik_path: str | os.PathLike[str], osim_path: str | os.PathLike[str], side: str = "l", *, cutoff: float = 6.0, in_degrees: bool | None = None, mass: float | None = None
+) -> "OpenSimTrial":
     """Read an OpenSim IK (or states) file for any OpenSim gait model (2.x, 3.x, 4.x XML): the
     model's coordinates with the one angle-unit rule (`jaxmbd.datasets.read_coordinates`),
     low-pass filtered at `cutoff` Hz, and the side's leg (`jaxmbd.biomech.legs`). `mass` kg
@@ -189,10 +196,10 @@ def opensim_trial(ik_path, osim_path, side="l", *, cutoff=6.0, in_degrees=None, 
     rate = 1.0 / float(np.mean(np.diff(time)))
     values = lowpass(coords.values, rate, cutoff) if cutoff and cutoff > 0 else coords.values
     scale = 1.0 if mass is None or osim.total_mass <= 0 else float(mass) / osim.total_mass
-    return OpenSimTrial(sag, found[side], time, leg_motion(sag, found[side], values), ik_path, scale, notes)
+    return OpenSimTrial(sag, found[side], time, leg_motion(sag, found[side], values), os.fspath(ik_path), scale, notes)
 
 
-def opensim_swing_windows(trial: OpenSimTrial, grf_path=None) -> tuple[list[tuple[float, float]], str]:
+def opensim_swing_windows(trial: OpenSimTrial, grf_path: str | os.PathLike[str] | None = None) -> tuple[list[tuple[float, float]], str]:
     """The usable swings of a trial and how they were found: from the vertical ground reaction
     of the force group nearest the leg's foot (`grf_path`), else from the foot kinematics."""
     if grf_path is not None:
@@ -216,7 +223,7 @@ def opensim_swing_windows(trial: OpenSimTrial, grf_path=None) -> tuple[list[tupl
     return usable(found, trial.time), "foot kinematics (heel and toe farthest ahead of and behind the pelvis)"
 
 
-def opensim_swings(trial: OpenSimTrial, windows) -> list[Swing]:
+def opensim_swings(trial: OpenSimTrial, windows: Sequence[tuple[float, float]]) -> list[Swing]:
     """`Swing`s of an `OpenSimTrial` between (toe-off, heel strike) times; segments from the
     model's leg (`Leg`), knee flexion = phi_thigh - phi_shank whatever the model's sign."""
     m, leg, scale = trial.motion, trial.leg, trial.mass_scale
@@ -235,7 +242,7 @@ def opensim_swings(trial: OpenSimTrial, windows) -> list[Swing]:
     return out
 
 
-def csu_swing_windows(trial) -> list[tuple[float, float]]:
+def csu_swing_windows(trial: PlanarGaitTrial) -> list[tuple[float, float]]:
     """The usable swings of a CSU trial from its force plate (vertical force above 20 N)."""
     return usable(swings_from_force(trial.time, trial.force[:, 1]), trial.time)
 
@@ -254,7 +261,7 @@ IMPLAUSIBLE_PENDULUM_DEG = 30.0
 KNEE_SPAN_DEG = (15.0, 150.0)
 
 
-def plausibility(swings, pendulum_rmse_deg: float) -> list[str]:
+def plausibility(swings: Sequence["Swing"], pendulum_rmse_deg: float) -> list[str]:
     """Warnings for swings no human knee makes, or an unfitted baseline far off the data."""
     notes = []
     for s in swings:
@@ -268,5 +275,5 @@ def plausibility(swings, pendulum_rmse_deg: float) -> list[str]:
     return notes
 
 
-def rms_deg(error_rad) -> float:
+def rms_deg(error_rad: npt.ArrayLike) -> float:
     return float(np.rad2deg(math.sqrt(float(np.mean(np.square(error_rad))))))

@@ -19,11 +19,13 @@ knee-angle errors (deg) of all training swings after toe-off, plus the priors.
 """
 
 import dataclasses
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike, Float
 
 import jaxmbd
 from jaxmbd import Spline
@@ -86,7 +88,7 @@ class References:
     knee: float
 
     @classmethod
-    def of(cls, swings) -> "References":
+    def of(cls, swings: Sequence[Swing]) -> "References":
         mean = lambda f: float(np.mean([f(s) for s in swings]))
         return cls(mean(lambda s: s.knee[0]), mean(lambda s: s.knee_rate0), mean(lambda s: np.mean(s.thigh_angle)),
                    mean(lambda s: np.mean(s.ankle)), mean(lambda s: np.mean(s.knee)))  # fmt: skip
@@ -105,7 +107,7 @@ def class_model(s: Swing, model_class: SwingModelClass, refs: References) -> jax
     return model
 
 
-def class_parameters(s: Swing, model_class: SwingModelClass, free=None) -> list[Parameter]:
+def class_parameters(s: Swing, model_class: SwingModelClass, free: Sequence[str] | None = None) -> list[Parameter]:
     """`knee_swing.default_parameters` (segments with priors, k, c, theta0) and, for the passive
     terms, k1..k4 (log, prior: the published value, sd `LIMIT_PRIOR_SD` of it) and the couplings
     g_hip, g_ankle (prior: published, sd `COUPLING_PRIOR_SD`); `free` keeps only the named."""
@@ -121,7 +123,7 @@ def class_parameters(s: Swing, model_class: SwingModelClass, free=None) -> list[
     return knee_swing.select_free(params, free, f"the {model_class.name} swing model")
 
 
-def padded(swings) -> list[Swing]:
+def padded(swings: Sequence[Swing]) -> list[Swing]:
     """The swings with their driver knots extended at the end to one common count (each
     spline's own end cubic, so the drivers are unchanged), so that every swing of a trial is
     simulated for the same number of samples by one compiled program.
@@ -206,12 +208,12 @@ class MultiSwingFit:
     train: tuple
     program: Program
 
-    def predict(self, s: Swing):
+    def predict(self, s: Swing) -> tuple[np.ndarray, int]:
         """Simulated knee flexion (n,) rad of swing `s` (padded like the training swings) with
         the fitted values, and its status code (`jaxmbd.RESULTS`)."""
         return self.curve(s, jnp.asarray(self.result.z))
 
-    def curve(self, s: Swing, z, model=None):
+    def curve(self, s: Swing, z: Float[ArrayLike, " p"], model: jaxmbd.Model | None = None) -> tuple[np.ndarray, int]:
         """Knee flexion (n,) rad of `s` with parameters z (or of `model` as it is), and status."""
         model = class_model(s, self.model_class, self.refs) if model is None else model
         batch = [model] + [class_model(t, self.model_class, self.refs) for t in self.train[1:]]
@@ -221,10 +223,10 @@ class MultiSwingFit:
         knee = np.concatenate([[first[0, 2] - first[1, 2]], np.deg2rad(r[: n - 1])])[: len(s.time)]
         if np.all(np.isfinite(knee)):
             return knee, int(jaxmbd.RESULTS.successful)
-        _, status = knee_swing.simulate_knee(self.params.apply(model, z), s)  # the failure's own status
+        _, status = knee_swing.simulate_knee(self.params.apply(model, jnp.asarray(z)), s)  # the failure's own status
         return knee, int(status)
 
-    def pendulum(self, s: Swing):
+    def pendulum(self, s: Swing) -> np.ndarray:
         """The unfitted pendulum's knee flexion (n,) rad on `s`: anthropometric segments, no
         knee moment."""
         model = knee_swing.swing_model(s, k=0.0, c=0.0)
@@ -238,7 +240,17 @@ class MultiSwingFit:
         return knee
 
 
-def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, out=None, resume=False, progress=True, nsamples=None) -> MultiSwingFit:
+def fit_swings(
+    train: Sequence[Swing],
+    model_class: SwingModelClass,
+    *,
+    free: Sequence[str] | None = None,
+    max_iter: int = 60,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    nsamples: int | None = None,
+) -> MultiSwingFit:
     """Fit `model_class` to all `train` swings at once (shared parameters, each swing with its
     own drivers and initial state), Levenberg-Marquardt from the best knee spring-damper of
     `knee_swing.GRID`. Swings of one trial should be `padded` together first, so that every fold of
@@ -257,7 +269,7 @@ def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, o
     return MultiSwingFit(result, params, model_class, refs, train, prog)
 
 
-def nearest_replay(train, target: Swing) -> tuple[np.ndarray, str]:
+def nearest_replay(train: Sequence[Swing], target: Swing) -> tuple[np.ndarray, str]:
     """The time-normalised replay (rad) of the training swing closest to `target` (RMS), and
     that swing's label: the strictest replay baseline."""
     curves = [(rms_deg(replay(s, target) - target.knee), replay(s, target), s.label) for s in train]
@@ -284,7 +296,15 @@ def heldout_figures(fit: MultiSwingFit, s: Swing) -> dict:
     }
 
 
-def leave_one_out(swings, model_class: SwingModelClass, *, free=None, max_iter=60, done=None, progress=False) -> dict:
+def leave_one_out(
+    swings: Sequence[Swing],
+    model_class: SwingModelClass,
+    *,
+    free: Sequence[str] | None = None,
+    max_iter: int = 60,
+    done: dict[int, MultiSwingFit] | None = None,
+    progress: bool = False,
+) -> dict:
     """Leave-one-swing-out cross-validation: for each swing, `fit_swings` on all the others and
     the figures on it (`heldout_figures`). `done` maps a held-out swing's index to a
     `MultiSwingFit` already made without it (reused). Returns the folds and their means."""
@@ -303,7 +323,7 @@ def leave_one_out(swings, model_class: SwingModelClass, *, free=None, max_iter=6
             "mean_pendulum_rmse_deg": mean("pendulum_rmse_deg"), "mean_train_rmse_deg": mean("train_rmse_deg")}  # fmt: skip
 
 
-def ablation(swings, classes=ABLATION, *, max_iter=60) -> list[dict]:
+def ablation(swings: Sequence[Swing], classes: Sequence[SwingModelClass] = ABLATION, *, max_iter: int = 60) -> list[dict]:
     """`leave_one_out` of each class in turn, with how much each term removes from the mean
     held-out RMSE of the class before it (deg, positive: the term helps)."""
     rows, before = [], None

@@ -28,11 +28,16 @@ origin at the condyle centre) unless a name says otherwise.
 
 import dataclasses
 import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jaxtyping import Array, ArrayLike, Float
 
 import jaxmbd
 import jaxmbd.datasets as datasets
@@ -41,6 +46,7 @@ from jaxmbd.models import orthosis_knee as ok
 
 from ..optimize import least_squares
 from ..params import Parameter, ParameterSet
+from ..result import FitResult
 
 GEOMETRY_SETS = ("pivot", "pivot+attachment")
 SPRINGS = ("rotational", "linear")
@@ -50,7 +56,7 @@ HINGE_BOX = 0.06
 
 
 # data ------------------------------------------------------------------------------------------
-def stride_flexion(trial=None, cutoff=6.0):
+def stride_flexion(trial: datasets.PlanarGaitTrial | None = None, cutoff: float = 6.0) -> tuple[np.ndarray, np.ndarray]:
     """(t (n,) s from 0, flexion (n,) rad) of the first full right stride of a CSU trial (default
     the embedded one): `jaxmbd.datasets.stride_knee_flexion`, as examples/seed002_orthosis_knee.py."""
     return datasets.stride_knee_flexion(datasets.load_default() if trial is None else trial, cutoff)
@@ -63,14 +69,14 @@ def _span(t):
     return float(t[-1]), dt
 
 
-def healthy_motion(t, theta, knee=ok.KNEE):
+def healthy_motion(t: Float[np.ndarray, " n"], theta: Float[np.ndarray, " n"], knee: ok.KneeGeometry = ok.KNEE) -> Float[np.ndarray, "n 3"]:
     """Tibia coordinates (n, 3) of the healthy knee driven through the flexions theta (n,) at t."""
     model = ok.healthy_knee(knee, knee_angle=jaxmbd.Spline(t, theta).prepared())
     return _checked(_tibia_path(model, jnp.asarray(t, float)))
 
 
 # models ----------------------------------------------------------------------------------------
-def flexion_driven(model, t, theta):
+def flexion_driven(model: jaxmbd.Model, t: Float[np.ndarray, " n"], theta: Float[np.ndarray, " n"]) -> jaxmbd.Model:
     """`model` (an orthosis knee) with its drivers replaced by the flexion theta(t) on the tibia
     (the driver is built on a one-body model, so the tibia must be the model's first body)."""
     if model.body_names[0] != "tibia":
@@ -80,7 +86,7 @@ def flexion_driven(model, t, theta):
     return model.replace(drivers=tibia.build().drivers)
 
 
-def motion_model(t, theta, knee=ok.KNEE, orthosis=ok.ORTHOSIS):
+def motion_model(t: Float[np.ndarray, " n"], theta: Float[np.ndarray, " n"], knee: ok.KneeGeometry = ok.KNEE, orthosis: ok.OrthosisGeometry = ok.ORTHOSIS) -> jaxmbd.Model:
     """The orthosis knee assembled at extension and driven by the flexions theta (n,) at t (n,)."""
     return flexion_driven(ok.orthosis_knee(knee, orthosis), t, theta)
 
@@ -108,7 +114,9 @@ def _set_hinge_point(side):
     return setter
 
 
-def geometry_parameters(model, which="pivot+attachment", start=None, extra=()):
+def geometry_parameters(
+    model: jaxmbd.Model, which: str = "pivot+attachment", start: Mapping[str, npt.ArrayLike] | None = None, extra: Sequence[Parameter] = ()
+) -> ParameterSet:
     """`ParameterSet` of the hinge geometry of an orthosis `model` built at extension.
 
     `which`: "pivot" -> `hinge` (2,) m, one point on femur and tibia; "pivot+attachment" ->
@@ -119,15 +127,15 @@ def geometry_parameters(model, which="pivot+attachment", start=None, extra=()):
     if which not in GEOMETRY_SETS:
         raise ValueError(f"which must be one of {GEOMETRY_SETS}, got {which!r}")
     gi, row = _joint(model, "hinge")
-    current = tuple(np.asarray(model.joints[gi].points_i[row]))
+    current = tuple(np.asarray(model.joints[gi].points()[0][row]))
     names = {"pivot": (("hinge", "both"),), "pivot+attachment": (("hinge_femur", "femur"), ("hinge_tibia", "tibia"))}[which]
     start = {} if start is None else start
     box = ("box", -HINGE_BOX, HINGE_BOX)
-    free = [Parameter(n, transform=box, initial=tuple(start.get(n, current)), unit="m", setter=_set_hinge_point(s)) for n, s in names]
+    free = [Parameter(n, transform=box, initial=tuple(np.asarray(start.get(n, current)).tolist()), unit="m", setter=_set_hinge_point(s)) for n, s in names]
     return ParameterSet(model, free + list(extra))
 
 
-def hinge_points(values):
+def hinge_points(values: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
     """(hinge on the femur, hinge on the tibia) (2,) each from fitted `values` {name: float}."""
     if "hinge[0]" in values:
         h = np.array([values["hinge[0]"], values["hinge[1]"]])
@@ -137,7 +145,7 @@ def hinge_points(values):
 
 
 # motion fit ------------------------------------------------------------------------------------
-def tibia_points(q_tibia, point, knee=ok.KNEE):
+def tibia_points(q_tibia: Float[Array, "n 3"], point: npt.ArrayLike | None, knee: ok.KneeGeometry = ok.KNEE) -> Float[Array, "n 2"]:
     """Global positions (n, 2) of the tibia point `point` (2,), given in the femur frame at
     extension, for tibia coordinates q_tibia (n, 3); jnp, traceable."""
     com = knee.tibia_top + 0.5 * (knee.ankle - knee.tibia_top)
@@ -145,7 +153,9 @@ def tibia_points(q_tibia, point, knee=ok.KNEE):
     return q_tibia[:, :2] + rotate(q_tibia[:, 2], jnp.broadcast_to(local, q_tibia[:, :2].shape))
 
 
-def path_residuals(params, t, target, point=None, knee=ok.KNEE):
+def path_residuals(
+    params: ParameterSet, t: Float[np.ndarray, " n"], target: Float[ArrayLike, "n 2"], point: npt.ArrayLike | None = None, knee: ok.KneeGeometry = ok.KNEE
+) -> Callable[[Float[ArrayLike, " p"]], Float[Array, " 2n"]]:
     """Residual function z -> (2 n,) m / sqrt(n): the tibia point `point` (default the ankle)
     in the orthosis model at z minus its `target` positions (n, 2); half its squared norm is
     half the mean squared distance."""
@@ -159,7 +169,7 @@ def path_residuals(params, t, target, point=None, knee=ok.KNEE):
     return residuals
 
 
-def tibia_path(model, t):
+def tibia_path(model: jaxmbd.Model, t: Float[ArrayLike, " n"]) -> Float[Array, "n 3"]:
     """Tibia coordinates (n, 3) of a zero-dof `model` at the times t (n,) by Newton-Raphson from
     the previous sample (positions only: the part of `jaxmbd.kinematics` the motion fit needs);
     NaN if any solve fails. Traceable, gradients by the implicit function theorem."""
@@ -182,12 +192,12 @@ def _checked(q):
     return q
 
 
-def orthosis_motion(params, z, t):
+def orthosis_motion(params: ParameterSet, z: Float[ArrayLike, " p"], t: Float[np.ndarray, " n"]) -> Float[np.ndarray, "n 3"]:
     """Tibia coordinates (n, 3) of the flexion-driven orthosis model at z."""
     return _checked(_tibia_path(params.apply(None, jnp.asarray(z)), jnp.asarray(t, float)))
 
 
-def closed_form_hinge(theta, d, which="pivot+attachment"):
+def closed_form_hinge(theta: np.ndarray, d: npt.ArrayLike, which: str = "pivot+attachment") -> tuple[np.ndarray, np.ndarray]:
     """Linear least squares of the tibia translations d (n, 2) (healthy pose: p -> R p + d) by a
     hinge, d ~ h_f - R(theta) h_t: returns (h_f, h_t) (2,) each. Independent of jaxmbd."""
     rot = np.array([rotation_matrix(-x) for x in theta])
@@ -200,7 +210,16 @@ def closed_form_hinge(theta, d, which="pivot+attachment"):
     return x[:2], x[2:]
 
 
-def fit_geometry(t, theta, which="pivot+attachment", knee=ok.KNEE, orthosis=ok.ORTHOSIS, out=None, progress=False, max_iter=50):
+def fit_geometry(
+    t: Float[np.ndarray, " n"],
+    theta: Float[np.ndarray, " n"],
+    which: str = "pivot+attachment",
+    knee: ok.KneeGeometry = ok.KNEE,
+    orthosis: ok.OrthosisGeometry = ok.ORTHOSIS,
+    out: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+    max_iter: int = 50,
+) -> tuple[FitResult, ParameterSet, dict[str, Any], dict[str, np.ndarray]]:
     """Fit the hinge to the healthy knee's tibia path along flexions theta (n,) at t (n,) s.
 
     Returns (result `FitResult`, params, report dict: deviation (`motion_deviation`, fraction)
@@ -217,21 +236,29 @@ def fit_geometry(t, theta, which="pivot+attachment", knee=ok.KNEE, orthosis=ok.O
     return result, params, report, {"healthy": qh, "before": before, "after": after}
 
 
-def deviation_numbers(q_healthy, q_orthosis, knee=ok.KNEE):
+def deviation_numbers(q_healthy: npt.ArrayLike, q_orthosis: npt.ArrayLike, knee: ok.KneeGeometry = ok.KNEE) -> dict[str, float]:
     """`motion_deviation` (fraction of the ankle excursion) and RMS / largest distance (mm)."""
     dev, distance = ok.motion_deviation(q_healthy, q_orthosis, knee)
     return {"deviation": dev, "rms_distance_mm": float(1e3 * np.sqrt(np.mean(distance**2))), "max_distance_mm": float(1e3 * distance.max())}
 
 
 # spring fit ------------------------------------------------------------------------------------
-def chain_geometry(femur, tibia, orthosis=ok.ORTHOSIS):
+def chain_geometry(femur: np.ndarray, tibia: np.ndarray, orthosis: ok.OrthosisGeometry = ok.ORTHOSIS) -> ok.OrthosisGeometry:
     """`OrthosisGeometry` of the hinge and slider-crank for hinge points `femur`, `tibia` (2,):
     the shell (and its lever pin) is shifted by femur - tibia at extension."""
     pin = np.asarray(orthosis.lever_pin) + np.asarray(femur) - np.asarray(tibia)
     return dataclasses.replace(orthosis, hinge=tuple(map(float, femur)), lever_pin=tuple(map(float, pin)))
 
 
-def screw_model(geometry, z, t, theta, spring=None, knee=ok.KNEE, orthosis=ok.ORTHOSIS):
+def screw_model(
+    geometry: ParameterSet,
+    z: Float[ArrayLike, " p"],
+    t: Float[np.ndarray, " n"],
+    theta: Float[np.ndarray, " n"],
+    spring: str | None = None,
+    knee: ok.KneeGeometry = ok.KNEE,
+    orthosis: ok.OrthosisGeometry = ok.ORTHOSIS,
+) -> tuple[jaxmbd.Model, np.ndarray]:
     """The orthosis with the hinge of `geometry` at z (a `geometry_parameters` set), driven by its
     ball screw through the closed-form lengths (n,) m for flexions theta (n,) at t (n,); returns
     (model, lengths). Optional spring `SPRING_NAME`, at k = 0 and the rest value at the stride's
@@ -250,13 +277,15 @@ def screw_model(geometry, z, t, theta, spring=None, knee=ok.KNEE, orthosis=ok.OR
     return geometry.apply(mb.build(), jnp.asarray(z)), lengths
 
 
-def spring_parameters(model, spring):
+def spring_parameters(model: jaxmbd.Model, spring: str) -> ParameterSet:
     """`ParameterSet` of the spring of a `screw_model`, started at its values: `k` (identity: a
     negative value would mean the best spring pushes the wrong way) and `rest_flexion` (rad) or
     `rest_length` (m)."""
     k = Parameter(f"forces.{SPRING_NAME}.k", unit="N m/rad" if spring == "rotational" else "N/m", name="k")
     if spring == "rotational":
         force = model.forces[[f.name for f in model.forces].index(SPRING_NAME)]
+        if not isinstance(force, jaxmbd.RotationalSpringDamper):
+            raise ValueError(f"the rotational spring's parameters need a rotational spring {SPRING_NAME!r}, the model has a {type(force).__name__}")
         rest = Parameter("rest_flexion", initial=float(force.theta0) - math.pi / 2, unit="rad", setter=_set_rest_flexion)
     else:
         rest = Parameter(f"forces.{SPRING_NAME}.l0", unit="m", name="rest_length")
@@ -268,16 +297,27 @@ def _set_rest_flexion(model, rest):
     return eqx.tree_at(lambda m: m.forces[index].theta0, model, math.pi / 2 + rest)
 
 
-def force_residuals(params, sol):
+def force_residuals(params: ParameterSet, sol: jaxmbd.Solution) -> Callable[[Float[ArrayLike, " p"]], Float[Array, " n"]]:
     """z -> ball-screw force (n,) N / sqrt(n) by inverse dynamics along the motion `sol` of the
     screw-driven model (a kinematic `Solution`: the screw prescribes the motion, so it does not
     depend on the spring); half its squared norm is half the mean square force."""
     scale = 1.0 / math.sqrt(len(sol.t))
     t, q, qd, qdd = sol.t, sol.q, sol.qd, sol.qdd
-    return lambda z: scale * jaxmbd.inverse_dynamics(params.apply(None, z), t, q, qd, qdd)["driver_reactions"][:, 0]
+    return lambda z: scale * jaxmbd.inverse_dynamics(params.apply(None, jnp.asarray(z)), t, q, qd, qdd)["driver_reactions"][:, 0]
 
 
-def fit_spring(geometry, z_geometry, t, theta, spring="rotational", knee=ok.KNEE, orthosis=ok.ORTHOSIS, out=None, progress=False, max_iter=50):
+def fit_spring(
+    geometry: ParameterSet,
+    z_geometry: Float[ArrayLike, " p"],
+    t: Float[np.ndarray, " n"],
+    theta: Float[np.ndarray, " n"],
+    spring: str = "rotational",
+    knee: ok.KneeGeometry = ok.KNEE,
+    orthosis: ok.OrthosisGeometry = ok.ORTHOSIS,
+    out: str | os.PathLike[str] | None = None,
+    progress: bool = False,
+    max_iter: int = 50,
+) -> tuple[FitResult, ParameterSet, dict[str, Any], dict[str, np.ndarray]]:
     """Fit the spring (k, rest) minimising the RMS ball-screw force with the hinge at z_geometry.
 
     Returns (result `FitResult`, params, report dict: the fitted k and rest (flexion deg or length
@@ -300,12 +340,14 @@ def fit_spring(geometry, z_geometry, t, theta, spring="rotational", knee=ok.KNEE
     return result, params, report, {"without": f0, "with": f1, "lengths": lengths}
 
 
-def rms(x):
+def rms(x: npt.ArrayLike) -> float:
     """Root mean square of x (n,)."""
     return float(np.sqrt(np.mean(np.square(x))))
 
 
-def closed_form_spring(f0, theta, lengths, dl_dtheta, spring="rotational"):
+def closed_form_spring(
+    f0: npt.ArrayLike, theta: npt.ArrayLike, lengths: npt.ArrayLike, dl_dtheta: float | np.ndarray, spring: str = "rotational"
+) -> tuple[float, float]:
     """Least-squares spring (k, rest) for the screw force f0 (n,) N without a spring: by virtual
     work a spring adds k (theta - rest) / (dL/dtheta) (rotational) or k (L - rest) (linear) to the
     needed screw force, linear in (k, k rest). Independent of jaxmbd."""

@@ -34,8 +34,14 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, ArrayLike, Float
 
 import jaxmbd
+
+#: A scalar, possibly traced (rad, rad/s or N m).
+Scalar = Float[Array, ""]
+#: Augmented body rows (ground first) as force elements receive them.
+Bodies = Float[Array, "nbody+1 3"]
 
 #: Published values (Riener and Edrich 1999, converted to rad) and their units.
 RIENER_EDRICH = {
@@ -73,29 +79,29 @@ class PassiveKnee(jaxmbd.AbstractForce):
     hip_ref: jax.Array
     ankle_ref: jax.Array
 
-    def angles(self, q, qd):
+    def angles(self, q: Bodies, qd: Bodies) -> tuple[Scalar, Scalar, Scalar, Scalar]:
         """(knee flexion rad, its rate rad/s, thigh angle rad, ankle angle rad)."""
         theta = q[self.body_i, 2] - q[self.body_j, 2]
         return theta, qd[self.body_i, 2] - qd[self.body_j, 2], q[self.body_i, 2], q[self.body_foot, 2] - q[self.body_j, 2]
 
-    def rest_angle(self, thigh, ankle):
+    def rest_angle(self, thigh: Float[ArrayLike, ""], ankle: Float[ArrayLike, ""]) -> Scalar:
         """The linear spring's rest angle (rad) at the given thigh and ankle angles (rad)."""
         return self.theta0 + self.g_hip * (thigh - self.hip_ref) + self.g_ankle * (ankle - self.ankle_ref)
 
-    def limits(self, theta):
+    def limits(self, theta: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
         """The two exponential joint-limit moments (N m, flexing positive) at flexion theta rad."""
         return self.k1 * jnp.exp(-self.k2 * (theta - self.theta1)) - self.k3 * jnp.exp(-self.k4 * (self.theta2 - theta))
 
-    def moment(self, q, qd):
+    def moment(self, q: Bodies, qd: Bodies) -> Scalar:
         """The flexing knee moment M (N m)."""
         theta, rate, thigh, ankle = self.angles(q, qd)
         return self.limits(theta) - self.k * (theta - self.rest_angle(thigh, ankle)) - self.c * rate + self.torque
 
-    def generalized(self, q, qd, t):
+    def generalized(self, q: Bodies, qd: Bodies, t: float | Float[ArrayLike, ""]) -> Bodies:
         m = self.moment(q, qd)
         return jnp.zeros((q.shape[0], 3)).at[self.body_i, 2].add(m).at[self.body_j, 2].add(-m)
 
-    def potential(self, q):
+    def potential(self, q: Bodies) -> Scalar:
         """V (J) with -dV/dtheta the elastic part of M at the current rest angle; when the rest
         angle moves, `power_nonconservative` holds the rest of the elastic power."""
         theta, _, thigh, ankle = self.angles(q, q)
@@ -103,7 +109,7 @@ class PassiveKnee(jaxmbd.AbstractForce):
         return (0.5 * self.k * (theta - rest) ** 2 + self.k1 / self.k2 * jnp.exp(-self.k2 * (theta - self.theta1))
                 + self.k3 / self.k4 * jnp.exp(-self.k4 * (self.theta2 - theta)))  # fmt: skip
 
-    def power_nonconservative(self, q, qd, t):
+    def power_nonconservative(self, q: Bodies, qd: Bodies, t: float | Float[ArrayLike, ""]) -> Scalar:
         """Damper and torque power, and the work of the moving rest angle (W): the elastic
         moment's power is -dV/dt - k (theta - rest) d(rest)/dt."""
         theta, rate, thigh, ankle = self.angles(q, qd)
@@ -112,7 +118,16 @@ class PassiveKnee(jaxmbd.AbstractForce):
         return (-self.c * rate + self.torque) * rate - self.k * (theta - self.rest_angle(thigh, ankle)) * rest_rate
 
 
-def with_passive_knee(model: jaxmbd.Model, foot: str, *, name="knee", exponential=True, coupling=True, hip_ref=0.0, ankle_ref=0.0) -> jaxmbd.Model:
+def with_passive_knee(
+    model: jaxmbd.Model,
+    foot: str,
+    *,
+    name: str = "knee",
+    exponential: bool = True,
+    coupling: bool = True,
+    hip_ref: float = 0.0,
+    ankle_ref: float = 0.0,
+) -> jaxmbd.Model:
     """`model` with its `RotationalSpringDamper` `name` replaced by a `PassiveKnee` of the same
     bodies, k, c, theta0 and torque, the foot body `foot`, and the published joint-limit terms
     (`exponential`, else k1 = k3 = 0) and rest-angle couplings (`coupling`, else 0).

@@ -35,15 +35,19 @@ import dataclasses
 import json
 import math
 import os
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
-from jaxmbd.fitting import Parameter, ParameterSet, least_squares
+import numpy.typing as npt
+from jaxtyping import Array, ArrayLike, Float
+from jaxmbd.fitting import FitResult, Parameter, ParameterSet, least_squares
 from jaxmbd.fitting.result import write_atomic
 
 from jaxmbd import Model, inverse_dynamics, kinematics
 from jaxmbd.biomech import gait7_trial
-from jaxmbd.biomech.gait7 import BODIES, COORDINATES, pose
+from jaxmbd.biomech.gait7 import BODIES, COORDINATES, Gait7Segments, pose
 
 PELVIS = ("pelvis_tx", "pelvis_ty", "pelvis_tilt")
 COLUMNS = ("pelvis_tx_force", "pelvis_ty_force", "pelvis_tilt_moment")
@@ -74,11 +78,21 @@ class ResidualProblem:
     arms: dict
 
     @property
-    def body_weight(self):
+    def body_weight(self) -> float:
         return self.total_mass * float(np.linalg.norm(np.asarray(self.model.gravity)))
 
 
-def make_problem(model, t0, dt, nsteps, q_guess, *, offset=None, total_mass=None, arms=None):
+def make_problem(
+    model: Model,
+    t0: float,
+    dt: float,
+    nsteps: int,
+    q_guess: Float[ArrayLike, "nbody 3"],
+    *,
+    offset: npt.ArrayLike | None = None,
+    total_mass: float | None = None,
+    arms: Mapping[str, float] | None = None,
+) -> ResidualProblem:
     """A `ResidualProblem` from a driven model on t0 + k dt, k = 0..nsteps (s), by
     `jaxmbd.kinematics` from `q_guess` (7, 3). Defaults: zero offset, the model's total mass,
     arms of 1 m."""
@@ -90,7 +104,7 @@ def make_problem(model, t0, dt, nsteps, q_guess, *, offset=None, total_mass=None
     return ResidualProblem(model, np.asarray(sol.t), np.asarray(sol.q), np.asarray(sol.qd), np.asarray(sol.qdd), offset, total_mass, arms)
 
 
-def segment_arms(segments):
+def segment_arms(segments: Gait7Segments) -> dict[str, float]:
     """{body: m} distance from each segment's proximal joint to its centre of mass."""
     arm = {"hat": float(np.linalg.norm(np.subtract(segments.hat.com, segments.hat.distal)))}
     for seg in ("thigh", "shank", "foot"):
@@ -99,7 +113,18 @@ def segment_arms(segments):
     return arm
 
 
-def residual_problem(ik, grf, osim, t0=0.618, t1=1.853, *, cutoff=6.0, order=4, moving_knee=True, moving_torso=True):
+def residual_problem(
+    ik: str | os.PathLike[str],
+    grf: str | os.PathLike[str],
+    osim: str | os.PathLike[str],
+    t0: float = 0.618,
+    t1: float = 1.853,
+    *,
+    cutoff: float = 6.0,
+    order: int = 4,
+    moving_knee: bool = True,
+    moving_torso: bool = True,
+) -> ResidualProblem:
     """The `ResidualProblem` of a trial over [t0, t1] s at the IK sample times inside it: IK
     .mot, GRF .mot and .osim paths as `jaxmbd.biomech.gait7_trial.inverse_dynamics_trial`, whose residuals at
     the prior parameters it reproduces."""
@@ -122,7 +147,7 @@ def _pelvis_columns(model):
     return np.asarray([names.index(c) for c in PELVIS])
 
 
-def pelvis_residuals(problem: ResidualProblem, model, com_shift=None):
+def pelvis_residuals(problem: ResidualProblem, model: Model, com_shift: Float[ArrayLike, "nbody 2"] | None = None) -> Float[Array, "ns 3"]:
     """Pelvis residuals (ns, 3) [tx force N, ty force N, tilt moment N m] by
     `jaxmbd.inverse_dynamics` along the problem's motion, for `model`: the problem's model
     with other masses and inertias and its centres of mass moved by `com_shift` (nbody, 2) m
@@ -142,7 +167,7 @@ def pelvis_residuals(problem: ResidualProblem, model, com_shift=None):
     return out["driver_reactions"][:, _pelvis_columns(model)] + problem.offset
 
 
-def pelvis_residuals_kinematics(problem: ResidualProblem, model):
+def pelvis_residuals_kinematics(problem: ResidualProblem, model: Model) -> Float[Array, "ns 3"]:
     """Pelvis residuals (ns, 3) of any variant of the problem's model (joint geometry too) by a
     new kinematic analysis (`jaxmbd.kinematics`, implicit-function gradients); slower to compile."""
     t = problem.time
@@ -151,14 +176,14 @@ def pelvis_residuals_kinematics(problem: ResidualProblem, model):
     return sol.driver_reactions[:, _pelvis_columns(model)] + problem.offset
 
 
-def com_shifts(params, z, body_names):
+def com_shifts(params: ParameterSet, z: Float[Array, " p"], body_names: Sequence[str]) -> Float[Array, "nbody 2"]:
     """(nbody, 2) centre-of-mass shifts m from the "body.com_x" / "body.com_y" values at z (0 where not free)."""
     values = params.values(z)
     zero = jnp.zeros(())
     return jnp.stack([jnp.stack([values.get(f"{b}.com_{c}", zero) for c in "xy"]) for b in body_names])
 
 
-def residual_model(problem, params, method="inverse"):
+def residual_model(problem: ResidualProblem, params: ParameterSet, method: str = "inverse") -> Callable[[Float[Array, " p"]], Float[Array, "ns 3"]]:
     """z -> pelvis residuals (ns, 3) of `params.apply(None, z)`: "inverse" (default, exact for
     mass, inertia and centre-of-mass parameters) or "kinematics" (any parameter)."""
     if method == "inverse":
@@ -168,7 +193,7 @@ def residual_model(problem, params, method="inverse"):
     raise ValueError(f"method must be 'inverse' or 'kinematics', got {method!r}")
 
 
-def expand_free(free):
+def expand_free(free: Sequence[str]) -> tuple[tuple[str, str], ...]:
     """Entries "body.quantity" or "segment.quantity" (segment hat, thigh, shank or foot: both
     sides) as a tuple of (body, quantity)."""
     out = []
@@ -183,7 +208,17 @@ def expand_free(free):
     return tuple(out)
 
 
-def segment_parameters(problem, free=DEFAULT_FREE, *, priors=True, mass_sd=0.10, inertia_sd=0.20, com_sd=0.10, com_bound=0.5, initial=None):
+def segment_parameters(
+    problem: ResidualProblem,
+    free: Sequence[str] = DEFAULT_FREE,
+    *,
+    priors: bool = True,
+    mass_sd: float = 0.10,
+    inertia_sd: float = 0.20,
+    com_sd: float = 0.10,
+    com_bound: float = 0.5,
+    initial: Mapping[str, float] | None = None,
+) -> list[Parameter]:
     """`Parameter`s named "body.quantity" for `free` (see `expand_free`) of the problem's model:
     masses and inertias (log transform; prior: the model's value, sd `mass_sd`, `inertia_sd` of
     it), centre-of-mass shifts com_x, com_y in the body frame (box +-`com_bound`, prior 0 with
@@ -209,7 +244,7 @@ def segment_parameters(problem, free=DEFAULT_FREE, *, priors=True, mass_sd=0.10,
     return params
 
 
-def residual_scales(problem, force_scale=None, moment_scale=None):
+def residual_scales(problem: ResidualProblem, force_scale: float | None = None, moment_scale: float | None = None) -> np.ndarray:
     """(3,) scales of [tx, ty, tilt]: defaults 1 % of body weight (N) and 1 % of body weight x 1 m (N m)."""
     bw = problem.body_weight
     f = 0.01 * bw if force_scale is None else float(force_scale)
@@ -217,14 +252,18 @@ def residual_scales(problem, force_scale=None, moment_scale=None):
     return np.array([f, f, m])
 
 
-def data_residuals(problem, params, scales, method="inverse"):
+def data_residuals(
+    problem: ResidualProblem, params: ParameterSet, scales: npt.ArrayLike, method: str = "inverse"
+) -> Callable[[Float[Array, " p"]], Float[Array, " n"]]:
     """z -> (3 ns,): the pelvis residuals divided by `scales` (3,) and sqrt(ns), flattened."""
     weight = 1.0 / (np.asarray(scales) * math.sqrt(len(problem.time)))
     residuals = residual_model(problem, params, method)
     return lambda z: (residuals(z) * weight[None, :]).reshape(-1)
 
 
-def residual_vector(problem, params, scales, mass_tol=0.01, method="inverse"):
+def residual_vector(
+    problem: ResidualProblem, params: ParameterSet, scales: npt.ArrayLike, mass_tol: float = 0.01, method: str = "inverse"
+) -> Callable[[Float[Array, " p"]], Float[Array, " n"]]:
     """z -> least-squares vector (3 ns + 1 + nprior,): `data_residuals`, the weighed total mass
     as a measurement (sum of masses - total) / `mass_tol` kg, then the priors."""
     data = data_residuals(problem, params, scales, method)
@@ -241,7 +280,9 @@ def _summary(r):
     return {"rms": float(np.sqrt(np.mean(r**2))), "peak": float(np.max(np.abs(r)))}
 
 
-def residual_report(problem, params, result, before, after):
+def residual_report(
+    problem: ResidualProblem, params: ParameterSet, result: FitResult, before: Float[Array, "ns 3"] | Float[np.ndarray, "ns 3"], after: Float[Array, "ns 3"] | Float[np.ndarray, "ns 3"]
+) -> dict:
     """JSON-ready dict: residuals before/after (RMS, peak, change %), each segment's mass,
     inertia and centre-of-mass shift against its prior (shift also as % of its arm), the
     fit's status and identifiability warnings, and the residual `curves`. `before`, `after`
@@ -277,8 +318,10 @@ def residual_report(problem, params, result, before, after):
     return report
 
 
-def fit_problem(problem, free=DEFAULT_FREE, *, priors=True, prior_weight=1.0, initial=None, force_scale=None, moment_scale=None,
-                mass_tol=0.01, method="inverse", max_iter=100, tol=1e-8, out=None, resume=False, progress=True, **prior_options):  # fmt: skip
+def fit_problem(problem: ResidualProblem, free: Sequence[str] = DEFAULT_FREE, *, priors: bool = True, prior_weight: float = 1.0,
+                initial: Mapping[str, float] | None = None, force_scale: float | None = None, moment_scale: float | None = None,
+                mass_tol: float = 0.01, method: str = "inverse", max_iter: int = 100, tol: float = 1e-8, out: str | os.PathLike[str] | None = None,
+                resume: bool = False, progress: bool = True, **prior_options: float) -> tuple[FitResult, dict]:  # fmt: skip
     """Fit `free` parameters of a `ResidualProblem` by Levenberg-Marquardt
     (`jaxmbd.fitting.least_squares`), starting from `initial` (default the priors).
     `prior_options`: `mass_sd`, `inertia_sd`, `com_sd`, `com_bound` of `segment_parameters`;
@@ -296,7 +339,19 @@ def fit_problem(problem, free=DEFAULT_FREE, *, priors=True, prior_weight=1.0, in
     return result, report
 
 
-def fit_residuals(ik, grf, osim, t0=0.618, t1=1.853, *, free=DEFAULT_FREE, out=None, resume=False, progress=True, **options):
+def fit_residuals(
+    ik: str | os.PathLike[str],
+    grf: str | os.PathLike[str],
+    osim: str | os.PathLike[str],
+    t0: float = 0.618,
+    t1: float = 1.853,
+    *,
+    free: Sequence[str] = DEFAULT_FREE,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    **options: Any,
+) -> tuple[FitResult, dict]:
     """The residual-loads fit on a trial: IK .mot, GRF .mot and .osim paths, window [t0, t1] s (default the
     right stride of OpenSim's subject01 walk). `free`: "body.quantity" or "segment.quantity"
     entries (quantities mass, com_x, com_y, inertia), default all 28. `out`: folder for the
