@@ -128,7 +128,11 @@ def _opensim_files(args):
 
         spec = read_inverse_dynamics_setup(args.setup)
         grf = args.grf or (read_external_loads_file(spec.external_loads_file).datafile if spec.external_loads_file else None)
-        return args.ik or spec.coordinates_file, grf, args.model or spec.model_file
+        ik, osim = args.ik or spec.coordinates_file, args.model or spec.model_file
+        if ik is None or osim is None:
+            missing = " and ".join(m for m, v in (("coordinates_file (or --ik)", ik), ("model_file (or --model)", osim)) if v is None)
+            raise ConfigurationError(f"--setup {args.setup}: the setup names no {missing}, which the {args.problem} problem needs")
+        return ik, grf, osim
     if args.ik:
         if args.model is None:
             raise ConfigurationError(f"--ik {args.ik}: the {args.problem} problem needs the OpenSim model too (--model)")

@@ -1,7 +1,9 @@
 """The knee-swing fit (jaxmbd.fitting.problems.knee_swing): the model against the data's geometry, synthetic recovery of the
 knee spring-damper, the identifiability report on the mass properties, and `jaxmbd fit`."""
 
+import importlib.resources
 import json
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -9,6 +11,7 @@ import numpy as np
 import pytest
 
 import jaxmbd
+from jaxmbd.datasets import embedded_path
 from jaxmbd import cli
 from jaxmbd.fitting import ParameterSet, least_squares
 from jaxmbd.fitting.losses import angle_tracking
@@ -112,6 +115,26 @@ def test_cli_fit_writes_its_report(tmp_path):
 def test_cli_fit_bad_free_parameter(tmp_path, capsys):
     assert cli.main(["fit", "--out", str(tmp_path), "--free", "bodies.knee.mass", "--no-progress"]) == 2
     assert "unknown free parameters ['bodies.knee.mass']" in capsys.readouterr().err
+
+
+def test_csu_swings_read_a_trial_given_as_a_path():
+    """A trial file given as a `pathlib.Path` is read like one given as a string (it was taken for a read trial)."""
+    with importlib.resources.as_file(embedded_path().joinpath("rawdata.txt")) as path:
+        from_path = knee_swing_data.csu_swings(pathlib.Path(path))
+        from_str = knee_swing_data.csu_swings(str(path))
+    for a, b in zip(from_path, from_str):
+        np.testing.assert_array_equal(a.knee, b.knee)
+        assert a.label == b.label
+
+
+def test_cli_fit_setup_without_model(tmp_path, capsys):
+    """A setup file that names no model is a configuration error naming the setup, not an internal error."""
+    setup = tmp_path / "setup.xml"
+    setup.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000"><InverseDynamicsTool name="id">'
+                     "<coordinates_file>walk_ik.mot</coordinates_file></InverseDynamicsTool></OpenSimDocument>\n")  # fmt: skip
+    assert cli.main(["fit", "--setup", str(setup), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"--setup {setup}: the setup names no model_file (or --model)" in err and "internal error" not in err
 
 
 @pytest.mark.slow
