@@ -1,7 +1,7 @@
 """Array annotations of the public API (jaxtyping), for readers and the type checker.
 
 They are never checked at run time. Shapes name their axes: `nbody` bodies (the ground not
-included), `k` constraints or elements of one family, `n_t` saved instants.
+included), `k` constraints or elements of one family, `ns` saved instants.
 """
 
 from jaxtyping import Array, ArrayLike, Bool, Float

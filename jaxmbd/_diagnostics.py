@@ -19,7 +19,7 @@ START_ITERATIONS, STEP_ITERATIONS = 30, 6
 
 
 @jax.jit
-def energy(model: Model, solution: Solution) -> dict[str, Float[Array, " n_t"]]:
+def energy(model: Model, solution: Solution) -> dict[str, Float[Array, " ns"]]:
     """Energies along a solution, each (ns,) J.
 
     `kinetic` 1/2 (m v^2 + J phid^2); `gravity` -m g . r; `elastic` the springs' potential;
@@ -46,7 +46,7 @@ def energy(model: Model, solution: Solution) -> dict[str, Float[Array, " n_t"]]:
 
 
 @functools.partial(jax.jit, static_argnames="threshold")
-def singularity(model: Model, solution: Solution, threshold: float = 1e-3) -> dict[str, Float[Array, " n_t"] | Float[Array, ""]]:
+def singularity(model: Model, solution: Solution, threshold: float = 1e-3) -> dict[str, Float[Array, " ns"] | Float[Array, ""]]:
     """Smallest singular value and condition number of Phi_q (m, n), m <= n, along a solution.
 
     For a driven model Phi_q is square and a singular posture (a locking configuration, seed 001
@@ -74,7 +74,7 @@ def jacobian_singular_values(model: Model, q: BodyArray, t: RealScalarLike) -> F
 
 
 @jax.jit
-def smallest_singular_values(model: Model, t: Float[Array, " n_t"], q: Float[Array, "n_t nbody 3"]) -> Float[Array, " n_t"]:
+def smallest_singular_values(model: Model, t: Float[Array, " ns"], q: Float[Array, "ns nbody 3"]) -> Float[Array, " ns"]:
     """Smallest singular value of Phi_q (m, n), m <= n, at each of the times t (ns,) s and
     postures q (ns, nbody, 3): the singularity margin of a run (Phi_q entries are 1 or m).
 

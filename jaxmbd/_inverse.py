@@ -25,7 +25,7 @@ def multipliers(model: Model, q, qd, qdd, t, system=None):
 
 @jax.jit
 def inverse_dynamics(
-    model: Model, t: Float[Array, " n_t"], q: Float[Array, "n_t nbody 3"], qd: Float[Array, "n_t nbody 3"], qdd: Float[Array, "n_t nbody 3"]
+    model: Model, t: Float[Array, " ns"], q: Float[Array, "ns nbody 3"], qd: Float[Array, "ns nbody 3"], qdd: Float[Array, "ns nbody 3"]
 ) -> dict[str, Array]:
     """Reactions along a motion t (ns,), q, qd, qdd (ns, nbody, 3) of a driven model.
 
