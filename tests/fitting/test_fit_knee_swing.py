@@ -1,7 +1,9 @@
-"""The knee-swing fit (jaxmbd.fitting.problems.swing): the model against the data's geometry, synthetic recovery of the
+"""The knee-swing fit (jaxmbd.fitting.problems.knee_swing): the model against the data's geometry, synthetic recovery of the
 knee spring-damper, the identifiability report on the mass properties, and `jaxmbd fit`."""
 
+import importlib.resources
 import json
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -9,25 +11,26 @@ import numpy as np
 import pytest
 
 import jaxmbd
+from jaxmbd.datasets import embedded_path
 from jaxmbd import cli
 from jaxmbd.fitting import ParameterSet, least_squares
 from jaxmbd.fitting.losses import angle_tracking
 from jaxmbd.fitting.params import to_unconstrained
-from jaxmbd.fitting.problems import swing, swing_data
+from jaxmbd.fitting.problems import knee_swing, knee_swing_data
 
 TRUE = {"forces.knee.k": 12.0, "forces.knee.c": 0.6, "forces.knee.theta0": 0.8}
 
 
 @pytest.fixture(scope="module")
 def swings():
-    return swing_data.csu_swings()
+    return knee_swing_data.csu_swings()
 
 
 def test_initial_state_satisfies_the_constraints(swings):
     """The toe-off state built from the measured angles closes both joints and every driver,
     positions and velocities (independently of the engine's own assembly)."""
     for s in swings:
-        model = swing.swing_model(s)
+        model = knee_swing.swing_model(s)
         system = jaxmbd.constraint_system(model, model.q0, model.qd0, 0.0)
         assert float(jnp.max(jnp.abs(system.phi))) < 1e-12
         assert float(jnp.max(jnp.abs(system.jac @ model.qd0.reshape(-1) + system.phi_t))) < 1e-10
@@ -38,12 +41,12 @@ def test_initial_state_satisfies_the_constraints(swings):
 
 def test_replay_is_exact_on_itself(swings):
     train, _ = swings
-    np.testing.assert_allclose(swing_data.replay(train, train), train.knee, atol=1e-15)
+    np.testing.assert_allclose(knee_swing_data.replay(train, train), train.knee, atol=1e-15)
 
 
 def _synthetic(train, noise_deg, seed=0):
-    model = swing.swing_model(train, k=TRUE["forces.knee.k"], c=TRUE["forces.knee.c"], theta0=TRUE["forces.knee.theta0"])
-    knee, status = swing.simulate_knee(model, train)
+    model = knee_swing.swing_model(train, k=TRUE["forces.knee.k"], c=TRUE["forces.knee.c"], theta0=TRUE["forces.knee.theta0"])
+    knee, status = knee_swing.simulate_knee(model, train)
     assert int(status) == 0
     rng = np.random.default_rng(seed)
     return np.asarray(knee) + np.deg2rad(noise_deg) * rng.normal(size=knee.shape)
@@ -53,8 +56,8 @@ def _synthetic(train, noise_deg, seed=0):
 def spring_problem(swings):
     """The knee spring-damper alone free (segments known), one compiled residual (z, data)."""
     train, _ = swings
-    params = ParameterSet(swing.swing_model(train), swing.default_parameters(train, free=list(TRUE)))
-    residuals = jax.jit(lambda z, measured: angle_tracking(swing.simulate_knee(params.apply(None, z), train)[0][1:], measured[1:]))
+    params = ParameterSet(knee_swing.swing_model(train), knee_swing.default_parameters(train, free=list(TRUE)))
+    residuals = jax.jit(lambda z, measured: angle_tracking(knee_swing.simulate_knee(params.apply(None, z), train)[0][1:], measured[1:]))
     z0 = jnp.asarray([to_unconstrained(p.transform, 1.3 * TRUE[p.label], p.label) for p in params.parameters])
     return params, residuals, z0
 
@@ -85,9 +88,9 @@ def test_identifiability_flags_the_mass_scale(swings):
     train, _ = swings
     measured = _synthetic(train, 0.0)
     free = ["bodies.shank.mass", "bodies.shank.com_shift", "bodies.shank.inertia", *TRUE]
-    params = ParameterSet(swing.swing_model(train, **{k.split(".")[-1]: v for k, v in TRUE.items()}), swing.default_parameters(train, free=free))
+    params = ParameterSet(knee_swing.swing_model(train, **{k.split(".")[-1]: v for k, v in TRUE.items()}), knee_swing.default_parameters(train, free=free))
     residuals = lambda z: jnp.concatenate([
-        angle_tracking(swing.simulate_knee(params.apply(None, z), train)[0][1:], measured[1:]), params.prior_residuals(z)
+        angle_tracking(knee_swing.simulate_knee(params.apply(None, z), train)[0][1:], measured[1:]), params.prior_residuals(z)
     ])  # fmt: skip
     result = least_squares(residuals, params, max_iter=1, progress=False, data_rows=len(measured) - 1)
     flagged = " ".join(result.identifiability)
@@ -112,6 +115,26 @@ def test_cli_fit_writes_its_report(tmp_path):
 def test_cli_fit_bad_free_parameter(tmp_path, capsys):
     assert cli.main(["fit", "--out", str(tmp_path), "--free", "bodies.knee.mass", "--no-progress"]) == 2
     assert "unknown free parameters ['bodies.knee.mass']" in capsys.readouterr().err
+
+
+def test_csu_swings_read_a_trial_given_as_a_path():
+    """A trial file given as a `pathlib.Path` is read like one given as a string (it was taken for a read trial)."""
+    with importlib.resources.as_file(embedded_path().joinpath("rawdata.txt")) as path:
+        from_path = knee_swing_data.csu_swings(pathlib.Path(path))
+        from_str = knee_swing_data.csu_swings(str(path))
+    for a, b in zip(from_path, from_str):
+        np.testing.assert_array_equal(a.knee, b.knee)
+        assert a.label == b.label
+
+
+def test_cli_fit_setup_without_model(tmp_path, capsys):
+    """A setup file that names no model is a configuration error naming the setup, not an internal error."""
+    setup = tmp_path / "setup.xml"
+    setup.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000"><InverseDynamicsTool name="id">'
+                     "<coordinates_file>walk_ik.mot</coordinates_file></InverseDynamicsTool></OpenSimDocument>\n")  # fmt: skip
+    assert cli.main(["fit", "--setup", str(setup), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert f"--setup {setup}: the setup names no model_file (or --model)" in err and "internal error" not in err
 
 
 @pytest.mark.slow

@@ -1,7 +1,7 @@
 """Swing-knee model classes fitted to several swings at once, and leave-one-swing-out
 cross-validation over all swings of a trial.
 
-A model class says which terms the swing model (`swing.swing_model`: thigh prescribed, shank and
+A model class says which terms the swing model (`knee_swing.swing_model`: thigh prescribed, shank and
 foot free about the knee) has:
 
 - `own_initial_state`: each swing starts from its own measured knee angle and rate at toe-off
@@ -19,11 +19,13 @@ knee-angle errors (deg) of all training swings after toe-off, plus the priors.
 """
 
 import dataclasses
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import ArrayLike, Float
 
 import jaxmbd
 from jaxmbd import Spline
@@ -31,9 +33,9 @@ from jaxmbd import Spline
 from ..optimize import least_squares
 from ..params import Parameter, ParameterSet
 from ..result import FitResult
-from . import swing
+from . import knee_swing
 from .passive_knee import RIENER_EDRICH, PassiveKnee, with_passive_knee
-from .swing_data import Swing, replay, rms_deg
+from .knee_swing_data import Swing, replay, rms_deg
 
 #: Prior standard deviation of the joint-limit terms (fraction of the published value) and of
 #: the rest-angle couplings (rad/rad): R&E's ten subjects spread about this much.
@@ -86,7 +88,7 @@ class References:
     knee: float
 
     @classmethod
-    def of(cls, swings) -> "References":
+    def of(cls, swings: Sequence[Swing]) -> "References":
         mean = lambda f: float(np.mean([f(s) for s in swings]))
         return cls(mean(lambda s: s.knee[0]), mean(lambda s: s.knee_rate0), mean(lambda s: np.mean(s.thigh_angle)),
                    mean(lambda s: np.mean(s.ankle)), mean(lambda s: np.mean(s.knee)))  # fmt: skip
@@ -98,18 +100,18 @@ def class_model(s: Swing, model_class: SwingModelClass, refs: References) -> jax
         s = dataclasses.replace(s, knee=np.concatenate([[refs.knee0], s.knee[1:]]), knee_rate0=refs.rate0)
     if not model_class.ankle:
         s = dataclasses.replace(s, ankle=np.full_like(s.ankle, refs.ankle))
-    model = swing.swing_model(s, k=1.0, c=0.1, theta0=refs.knee)
+    model = knee_swing.swing_model(s, k=1.0, c=0.1, theta0=refs.knee)
     if model_class.exponential or model_class.coupling:
         model = with_passive_knee(model, "foot", exponential=model_class.exponential, coupling=model_class.coupling,
                                   hip_ref=refs.thigh, ankle_ref=refs.ankle)  # fmt: skip
     return model
 
 
-def class_parameters(s: Swing, model_class: SwingModelClass, free=None) -> list[Parameter]:
-    """`swing.default_parameters` (segments with priors, k, c, theta0) and, for the passive
+def class_parameters(s: Swing, model_class: SwingModelClass, free: Sequence[str] | None = None) -> list[Parameter]:
+    """`knee_swing.default_parameters` (segments with priors, k, c, theta0) and, for the passive
     terms, k1..k4 (log, prior: the published value, sd `LIMIT_PRIOR_SD` of it) and the couplings
     g_hip, g_ankle (prior: published, sd `COUPLING_PRIOR_SD`); `free` keeps only the named."""
-    params = swing.default_parameters(s)
+    params = knee_swing.default_parameters(s)
     if model_class.exponential:
         for key in ("k1", "k2", "k3", "k4"):
             value, unit = RIENER_EDRICH[key]
@@ -118,10 +120,10 @@ def class_parameters(s: Swing, model_class: SwingModelClass, free=None) -> list[
         for key in ("g_hip", "g_ankle"):
             value, unit = RIENER_EDRICH[key]
             params.append(Parameter(f"forces.knee.{key}", unit=unit, prior=(value, COUPLING_PRIOR_SD)))
-    return swing.select_free(params, free, f"the {model_class.name} swing model")
+    return knee_swing.select_free(params, free, f"the {model_class.name} swing model")
 
 
-def padded(swings) -> list[Swing]:
+def padded(swings: Sequence[Swing]) -> list[Swing]:
     """The swings with their driver knots extended at the end to one common count (each
     spline's own end cubic, so the drivers are unchanged), so that every swing of a trial is
     simulated for the same number of samples by one compiled program.
@@ -167,7 +169,7 @@ def program(params: ParameterSet, nsamples: int, dt: float) -> Program:
         t1 = (nsamples - 1) * dt
 
         def knee(model):
-            sol = jaxmbd.simulate(model, t1, dt / swing.SUBSTEPS, save_every=swing.SUBSTEPS, throw=False)
+            sol = jaxmbd.simulate(model, t1, dt / knee_swing.SUBSTEPS, save_every=knee_swing.SUBSTEPS, throw=False)
             return sol.q[:, 0, 2] - sol.q[:, 1, 2], sol.status
 
         def residuals(z, models, measured, mask):
@@ -206,12 +208,12 @@ class MultiSwingFit:
     train: tuple
     program: Program
 
-    def predict(self, s: Swing):
+    def predict(self, s: Swing) -> tuple[np.ndarray, int]:
         """Simulated knee flexion (n,) rad of swing `s` (padded like the training swings) with
         the fitted values, and its status code (`jaxmbd.RESULTS`)."""
         return self.curve(s, jnp.asarray(self.result.z))
 
-    def curve(self, s: Swing, z, model=None):
+    def curve(self, s: Swing, z: Float[ArrayLike, " p"], model: jaxmbd.Model | None = None) -> tuple[np.ndarray, int]:
         """Knee flexion (n,) rad of `s` with parameters z (or of `model` as it is), and status."""
         model = class_model(s, self.model_class, self.refs) if model is None else model
         batch = [model] + [class_model(t, self.model_class, self.refs) for t in self.train[1:]]
@@ -221,13 +223,13 @@ class MultiSwingFit:
         knee = np.concatenate([[first[0, 2] - first[1, 2]], np.deg2rad(r[: n - 1])])[: len(s.time)]
         if np.all(np.isfinite(knee)):
             return knee, int(jaxmbd.RESULTS.successful)
-        _, status = swing.simulate_knee(self.params.apply(model, z), s)  # the failure's own status
+        _, status = knee_swing.simulate_knee(self.params.apply(model, jnp.asarray(z)), s)  # the failure's own status
         return knee, int(status)
 
-    def pendulum(self, s: Swing):
+    def pendulum(self, s: Swing) -> np.ndarray:
         """The unfitted pendulum's knee flexion (n,) rad on `s`: anthropometric segments, no
         knee moment."""
-        model = swing.swing_model(s, k=0.0, c=0.0)
+        model = knee_swing.swing_model(s, k=0.0, c=0.0)
         if any(isinstance(f, PassiveKnee) for f in class_model(s, self.model_class, self.refs).forces):
             model = with_passive_knee(model, "foot", exponential=False, coupling=False)
         z = np.asarray(self.params.z0, float).copy()
@@ -238,10 +240,20 @@ class MultiSwingFit:
         return knee
 
 
-def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, out=None, resume=False, progress=True, nsamples=None) -> MultiSwingFit:
+def fit_swings(
+    train: Sequence[Swing],
+    model_class: SwingModelClass,
+    *,
+    free: Sequence[str] | None = None,
+    max_iter: int = 60,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    nsamples: int | None = None,
+) -> MultiSwingFit:
     """Fit `model_class` to all `train` swings at once (shared parameters, each swing with its
     own drivers and initial state), Levenberg-Marquardt from the best knee spring-damper of
-    `swing.GRID`. Swings of one trial should be `padded` together first, so that every fold of
+    `knee_swing.GRID`. Swings of one trial should be `padded` together first, so that every fold of
     `leave_one_out` reuses one compiled program; `nsamples` (default: the longest training
     swing's) is how many samples it simulates, at least those of every swing it will predict."""
     train = tuple(train)
@@ -251,13 +263,13 @@ def fit_swings(train, model_class: SwingModelClass, *, free=None, max_iter=60, o
     nsamples = max([len(s.time) for s in train] + [nsamples or 0])
     prog = program(params, nsamples, train[0].duration / (len(train[0].time) - 1))
     args = (_stack(models), *_data(train, nsamples))
-    z0 = None if resume else swing.grid_start(params, lambda z: prog.residuals(z, *args))
+    z0 = None if resume else knee_swing.grid_start(params, lambda z: prog.residuals(z, *args))
     rows = len(train) * (nsamples - 1)  # the data block, zero rows of the padding included
     result = least_squares(prog.residuals, params, args=args, z0=z0, max_iter=max_iter, out=out, resume=resume, progress=progress, data_rows=rows)
     return MultiSwingFit(result, params, model_class, refs, train, prog)
 
 
-def nearest_replay(train, target: Swing) -> tuple[np.ndarray, str]:
+def nearest_replay(train: Sequence[Swing], target: Swing) -> tuple[np.ndarray, str]:
     """The time-normalised replay (rad) of the training swing closest to `target` (RMS), and
     that swing's label: the strictest replay baseline."""
     curves = [(rms_deg(replay(s, target) - target.knee), replay(s, target), s.label) for s in train]
@@ -284,7 +296,15 @@ def heldout_figures(fit: MultiSwingFit, s: Swing) -> dict:
     }
 
 
-def leave_one_out(swings, model_class: SwingModelClass, *, free=None, max_iter=60, done=None, progress=False) -> dict:
+def leave_one_out(
+    swings: Sequence[Swing],
+    model_class: SwingModelClass,
+    *,
+    free: Sequence[str] | None = None,
+    max_iter: int = 60,
+    done: dict[int, MultiSwingFit] | None = None,
+    progress: bool = False,
+) -> dict:
     """Leave-one-swing-out cross-validation: for each swing, `fit_swings` on all the others and
     the figures on it (`heldout_figures`). `done` maps a held-out swing's index to a
     `MultiSwingFit` already made without it (reused). Returns the folds and their means."""
@@ -303,7 +323,7 @@ def leave_one_out(swings, model_class: SwingModelClass, *, free=None, max_iter=6
             "mean_pendulum_rmse_deg": mean("pendulum_rmse_deg"), "mean_train_rmse_deg": mean("train_rmse_deg")}  # fmt: skip
 
 
-def ablation(swings, classes=ABLATION, *, max_iter=60) -> list[dict]:
+def ablation(swings: Sequence[Swing], classes: Sequence[SwingModelClass] = ABLATION, *, max_iter: int = 60) -> list[dict]:
     """`leave_one_out` of each class in turn, with how much each term removes from the mean
     held-out RMSE of the class before it (deg, positive: the term helps)."""
     rows, before = [], None
@@ -317,11 +337,11 @@ def ablation(swings, classes=ABLATION, *, max_iter=60) -> list[dict]:
 
 def main_figures(fit: MultiSwingFit, heldout: Swing) -> tuple[dict, dict]:
     """The report figures (deg) of the fit on its training swings and on `heldout`, with the
-    keys and goals of `swing.evaluate`, and the curves (rad) that `swing.plot_swings` draws."""
+    keys and goals of `knee_swing.evaluate`, and the curves (rad) that `knee_swing.plot_swings` draws."""
     curves = {}
     for tag, s in (("train", fit.train[0]), ("heldout", heldout)):
         knee, status = fit.predict(s)
         curves[tag] = {"time_s": s.time, "elapsed_s": s.elapsed, "measured": s.knee, "fitted": knee, "pendulum": fit.pendulum(s), "status": status}
     curves["heldout"]["replay"], _ = nearest_replay(fit.train, heldout)
     train_err = np.concatenate([fit.predict(s)[0] - s.knee for s in fit.train])
-    return swing.report_figures(curves, train_err, np.concatenate([fit.pendulum(s) - s.knee for s in fit.train])), curves
+    return knee_swing.report_figures(curves, train_err, np.concatenate([fit.pendulum(s) - s.knee for s in fit.train])), curves
