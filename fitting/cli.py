@@ -8,6 +8,10 @@ parameters, identifiability warnings, timings), fit_result.json, parameters.csv,
 swing_fit.png, loss.png, correlation.png, checkpoint.json (the one-file checkpoint, see
 `jaxmbd.fitting.optimize`) and fit_config.json (what `--resume` repeats), each written atomically.
 `--resume` of a fit killed before its first checkpoint runs it again from the start.
+
+`jaxmbd fit CONFIG.toml` runs the fit a TOML file describes instead (`fit_config`, `config_fit`;
+docs/fitting.md): the same files, with fit_windows.png (measured against fitted, per target and
+window) in place of the swing figures and fit_config.json naming the config file.
 """
 
 import io
@@ -26,6 +30,7 @@ from .result import write_atomic
 DEFAULT_OUT = "fit-output"
 CONFIG = "fit_config.json"
 REPORT = "fit_report.json"
+DEFAULT_MAX_ITER = 60
 
 
 def add_parser(commands):
@@ -34,6 +39,8 @@ def add_parser(commands):
         description="Fit model parameters to gait data. With no options: the swing-phase knee on the "
         "embedded Cleveland State trial, trained on one swing and tested on another.",
     )
+    fit.add_argument("config", nargs="?", metavar="CONFIG.toml", help="a fit described by a TOML file: model, inputs, targets, "
+                     "parameters, windows (see docs/fitting.md); the built-in problems' options do not apply")  # fmt: skip
     fit.add_argument("--problem", choices=("swing", "residual"), default="swing",
                      help="swing: knee swing by forward simulation (default); residual: segment parameters from the "
                      "pelvis residual loads of a stride (OpenSim data)")
@@ -65,7 +72,7 @@ def add_parser(commands):
                      "(one training swing, no cross-validation)")  # fmt: skip
     fit.add_argument("--optimizer", choices=("lm", "adam", "lbfgs"), default="lm",
                      help="lm: Levenberg-Marquardt (default); adam or lbfgs (optax) on the same loss")
-    fit.add_argument("--max-iter", type=int, default=60, metavar="N", help="iterations (default 60)")
+    fit.add_argument("--max-iter", type=int, metavar="N", help=f"iterations (default {DEFAULT_MAX_ITER}; CONFIG.toml: its [optimizer] max_iter)")
     fit.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})")
     fit.add_argument("--resume", metavar="DIR", help="continue the interrupted fit in DIR with its saved options")
     fit.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -75,24 +82,41 @@ def add_parser(commands):
 
 OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mass", "side", "train", "heldout", "t0", "t1", "free",
            "swing_model", "swing_ablation", "offset_torque", "optimizer", "max_iter")  # fmt: skip
-
+#: What fit_config.json holds for a fit from a config file.
+CONFIG_OPTIONS = ("config", "max_iter")
+#: The built-in problems' option values when not given (all others: None).
+BUILT_IN_DEFAULTS = {"problem": "swing", "trial": "csu", "swing_model": "passive", "swing_ablation": False, "offset_torque": False,
+                     "optimizer": "lm"}  # fmt: skip
 
 
 def run(args):
     from .optimize import CHECKPOINT
 
+    given = args.config
     if args.resume:
         out = pathlib.Path(args.resume)
-        for k, v in _saved_options(out / CONFIG).items():
+        saved = _saved_options(out / CONFIG)
+        if given and pathlib.Path(given).resolve() != pathlib.Path(saved.get("config") or "").resolve():
+            raise ConfigurationError(f"{out / CONFIG}: --resume continues the fit of {saved.get('config') or 'a built-in problem'}, "
+                                     f"not {given}; fit {given} with --out")  # fmt: skip
+        args.config = None
+        for k, v in saved.items():
             setattr(args, k, v)
         args.resume = (out / CHECKPOINT).is_file()  # killed before the first checkpoint: start again
     else:
         out = pathlib.Path(args.out)
+    config = _load_config(args)
+    if not args.resume:
         out.mkdir(parents=True, exist_ok=True)
         (out / CHECKPOINT).unlink(missing_ok=True)  # an earlier fit's: gone before its options are replaced
-        write_atomic(out / CONFIG, json.dumps({k: getattr(args, k) for k in OPTIONS}, indent=2) + "\n")
+        if config is None:
+            args.max_iter = DEFAULT_MAX_ITER if args.max_iter is None else args.max_iter
+        keys = OPTIONS if config is None else CONFIG_OPTIONS
+        write_atomic(out / CONFIG, json.dumps({k: getattr(args, k) for k in keys}, indent=2) + "\n")
     started = time.perf_counter()
-    if args.problem == "swing":
+    if config is not None:
+        report = _from_config(args, config, out)
+    elif args.problem == "swing":
         report = _swing(args, out)
     else:
         report = _residual(args, out)
@@ -109,11 +133,46 @@ def _saved_options(path: pathlib.Path) -> dict:
         saved = json.loads(path.read_bytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ConfigurationError(f"{path}: not a readable fit configuration ({e}); fit again with --out") from None
-    if not isinstance(saved, dict) or set(saved) != set(OPTIONS):
+    if not isinstance(saved, dict) or set(saved) not in (set(OPTIONS), set(CONFIG_OPTIONS)):
         have = set(saved) if isinstance(saved, dict) else set()
         raise ConfigurationError(f"{path}: not a fit configuration of this jaxmbd (missing {sorted(set(OPTIONS) - have)}, "
                          f"unknown {sorted(have - set(OPTIONS))}); fit again with --out")  # fmt: skip
     return saved
+
+
+def _load_config(args):
+    """The `FitConfig` of `jaxmbd fit CONFIG.toml` (None for a built-in problem), read and
+    checked before anything is written or compiled; the built-in problems' options are refused."""
+    if not args.config:
+        return None
+    from .fit_config import load_fit_config
+
+    built_in = [k for k in OPTIONS if k != "max_iter" and getattr(args, k) != BUILT_IN_DEFAULTS.get(k)]
+    if built_in:
+        raise ConfigurationError(f"{args.config}: a fit from a config file takes --out, --resume, --no-progress and --max-iter, "
+                                 f"not --{built_in[0].replace('_', '-')} (the config says what to fit)")  # fmt: skip
+    args.config = str(pathlib.Path(args.config).resolve())
+    return load_fit_config(args.config)
+
+
+def _from_config(args, config, out):
+    from .config_fit import ConfigFit, evaluate, plot_windows
+
+    fit = ConfigFit(config)
+    result = fit.run(out=out, resume=bool(args.resume), progress=not args.no_progress, max_iter=args.max_iter)
+    result.write(out)
+    figures, curves = evaluate(fit, result)
+    image = io.BytesIO()
+    plot_windows(curves, image)
+    write_atomic(out / "fit_windows.png", image.getvalue())
+    _print_table(result)
+    for name, entry in figures["targets"].items():
+        print(f"{name}: " + ", ".join(f"{k} {v:.4g}" for k, v in entry.items() if "rmse" in k))
+    for w in figures["warnings"]:
+        if w not in result.identifiability:
+            print(f"warning: {w}")
+    return {"problem": "config", "config_file": args.config, "analysis": config.analysis, "initial": config.initial, **figures,
+            "config": config.config, "fit": result.to_dict()}  # fmt: skip
 
 
 def _json_default(value):

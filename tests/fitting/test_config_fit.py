@@ -1,0 +1,167 @@
+"""`jaxmbd fit CONFIG.toml` (jaxmbd.fitting.fit_config, config_fit): the simulated target of a
+config against the small-angle closed form of a damped pendulum, recovery of a known spring and
+damper from noisy engine data, the command line on examples/pendulum-fit.toml, and the errors
+that name the file, table and key before anything is compiled."""
+
+import json
+import math
+import tomllib
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxmbd.cli import main
+from jaxmbd.fitting import config_fit
+from jaxmbd.fitting.fit_config import load_fit_config
+
+from helpers import load_script
+from helpers.paths import ROOT
+
+EXAMPLE = ROOT / "examples" / "pendulum-fit.toml"
+K, C = 2.0, 0.1  # the spring and damper the example's data were made with
+HANGING = -math.pi / 2
+# Small-angle closed form against the nonlinear engine at 0.02 rad: the neglected terms are
+# ~A^3/6 (1e-6 rad) plus the phase drift they cause over 2 s; RK4 at 10 ms and the linear
+# interpolation between saved steps add below 6e-6 rad.
+CLOSED_FORM_TOL = 2e-5
+
+
+def _config(tmp_path, csv_name, *, train="[[0.0, 2.0]]", heldout=None, initial="fitted", extra="", k0=1.4, c0=0.07):
+    text = f"""
+model = "pendulum"
+[[force]]
+type = "rotational_spring_damper"
+name = "hinge_spring"
+bodies = ["rod", "ground"]
+theta0 = {HANGING!r}
+[analysis]
+type = "simulate"
+dt = 0.01
+initial = "{initial}"
+[[target]]
+name = "rod_angle"
+file = "{csv_name}"
+column = "rod_angle_deg"
+unit = "deg"
+coordinate = "rod.phi"
+[[parameter]]
+path = "forces.hinge_spring.k"
+transform = "log"
+initial = {k0}
+unit = "N m/rad"
+[[parameter]]
+path = "forces.hinge_spring.c"
+transform = "log"
+initial = {c0}
+unit = "N m s/rad"
+[windows]
+train = {train}
+{f"heldout = {heldout}" if heldout else ""}
+{extra}
+"""
+    path = tmp_path / "fit.toml"
+    path.write_text(text)
+    return path
+
+
+def _write_csv(path, t, deg):
+    np.savetxt(path, np.column_stack([t, deg]), delimiter=",", header="time_s,rod_angle_deg", comments="", fmt="%.9f")
+
+
+def test_simulated_target_matches_small_angle_closed_form(tmp_path):
+    """The config's pendulum released at rest 0.02 rad from hanging, its start assembled from
+    the target (as every window's is), sampled off the step grid: theta(t) of the linear damped
+    oscillator I theta'' + c theta' + (k + m g l/2) theta = 0, I = m l^2/3."""
+    t = np.linspace(0.0, 2.0, 154)  # every 13 ms, off the 10 ms step grid
+    _write_csv(tmp_path / "data.csv", t, np.zeros_like(t))
+    cfg = load_fit_config(_config(tmp_path, "data.csv", initial="model"))
+    amplitude, inertia, stiffness = 0.02, 1.0 / 3.0, K + 9.81 * 0.5
+    omega, zeta = math.sqrt(stiffness / inertia), C / (2.0 * math.sqrt(stiffness * inertia))
+    wd = omega * math.sqrt(1.0 - zeta**2)
+    expected = HANGING + amplitude * np.exp(-zeta * omega * t) * (np.cos(wd * t) + zeta * omega / wd * np.sin(wd * t))
+    model = cfg.params.apply(None, jnp.log(jnp.array([K, C])))
+    (fitted,), sol = config_fit.Windows(cfg).predicted(model, cfg.train[0], [(HANGING + amplitude, 0.0)])
+    assert int(sol.status) == 0
+    np.testing.assert_allclose(np.asarray(fitted), expected, atol=CLOSED_FORM_TOL, err_msg="rod angle (rad)")
+
+
+def test_synthetic_recovery_within_three_standard_errors(tmp_path):
+    """Engine data with k = 2 N m/rad, c = 0.1 N m s/rad and 0.5 deg of noise (another seed than
+    the example's): the fit from 30 % below recovers both within 3 standard errors, with the
+    start angle and rate fitted, and leaves residuals of the noise's size."""
+    data = load_script("examples/pendulum_fit_data.py", "pendulum_fit_data")
+    t, deg = data.measured(seed=7, t1=2.0)
+    _write_csv(tmp_path / "data.csv", t, deg)
+    fit = config_fit.ConfigFit(load_fit_config(_config(tmp_path, "data.csv")))
+    result = fit.run(progress=False)
+    assert result.status == "converged", result.message
+    for name, truth in (("forces.hinge_spring.k", K), ("forces.hinge_spring.c", C)):
+        se = result.stderr[name]
+        assert 0 < se < 0.1 * truth, (name, se)
+        assert abs(result.values[name] - truth) < 3 * se, (name, result.values[name], se)
+    report, _ = config_fit.evaluate(fit, result)
+    assert report["targets"]["rod_angle"]["train_rmse_deg"] == pytest.approx(0.5, abs=0.1)
+
+
+def test_cli_fits_the_example_and_writes_the_report(tmp_path, capsys):
+    """`jaxmbd fit examples/pendulum-fit.toml`: exit 0, the report keys (RMSE per target with
+    its unit, parameters with standard errors, warnings, the config echoed), the fit's files and
+    the example's known k and c within 3 standard errors."""
+    out = tmp_path / "out"
+    assert main(["fit", str(EXAMPLE), "--out", str(out), "--no-progress"]) == 0
+    report = json.loads((out / "fit_report.json").read_text())
+    assert report["problem"] == "config"
+    assert report["config"] == tomllib.loads(EXAMPLE.read_text())
+    target = report["targets"]["rod_angle"]
+    assert target["unit"] == "deg"
+    assert target["train_rmse_deg"] == pytest.approx(0.5, abs=0.1)
+    assert target["heldout_rmse_deg"] < 1.0
+    assert [w["set"] for w in report["windows"]] == ["train", "heldout"]
+    assert all(w["status"] == "successful" for w in report["windows"])
+    assert isinstance(report["warnings"], list)
+    fitted = {p["name"]: p for p in report["fit"]["parameters"]}
+    for name, truth in (("forces.hinge_spring.k", K), ("forces.hinge_spring.c", C)):
+        assert abs(fitted[name]["fitted"] - truth) < 3 * fitted[name]["stderr"]
+    for name in ("fit_result.json", "parameters.csv", "history.csv", "fit_windows.png", "fit_config.json", "checkpoint.json"):
+        assert (out / name).is_file(), name
+    assert json.loads((out / "fit_config.json").read_text())["config"] == str(EXAMPLE.resolve())
+    assert "rod_angle: train_rmse_deg" in capsys.readouterr().out
+
+
+BAD_CONFIGS = [
+    # (change to the config text, words the one error line must hold)
+    (("initial = ", "integrater = \"rk4\"\ninitial = "), ("[analysis]", "`integrater`")),
+    (('column = "rod_angle_deg"', 'column = "knee_deg"'), ("[[target]] 1", "`column`", "'knee_deg'")),
+    (('unit = "deg"', 'unit = "furlong"'), ("[[target]] 1", "`unit`", "'furlong'")),
+    (('unit = "deg"', 'unit = "mm"'), ("[[target]] 1", "`unit`", "not a unit of angle")),
+    (('path = "forces.hinge_spring.k"', 'path = "forces.hinge.k"'), ("[[parameter]] 1", "`path`", "no force named 'hinge'")),
+    (('path = "forces.hinge_spring.k"', 'path = "bodies.rod.colour"'), ("[[parameter]] 1", "`path`", "mass, inertia and com")),
+    (('transform = "log"', 'transform = "exp"'), ("[[parameter]] 1", "`transform`", "'exp'")),
+    (('model = "pendulum"', 'model = "pendulum"\nsolver = "rk4"'), ("top level", "`solver`")),
+    (('model = "pendulum"', 'model = "leg.osim"'), ("model", "leg.osim", "--problem residual")),
+    (("train = [[0.0, 2.0]]", "train = [[0.0, 9.0]]"), ("[windows]", "`train`", "not inside the samples")),
+]
+
+
+@pytest.mark.parametrize(("change", "words"), BAD_CONFIGS, ids=[w[1] for _, w in BAD_CONFIGS])
+def test_bad_config_is_refused_naming_table_and_key(tmp_path, capsys, change, words):
+    """One `jaxmbd: error:` line naming the file, table and key, exit 2, nothing written."""
+    t = np.arange(0.0, 2.01, 0.01)
+    _write_csv(tmp_path / "data.csv", t, np.zeros_like(t))
+    path = _config(tmp_path, "data.csv")
+    text = path.read_text()
+    assert change[0] in text
+    path.write_text(text.replace(change[0], change[1], 1))
+    out = tmp_path / "out"
+    assert main(["fit", str(path), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("jaxmbd: error: ")
+    for word in (str(path), *words):
+        assert word in err[0], (word, err[0])
+    assert not out.exists()
+
+
+def test_config_refuses_the_built_in_problems_options(capsys):
+    assert main(["fit", str(EXAMPLE), "--problem", "residual", "--no-progress"]) == 2
+    assert "not --problem" in capsys.readouterr().err
