@@ -119,7 +119,7 @@ class Windows:
         if cfg.analysis == "kinematics":
             return jaxmbd.kinematics(model, t1, cfg.dt, t0=t0, throw=False)
         return jaxmbd.simulate(model, t1, cfg.dt, t0=t0, state0=self.state0(model, window, start),
-                               solver=solver_named(cfg.integrator), checks=Checks(max_violation=cfg.max_violation), throw=False)  # fmt: skip
+                               solver=solver_named(cfg.integrator), checks=Checks(cfg.max_violation, cfg.energy_tolerance), throw=False)  # fmt: skip
 
     def predicted(self, model, window, start=None, span=None):
         """([fitted (k,) SI per target at its samples in `window`, or in its first `span` s],
@@ -241,8 +241,10 @@ def evaluate(fit: ConfigFit, result: FitResult) -> tuple[dict[str, Any], list]:
             row: dict[str, Any] = {"set": group, "t0_s": w[0], "t1_s": w[1], "status": RESULTS.messages.get(status, str(status))}
             if status != RESULTS.successful:
                 row["t_fail_s"] = t_fail
-                warnings.append(f"{group} window {w[0]:g}-{w[1]:g} s: the fitted model's run failed at t = {t_fail:.4g} s "
-                                f"({RESULTS.messages.get(status, status)}); its errors hold the last good state")  # fmt: skip
+                what = "failed" if RESULTS.is_failure(status) else "was flagged"
+                held = "; its errors hold the last good state" if RESULTS.is_failure(status) else ""
+                warnings.append(f"{group} window {w[0]:g}-{w[1]:g} s: the fitted model's run {what} at t = {t_fail:.4g} s "
+                                f"({RESULTS.messages.get(status, status)}){held}")  # fmt: skip
             for target, f, f0 in zip(cfg.targets, fitted, before):
                 t, m = samples(target, w)
                 f, f0, m = (np.asarray(a) / target.factor for a in (f, f0, m))

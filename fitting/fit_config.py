@@ -21,7 +21,7 @@ from typing import NoReturn
 
 import numpy as np
 
-from jaxmbd import ConfigurationError, Model, ModelBuilder, ModelError, Spline, solver_named
+from jaxmbd import Checks, ConfigurationError, Model, ModelBuilder, ModelError, Spline, solver_named
 
 from .params import TRANSFORMS, Parameter, ParameterSet
 from .sweep_config import _model, add_forces, read_config
@@ -38,7 +38,7 @@ UNITS = {
     "N": ("force", 1.0), "N m": ("moment", 1.0),
 }  # fmt: skip
 TOP_KEYS = ("model", "force", "analysis", "input", "target", "parameter", "loss", "optimizer", "windows")
-ANALYSIS_KEYS = ("type", "dt", "integrator", "initial", "initial_span", "max_violation")
+ANALYSIS_KEYS = ("type", "dt", "integrator", "initial", "initial_span", "max_violation", "energy_tolerance")
 SIGNAL_KEYS = ("name", "file", "column", "time", "unit", "coordinate", "angle", "point")
 TARGET_KEYS = (*SIGNAL_KEYS, "weight", "window")
 PARAMETER_KEYS = ("path", "transform", "initial", "unit", "prior", "name")
@@ -86,7 +86,8 @@ class FitConfig:
     """A fit read from a config file: the `model` with the inputs as drivers, the `params`
     (`ParameterSet` with the prior weight), `analysis` "simulate" | "kinematics", `dt` s,
     `integrator` (a `jaxmbd.SOLVERS` name), `initial` "measured" | "model", `initial_span` s
-    (samples used for the measured initial value and rate), `max_violation`, the `targets`
+    (samples used for the measured initial value and rate), `max_violation` and
+    `energy_tolerance` (the run's `jaxmbd.Checks`), the `targets`
     (`Signal`s), the `train` and `heldout` windows ((t0, t1) s each), `method`, `max_iter`,
     `learning_rate`, `tol`, and the parsed `config` dict with its `path`."""
 
@@ -100,6 +101,7 @@ class FitConfig:
     initial: str
     initial_span: float
     max_violation: float
+    energy_tolerance: float
     targets: tuple
     train: tuple
     heldout: tuple
@@ -312,6 +314,7 @@ def load_fit_config(path) -> FitConfig:
     dt = _number(path, "[analysis]", "dt", analysis.get("dt", 0.01), positive=True)
     span = _number(path, "[analysis]", "initial_span", analysis.get("initial_span", 0.2), positive=True)
     violation = _number(path, "[analysis]", "max_violation", analysis.get("max_violation", 1e-3), positive=True)
+    energy = _number(path, "[analysis]", "energy_tolerance", analysis.get("energy_tolerance", Checks().energy_tolerance), positive=True)
     for i, table in enumerate(config.get("input", [])):
         signal = _signal(path, f"[[input]] {i + 1}", table, model, SIGNAL_KEYS)
         try:
@@ -351,6 +354,6 @@ def load_fit_config(path) -> FitConfig:
                 if w[0] < t.time[0] or w[1] > t.time[-1]:
                     _refuse(path, "[windows]", f"key `{key}`: window {list(w)} s is not inside the samples of target {t.name!r} "
                             f"({t.time[0]:g}-{t.time[-1]:g} s)")  # fmt: skip
-    return FitConfig(path, config, model, params, kind, dt, integrator, initial, span, violation, targets, train, heldout,
+    return FitConfig(path, config, model, params, kind, dt, integrator, initial, span, violation, energy, targets, train, heldout,
                      method, max_iter, _number(path, "[optimizer]", "learning_rate", optimizer.get("learning_rate", 1e-2), positive=True),
                      _number(path, "[optimizer]", "tol", optimizer.get("tol", 1e-10), positive=True))  # fmt: skip

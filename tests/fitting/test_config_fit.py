@@ -165,3 +165,26 @@ def test_bad_config_is_refused_naming_table_and_key(tmp_path, capsys, change, wo
 def test_config_refuses_the_built_in_problems_options(capsys):
     assert main(["fit", str(EXAMPLE), "--problem", "residual", "--no-progress"]) == 2
     assert "not --problem" in capsys.readouterr().err
+
+
+def test_input_drives_its_coordinate(tmp_path):
+    """An [[input]] prescribes the first rod of the double pendulum from a CSV column in deg:
+    the simulated rod angle passes through the samples (the spline's knots), the target is the
+    relative angle phi_rod1 - phi_rod2 and starts at the value it is given. (RK4 at 10 ms keeps
+    the energy balance of this driven run to 1e-4 of its energy scale, not the default 1e-6.)"""
+    t = np.linspace(0.0, 1.0, 101)
+    thigh = -90.0 + 20.0 * np.sin(2 * np.pi * t)
+    np.savetxt(tmp_path / "thigh.csv", np.column_stack([t, thigh]), delimiter=",", header="time,thigh_deg", comments="")
+    _write_csv(tmp_path / "data.csv", t, np.zeros_like(t))
+    text = _config(tmp_path, "data.csv", train="[[0.0, 1.0]]", initial="model").read_text()
+    text = text.replace('model = "pendulum"', 'model = "double-pendulum"').replace('bodies = ["rod", "ground"]', 'bodies = ["rod1", "rod2"]')
+    text = text.replace('coordinate = "rod.phi"', 'angle = ["rod1", "rod2"]').replace('initial = "model"', 'initial = "model"\nenergy_tolerance = 1e-4')
+    text += '[[input]]\nfile = "thigh.csv"\ncolumn = "thigh_deg"\nunit = "deg"\ncoordinate = "rod1.phi"\n'
+    (tmp_path / "fit.toml").write_text(text)
+    cfg = load_fit_config(tmp_path / "fit.toml")
+    model = cfg.params.apply(None, jnp.log(jnp.array([K, C])))
+    (knee,), sol = config_fit.Windows(cfg).predicted(model, cfg.train[0], [(0.2, 0.0)])
+    assert int(sol.status) == 0
+    np.testing.assert_allclose(np.degrees(np.asarray(sol.q[:, 0, 2])), thigh, atol=1e-6, err_msg="prescribed rod1 angle (deg)")
+    np.testing.assert_allclose(np.asarray(knee), np.asarray(sol.q[:, 0, 2] - sol.q[:, 1, 2]), atol=1e-12)
+    assert float(knee[0]) == pytest.approx(0.2, abs=1e-9)
