@@ -186,8 +186,9 @@ def _quantity(path, where, table, model) -> Quantity:
 
 
 def _read_columns(path, where, file):
-    """(time column name or None, {column: (n,) values as in the file}) of a CSV or an OpenSim
-    .mot/.sto (its time column is `time`)."""
+    """(time column name or None, {column: (n,) values as in the file}, whether its angles are
+    in degrees: None unless a .mot/.sto header says) of a CSV or an OpenSim .mot/.sto (its time
+    column is `time`)."""
     source = path.parent / file if not pathlib.Path(file).is_absolute() else pathlib.Path(file)
     if not source.is_file():
         _refuse(path, where, f"key `file`: {source}: no such file")
@@ -195,7 +196,8 @@ def _read_columns(path, where, file):
         from jaxmbd.datasets import read_storage
 
         storage = read_storage(source)
-        return "time", {"time": np.asarray(storage.time), **{c: np.asarray(storage.column(c)) for c in storage.columns}}
+        columns = {"time": np.asarray(storage.time), **{c: np.asarray(storage.column(c)) for c in storage.columns}}
+        return "time", columns, storage.in_degrees
     with open(source) as f:
         header = [h.strip() for h in f.readline().strip().split(",")]
     try:
@@ -204,7 +206,7 @@ def _read_columns(path, where, file):
         _refuse(path, where, f"key `file`: {source}: not a CSV of numbers under one header line ({e})")
     if data.shape[1] != len(header) or len(data) < 2:
         _refuse(path, where, f"key `file`: {source}: need a header of {data.shape[1]} names and at least two rows")
-    return None, {h: data[:, k] for k, h in enumerate(header)}
+    return None, {h: data[:, k] for k, h in enumerate(header)}, None
 
 
 def _signal(path, where, table, model, keys) -> Signal:
@@ -219,7 +221,10 @@ def _signal(path, where, table, model, keys) -> Signal:
     if UNITS[unit][0] != quantity.unit:
         _refuse(path, where, f"key `unit`: {unit!r} is not a unit of {quantity.unit}; use one of "
                 f"{[u for u, (q, _) in UNITS.items() if q == quantity.unit]}")  # fmt: skip
-    default_time, columns = _read_columns(path, where, table["file"])
+    default_time, columns, in_degrees = _read_columns(path, where, table["file"])
+    if in_degrees is not None and quantity.unit == "angle" and unit != ("deg" if in_degrees else "rad"):
+        _refuse(path, where, f"key `unit`: {table['file']} says inDegrees={'yes' if in_degrees else 'no'}, so its angles are in "
+                f"{'deg' if in_degrees else 'rad'}, not {unit}")  # fmt: skip
     time_key = table.get("time", default_time or next(iter(columns)))
     for key, column in (("time", time_key), ("column", table["column"])):
         if column not in columns:
@@ -334,6 +339,8 @@ def load_fit_config(path) -> FitConfig:
     targets = tuple(dataclasses.replace(t, weight=t.weight * _number(path, "[loss] weights", t.name, weights.get(t.name, 1.0), positive=True))
                     for t in targets)  # fmt: skip
     prior_weight = _number(path, "[loss]", "prior_weight", loss.get("prior_weight", 1.0))
+    if prior_weight < 0:
+        _refuse(path, "[loss]", f"key `prior_weight` must be >= 0, got {prior_weight!r}")
     params = _parameters(path, config, model, prior_weight)
     optimizer = config.get("optimizer", {})
     _check_keys(path, "[optimizer]", optimizer, OPTIMIZER_KEYS)

@@ -188,3 +188,20 @@ def test_input_drives_its_coordinate(tmp_path):
     np.testing.assert_allclose(np.degrees(np.asarray(sol.q[:, 0, 2])), thigh, atol=1e-6, err_msg="prescribed rod1 angle (deg)")
     np.testing.assert_allclose(np.asarray(knee), np.asarray(sol.q[:, 0, 2] - sol.q[:, 1, 2]), atol=1e-12)
     assert float(knee[0]) == pytest.approx(0.2, abs=1e-9)
+
+
+def test_opensim_storage_target_in_si_and_its_degrees_header_kept(tmp_path, capsys):
+    """A .mot target (inDegrees=yes) is read through jaxmbd.datasets in rad; calling its angles
+    "rad" is refused, naming the header."""
+    from jaxmbd.datasets import write_storage
+
+    t = np.linspace(0.0, 2.0, 201)
+    write_storage(tmp_path / "ik.mot", t, ["rod_angle_deg"], np.full((len(t), 1), -60.0), in_degrees=True)
+    path = _config(tmp_path, "ik.mot")
+    target = load_fit_config(path).targets[0]
+    np.testing.assert_allclose(target.time, t, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(target.value, math.radians(-60.0), rtol=1e-12)
+    path.write_text(path.read_text().replace('unit = "deg"', 'unit = "rad"', 1))
+    assert main(["fit", str(path), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "[[target]] 1" in err and "`unit`" in err and "inDegrees=yes" in err
