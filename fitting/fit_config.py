@@ -11,10 +11,12 @@ a sweep config), `[analysis]`, `[[input]]`, `[[target]]`, `[[parameter]]`, `[los
 A measured quantity (an input or a target) is one of: `coordinate = "body.x|y|phi"`,
 `angle = ["a", "b"]` (phi_a - phi_b, rad, the engine's relative angle) or
 `point = {body = "b", at = [x, y], axis = "x|y"}` (global x or y, m, of a body point given in
-the body frame from its centre of mass).
+the body frame from its centre of mass). Its `file` is a CSV with one header line, an OpenSim
+.mot/.sto, or "embedded:csu" (`EMBEDDED_CSU`).
 """
 
 import dataclasses
+import functools
 import math
 import pathlib
 from typing import NoReturn
@@ -46,6 +48,11 @@ LOSS_KEYS = ("prior_weight", "weights")
 OPTIMIZER_KEYS = ("method", "max_iter", "learning_rate", "tol")
 WINDOW_KEYS = ("train", "heldout")
 POINT_KEYS = ("body", "at", "axis")
+#: `file` of the embedded Cleveland State trial's right leg: columns `time` (s), `hip_x`, `hip_y`
+#: (m, the RGTRO marker), `thigh_angle_deg`, `shank_angle_deg`, `foot_angle_deg` (deg, the marker
+#: lines RGTRO -> RLEK, RLEK -> RLM, RHEE -> RMT5), `knee_flexion_deg` (thigh - shank) and
+#: `ankle_angle_deg` (foot - shank); markers filtered at 6 Hz as `jaxmbd.biomech.csu_leg` does.
+EMBEDDED_CSU = "embedded:csu"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,6 +196,8 @@ def _read_columns(path, where, file):
     """(time column name or None, {column: (n,) values as in the file}, whether its angles are
     in degrees: None unless a .mot/.sto header says) of a CSV or an OpenSim .mot/.sto (its time
     column is `time`)."""
+    if file == EMBEDDED_CSU:
+        return "time", _embedded_csu(), None
     source = path.parent / file if not pathlib.Path(file).is_absolute() else pathlib.Path(file)
     if not source.is_file():
         _refuse(path, where, f"key `file`: {source}: no such file")
@@ -207,6 +216,23 @@ def _read_columns(path, where, file):
     if data.shape[1] != len(header) or len(data) < 2:
         _refuse(path, where, f"key `file`: {source}: need a header of {data.shape[1]} names and at least two rows")
     return None, {h: data[:, k] for k, h in enumerate(header)}, None
+
+
+@functools.cache
+def _embedded_csu() -> dict:
+    """The columns `EMBEDDED_CSU` names: the embedded Cleveland State trial's right leg filtered
+    as `jaxmbd.biomech.csu_leg.leg_kinematics` filters it (6 Hz); read once, read-only arrays."""
+    from jaxmbd.biomech.csu_leg import leg_kinematics
+    from jaxmbd.datasets import load_default
+
+    kin = leg_kinematics(load_default())
+    hip = kin.marker("RGTRO")
+    angles = {f"{seg}_angle_deg": kin.angle[seg] for seg in ("thigh", "shank", "foot")}
+    angles.update(knee_flexion_deg=kin.angle["thigh"] - kin.angle["shank"], ankle_angle_deg=kin.angle["foot"] - kin.angle["shank"])
+    columns = {"time": kin.time, "hip_x": hip[:, 0], "hip_y": hip[:, 1], **{k: np.degrees(v) for k, v in angles.items()}}
+    for v in columns.values():
+        v.flags.writeable = False
+    return columns
 
 
 def _signal(path, where, table, model, keys) -> Signal:

@@ -205,3 +205,29 @@ def test_opensim_storage_target_in_si_and_its_degrees_header_kept(tmp_path, caps
     assert main(["fit", str(path), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "[[target]] 1" in err and "`unit`" in err and "inDegrees=yes" in err
+
+
+def test_swing_example_reads_the_embedded_trial():
+    """examples/swing-fit.toml: file = "embedded:csu" gives the right leg's filtered signals; the
+    knee flexion target in rad (flexed 45-65 deg at the training swing's toe-off, as
+    `problems.swing` finds it), three inputs as drivers, one degree of freedom left."""
+    cfg = load_fit_config(ROOT / "examples" / "swing-fit.toml")
+    (knee,) = cfg.targets
+    assert knee.unit == "deg" and knee.factor == pytest.approx(math.pi / 180)
+    at_toe_off = np.interp(cfg.train[0][0], knee.time, knee.value)
+    assert math.radians(45) < at_toe_off < math.radians(65)
+    assert cfg.model.ndof == 1
+    assert [n for n in cfg.model.driver_names if n.startswith("input_")] == ["input_hip_x", "input_hip_y", "input_thigh_angle_deg"]
+
+
+@pytest.mark.slow
+def test_swing_example_predicts_the_heldout_swing(tmp_path):
+    """`jaxmbd fit examples/swing-fit.toml`: the knee spring-damper fitted on one swing of the
+    embedded trial predicts the other within the built-in swing fit's goal (held-out RMSE
+    <= 2.5 deg; measured 1.3 deg). The default test_swing_example_reads_the_embedded_trial keeps
+    the reading of the example."""
+    out = tmp_path / "out"
+    assert main(["fit", str(ROOT / "examples" / "swing-fit.toml"), "--out", str(out), "--no-progress"]) == 0
+    knee = json.loads((out / "fit_report.json").read_text())["targets"]["knee"]
+    assert knee["train_rmse_deg"] < 1.0
+    assert knee["heldout_rmse_deg"] < 2.5
