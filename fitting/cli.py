@@ -161,9 +161,7 @@ def _from_config(args, config, out):
     result = fit.run(out=out, resume=bool(args.resume), progress=not args.no_progress, max_iter=args.max_iter)
     result.write(out)
     figures, curves = evaluate(fit, result)
-    image = io.BytesIO()
-    plot_windows(curves, image)
-    write_atomic(out / "fit_windows.png", image.getvalue())
+    plot_windows(curves, out / "fit_windows.png")
     _print_table(result)
     for name, entry in figures["targets"].items():
         print(f"{name}: " + ", ".join(f"{k} {v:.4g}" for k, v in entry.items() if "rmse" in k))

@@ -22,6 +22,7 @@ the scale of a term; priors follow.
 """
 
 import math
+import os
 from typing import Any
 
 import jax
@@ -30,6 +31,7 @@ import numpy as np
 
 import jaxmbd
 from jaxmbd import RESULTS, Checks, Linear, State, solver_named
+from jaxmbd.files import figure, save_figure
 
 from .fit_config import FitConfig, Quantity, Signal, driven
 from .losses import marker_positions
@@ -75,7 +77,7 @@ def quantity_of(q, quantity: Quantity):
     if quantity.kind == "angle":
         return q[:, quantity.body, 2] - q[:, quantity.other, 2]
     if quantity.kind == "point":
-        return marker_positions(q, [quantity.body], [quantity.at])[:, 0, quantity.axis]
+        return marker_positions(q, [quantity.body], np.asarray([quantity.at], dtype=float))[:, 0, quantity.axis]
     return q[:, quantity.body, quantity.axis]
 
 
@@ -268,15 +270,14 @@ def _rms(e) -> float:
     return float(np.sqrt(np.mean(np.square(e)))) if np.size(e) else math.nan
 
 
-def plot_windows(curves: list, path):
-    """Measured, fitted and initial-model signals per target (rows) and window (columns), PNG;
-    drawn on a `matplotlib.figure.Figure`, so the caller's backend is left as it is."""
-    from matplotlib.figure import Figure
-
+def plot_windows(curves: list, path: str | os.PathLike[str]) -> None:
+    """Measured, fitted and initial-model signals per target (rows) and window (columns), a PNG
+    written atomically; drawn on a `matplotlib.figure.Figure`, so the caller's backend is left
+    as it is."""
     names = list(dict.fromkeys(c["target"] for c in curves))
     windows = list(dict.fromkeys((c["set"], c["window"]) for c in curves))
-    fig = Figure(figsize=(3.6 * len(windows), 2.8 * len(names)))
-    axes = np.asarray(fig.subplots(len(names), len(windows), squeeze=False))
+    fig, axes = figure((3.6 * len(windows), 2.8 * len(names)), len(names), len(windows), squeeze=False)
+    axes = np.asarray(axes)
     for c in curves:
         ax = axes[names.index(c["target"]), windows.index((c["set"], c["window"]))]
         ax.plot(c["time_s"], c["measured"], "k.", markersize=3, label="measured")
@@ -287,4 +288,4 @@ def plot_windows(curves: list, path):
         ax.set_ylabel(f"{c['target']} ({c['unit']})")
     axes[0, -1].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)

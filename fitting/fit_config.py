@@ -26,7 +26,7 @@ import numpy as np
 from jaxmbd import Checks, ConfigurationError, Model, ModelBuilder, ModelError, Spline, solver_named
 
 from .params import TRANSFORMS, Parameter, ParameterSet
-from .sweep_config import _model, add_forces, read_config
+from .model_files import add_forces, model_from_spec, read_config
 
 ANALYSES = ("simulate", "kinematics")
 INITIAL_STATES = ("fitted", "measured", "model")
@@ -155,7 +155,7 @@ def _fit_model(path, spec):
                 "(jaxmbd.biomech.SagittalModel) drives every joint from the trial's coordinates, so it has nothing to "
                 "simulate; fit OpenSim trials with `jaxmbd fit --problem residual`, or write the mechanism as a model file")  # fmt: skip
     try:
-        return _model(spec, path.parent)
+        return model_from_spec(spec, path.parent)
     except (ConfigurationError, ModelError, OSError) as e:
         _refuse(path, "model", str(e))
 

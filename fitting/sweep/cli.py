@@ -9,7 +9,8 @@ DIR/optimized.csv. A DIR holding a sweep of another configuration is refused, wi
 
 import pathlib
 
-from .config import load_config, read_config
+from ..model_files import read_config
+from .config import load_config
 from .run import sweep
 from .table import CSV_NAME
 

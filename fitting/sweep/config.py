@@ -1,6 +1,6 @@
 """Sweep configuration files: `load_config(path)` reads a TOML sweep config into the model, the
 design, its sampled values, the analysis, the metrics and the chunk size that `run.sweep`
-takes; `read_config(path)` gives the raw dict (whose `[plots]` and `[optimize]` tables the
+takes; `model_files.read_config(path)` gives the raw dict (whose `[plots]` and `[optimize]` tables the
 command line hands to `plots.plot_sweep` and `optimize.optimize_from_config`).
 
 Config keys (see docs/sweeps.md): `model` (zoo name or model file, relative paths from the
@@ -18,51 +18,16 @@ command line (`cli`) imports it, so the plots and the design optimisation take w
 """
 
 import pathlib
-import tomllib
 
 import numpy as np
 
-from jaxmbd import ConfigurationError, ModelBuilder, ModelError
-from jaxmbd.io import load_model
-from jaxmbd.io.toml_model import zoo_names, zoo_path
+from jaxmbd import ConfigurationError, ModelError
+
+from ..model_files import add_forces, model_from_spec, read_config
 
 from .analysis import Analysis, Motion
 from .design import Design, Variable
 from .metrics import Metrics, Tracking
-
-
-FORCE_TYPES = ("spring_damper", "rotational_spring_damper")
-
-
-def _model(spec, folder):
-    path = pathlib.Path(spec)
-    if not path.is_absolute() and (folder / path).exists():
-        path = folder / path
-    if not path.exists():
-        if spec.removesuffix(".toml") not in zoo_names():
-            raise ConfigurationError(f"{spec}: no such model file, nor a zoo model of that name; zoo models are {zoo_names()}")
-        path = zoo_path(spec)
-    return load_model(path)
-
-
-def add_forces(model, forces, where="[[force]]"):
-    """`model` with force elements added: each a dict with `type` in FORCE_TYPES and the
-    `ModelBuilder` method's keyword arguments (bodies by name, points in body frames)."""
-    if not forces:
-        return model
-    helper = ModelBuilder()
-    for name in model.body_names:
-        helper.body(name, 1.0, 1.0, (0.0, 0.0, 0.0))
-    for spec in forces:
-        spec = dict(spec)
-        kind = spec.pop("type", None)
-        if kind not in FORCE_TYPES:
-            raise ConfigurationError(f"{where}: type must be one of {FORCE_TYPES}, got {kind!r}")
-        try:
-            getattr(helper, kind)(**spec)
-        except TypeError as e:
-            raise ConfigurationError(f"{where}: {e}") from None
-    return model.replace(forces=tuple(model.forces) + tuple(helper.build().forces))
 
 
 def _make(cls, table, path, where):
@@ -93,15 +58,6 @@ def _series(table, folder, where):
     return table, t, v
 
 
-def read_config(path):
-    """The config file as a dict (TOML errors as ConfigurationError)."""
-    with open(path, "rb") as f:
-        try:
-            return tomllib.load(f)
-        except tomllib.TOMLDecodeError as e:
-            raise ConfigurationError(f"{path}: {e}") from None
-
-
 def load_config(path):
     """(model, design, values, analysis, metrics, chunk) from a sweep config file."""
     path = pathlib.Path(path)
@@ -109,7 +65,7 @@ def load_config(path):
     folder = path.parent
     if "model" not in config or not config.get("design"):
         raise ConfigurationError(f"{path}: a sweep config needs `model` and at least one [[design]] table")
-    model = add_forces(_model(config["model"], folder), config.get("force", ()), f"{path}: [[force]]")
+    model = add_forces(model_from_spec(config["model"], folder), config.get("force", ()), f"{path}: [[force]]")
     design = Design(tuple(_make(Variable, d, path, "[[design]]") for d in config["design"]))
     sampler = dict(config.get("sampler", {"kind": "grid"}))
     kind = sampler.pop("kind", "grid")

@@ -148,7 +148,7 @@ def plot_best_motions(loaded, table, rows, coordinate, file):
 
 def plot_sweep(out_dir, config: dict, loaded=None) -> list:
     """Draw the figures that `config["plots"]` asks for from `out_dir`/sweep.csv; `config` the
-    config file's dict (`config.read_config`), `loaded` its `config.load_config` tuple, needed
+    config file's dict (`model_files.read_config`), `loaded` its `config.load_config` tuple, needed
     only for the best designs' motions (which are re-run; skipped without it). Returns the
     files written."""
     out = pathlib.Path(out_dir)

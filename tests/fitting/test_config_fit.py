@@ -210,7 +210,7 @@ def test_opensim_storage_target_in_si_and_its_degrees_header_kept(tmp_path, caps
 def test_swing_example_reads_the_embedded_trial():
     """examples/swing-fit.toml: file = "embedded:csu" gives the right leg's filtered signals; the
     knee flexion target in rad (flexed 45-65 deg at the training swing's toe-off, as
-    `problems.swing` finds it), three inputs as drivers, one degree of freedom left."""
+    `problems.knee_swing` finds it), three inputs as drivers, one degree of freedom left."""
     cfg = load_fit_config(ROOT / "examples" / "swing-fit.toml")
     (knee,) = cfg.targets
     assert knee.unit == "deg" and knee.factor == pytest.approx(math.pi / 180)
