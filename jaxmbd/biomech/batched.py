@@ -86,7 +86,10 @@ def _driver_reactions(models, t, q, qd, qdd):
     return jax.vmap(lambda m, *motion: inverse_dynamics(m, *motion)["driver_reactions"])(models, t, q, qd, qdd)
 
 
-#: Compiled `_driver_reactions` by argument structure, shapes and dtypes (never by values).
+#: How many compiled programs `_PROGRAMS` keeps; beyond it the least recently used one is dropped.
+PROGRAMS_KEPT = 32
+#: Compiled `_driver_reactions` by argument structure, shapes and dtypes (never by values), most
+#: recently used last.
 _PROGRAMS: dict[tuple, jax.stages.Compiled] = {}
 #: Folder of traced programs kept across processes (`use_program_cache`); None: none.
 _FOLDER: list = [None]
@@ -156,10 +159,14 @@ def _compiled(args) -> tuple[jax.stages.Compiled, list, float]:
     avals = tuple((np.shape(x), np.result_type(x).str) for x in leaves)
     key = (tree, avals)
     if key in _PROGRAMS:
+        _PROGRAMS[key] = _PROGRAMS.pop(key)  # now the most recently used
         return _PROGRAMS[key], leaves, 0.0
     start = time.perf_counter()
-    _PROGRAMS[key] = _traced(tree, leaves, _serialized_path(tree, avals)).trace(*leaves).lower().compile()
-    return _PROGRAMS[key], leaves, time.perf_counter() - start
+    program = _traced(tree, leaves, _serialized_path(tree, avals)).trace(*leaves).lower().compile()
+    _PROGRAMS[key] = program
+    while len(_PROGRAMS) > PROGRAMS_KEPT:
+        del _PROGRAMS[next(iter(_PROGRAMS))]
+    return program, leaves, time.perf_counter() - start
 
 
 def pad_rows(x, length: int):

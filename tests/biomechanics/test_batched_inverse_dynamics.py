@@ -1,15 +1,18 @@
 """Many OpenSim trials of one model through one compiled engine program: windows of different
 lengths of OpenSim's subject01 walk in one batch, each against OpenSim's own inverse dynamics of
 those files; padding to length buckets leaves the reactions exact; programs are reused by
-structure, not by values; the traced programs kept on disk by the command line."""
+structure, not by values, and the least recently used dropped beyond `PROGRAMS_KEPT`; the traced
+programs kept on disk by the command line."""
 
 import os
 import warnings
 
 import numpy as np
 import pytest
+from helpers import driven_pendulum
 from helpers.paths import SHARED_ABSENT, SUBJECT01
 
+import jaxmbd
 from jaxmbd import inverse_dynamics
 from jaxmbd.biomech import batched, opensim_inverse_dynamics, opensim_inverse_dynamics_batch
 from jaxmbd.datasets import read_storage
@@ -95,6 +98,29 @@ def test_traced_programs_kept_on_disk(tmp_path, monkeypatch):
         assert kept.stat().st_size > 1000  # written again
     finally:
         batched.use_program_cache(None)
+
+
+def _pendulum_trial(n, length=0.8, mass=1.3):
+    """(model, times, motion) of the driven pendulum of `helpers` along its driver: n samples 0.01 s apart."""
+    model, _, _ = driven_pendulum(length, mass)
+    sol = jaxmbd.kinematics(model, 0.01 * (n - 1), 0.01)
+    return model, np.asarray(sol.t), (np.asarray(sol.q), np.asarray(sol.qd), np.asarray(sol.qdd))
+
+
+def test_program_table_drops_the_least_recently_used(monkeypatch):
+    """With room for two programs: trials in the length buckets 16, 24, 16 again and 32 compile
+    three programs and drop bucket 24's, the least recently used; bucket 16's is still served."""
+    monkeypatch.setattr(batched, "_PROGRAMS", {})
+    monkeypatch.setattr(batched, "PROGRAMS_KEPT", 2)
+
+    def compile_s(n):
+        model, t, motion = _pendulum_trial(n)
+        _, (info,) = batched.driver_reactions([model], [t], [motion])
+        return info["compile_s"]
+
+    assert [compile_s(n) > 0.0 for n in (10, 20, 12, 30)] == [True, True, False, True]
+    assert len(batched._PROGRAMS) == 2
+    assert compile_s(14) == 0.0 and compile_s(22) > 0.0  # 16 kept, 24 dropped
 
 
 def test_command_line_cache_leaves_the_users_jax_folder(tmp_path, monkeypatch):
