@@ -114,12 +114,44 @@ def _source_hash() -> str:
     return digest.hexdigest()
 
 
+class _NotPlain(Exception):
+    """A static value that is not plain data: its text would hold an object address."""
+
+
+def _plain(value) -> str:
+    """`value` as text: numbers, strings, None, tuples, lists and dicts of them, and stateless
+    sentinels (equinox's field placeholder) by their type; `_NotPlain` for anything else."""
+    if value is None or isinstance(value, (bool, int, float, str, np.generic)):
+        return repr(value)
+    if isinstance(value, (tuple, list)):
+        return f"{type(value).__name__}({', '.join(map(_plain, value))})"
+    if isinstance(value, dict):
+        return f"dict({', '.join(sorted(map(_plain, value.items())))})"
+    if getattr(value, "__dict__", None) == {} and not callable(value):
+        return f"{type(value).__module__}.{type(value).__qualname__}()"
+    raise _NotPlain(type(value).__qualname__)
+
+
+def _structure(tree) -> str:
+    """The argument structure `tree` (a PyTreeDef) as text of its node types and static values
+    only: equal for equal structures in every process, whatever the objects' addresses."""
+    node = tree.node_data()
+    if node is None:
+        return "*"
+    kind, aux = node
+    return f"{kind.__module__}.{kind.__qualname__}[{_plain(aux)}]({', '.join(map(_structure, tree.children()))})"
+
+
 def _serialized_path(tree, avals):
     """Where the program of this argument structure is kept, or None (no folder, or a structure
-    whose description holds object addresses and so names nothing stable)."""
-    description = f"{tree}|{avals}|{jax.__version__}|{eqx.__version__}|{jax.default_backend()}|{_source_hash()}"
-    if _FOLDER[0] is None or " at 0x" in description:
+    holding a static value that is not plain data)."""
+    if _FOLDER[0] is None:
         return None
+    try:
+        structure = _structure(tree)
+    except _NotPlain:
+        return None
+    description = f"{structure}|{avals}|{jax.__version__}|{eqx.__version__}|{jax.default_backend()}|{_source_hash()}"
     return _FOLDER[0] / f"driver_reactions-{hashlib.sha256(description.encode()).hexdigest()[:32]}.jaxexport"
 
 

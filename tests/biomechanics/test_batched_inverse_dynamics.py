@@ -2,11 +2,13 @@
 lengths of OpenSim's subject01 walk in one batch, each against OpenSim's own inverse dynamics of
 those files; padding to length buckets leaves the reactions exact; programs are reused by
 structure, not by values, and the least recently used dropped beyond `PROGRAMS_KEPT`; the traced
-programs kept on disk by the command line."""
+programs kept on disk by the command line, named by the model structure alone."""
 
 import os
 import warnings
 
+import equinox as eqx
+import jax
 import numpy as np
 import pytest
 from helpers import driven_pendulum
@@ -121,6 +123,32 @@ def test_program_table_drops_the_least_recently_used(monkeypatch):
     assert [compile_s(n) > 0.0 for n in (10, 20, 12, 30)] == [True, True, False, True]
     assert len(batched._PROGRAMS) == 2
     assert compile_s(14) == 0.0 and compile_s(22) > 0.0  # 16 kept, 24 dropped
+
+
+def test_kept_program_names_the_structure_not_the_objects(tmp_path):
+    """Two pendulums built apart, of other values, share one kept-program name, and another
+    structure has another; a static sentinel whose text holds its address (as `object()`'s) is
+    named by its type, and a structure holding a function gets no name (nothing stable names it)."""
+
+    class Sentinel:
+        pass
+
+    class Tagged(eqx.Module):
+        model: jaxmbd.Model
+        tag: object = eqx.field(static=True)
+
+    key = lambda tree: batched._serialized_path(jax.tree_util.tree_structure(tree), ((2,), "<f8"))
+    batched.use_program_cache(tmp_path)
+    try:
+        pendulum, other = _pendulum_trial(3)[0], _pendulum_trial(3, length=1.1, mass=2.0)[0]
+        assert key(pendulum) is not None and key(pendulum) == key(other)
+        assert key(pendulum) != key(jaxmbd.models.double_pendulum())
+        assert " at 0x" in repr(Sentinel())
+        tagged = key(Tagged(pendulum, Sentinel()))
+        assert tagged is not None and tagged == key(Tagged(other, Sentinel())) != key(pendulum)
+        assert key(Tagged(pendulum, lambda t: t)) is None
+    finally:
+        batched.use_program_cache(None)
 
 
 def test_command_line_cache_leaves_the_users_jax_folder(tmp_path, monkeypatch):
