@@ -94,20 +94,25 @@ class RotationalSpringDamper(AbstractForce):
     theta0: jax.Array
     torque: jax.Array
 
-    def _angle(self, q, qd):
+    def angle(self, q, qd):
+        """(theta rad, thetadot rad/s): phi_i - phi_j and its rate."""
         return q[self.body_i, 2] - q[self.body_j, 2], qd[self.body_i, 2] - qd[self.body_j, 2]
 
+    def moment(self, q, qd):
+        """The torque on body i (N m): -k (theta - theta0) - c thetadot + torque."""
+        theta, thetadot = self.angle(q, qd)
+        return -self.k * (theta - self.theta0) - self.c * thetadot + self.torque
+
     def generalized(self, q, qd, t):
-        theta, thetadot = self._angle(q, qd)
-        tau = -self.k * (theta - self.theta0) - self.c * thetadot + self.torque
+        tau = self.moment(q, qd)
         return jnp.zeros((q.shape[0], 3)).at[self.body_i, 2].add(tau).at[self.body_j, 2].add(-tau)
 
     def potential(self, q):
-        theta, _ = self._angle(q, q)
+        theta, _ = self.angle(q, q)
         return 0.5 * self.k * (theta - self.theta0) ** 2
 
     def power_nonconservative(self, q, qd, t):
-        _, thetadot = self._angle(q, qd)
+        _, thetadot = self.angle(q, qd)
         return (-self.c * thetadot + self.torque) * thetadot
 
 

@@ -51,17 +51,16 @@ RIENER_EDRICH = {
 
 
 class PassiveKnee(jaxmbd.AbstractForce):
-    """The flexing knee moment M of the module docstring, +M on the thigh and -M on the shank
-    (theta = phi_thigh - phi_shank, as `RotationalSpringDamper` with bodies (thigh, shank)).
-    Body indices are augmented (ground 0); every constant is a differentiable leaf."""
+    """The flexing knee moment M of the module docstring, +M on the thigh and -M on the shank.
 
-    body_i: int = eqx.field(static=True)
-    body_j: int = eqx.field(static=True)
+    `spring` is the linear part, a `RotationalSpringDamper` of bodies (thigh, shank) (theta =
+    phi_thigh - phi_shank) whose rest angle theta0 the hip and ankle angles move; its k, c,
+    theta0 and torque read as the knee's own (`k`, ...), so that parameter paths such as
+    `forces.knee.k` are those of a linear knee. Body indices are augmented (ground 0); every
+    constant is a differentiable leaf."""
+
+    spring: jaxmbd.RotationalSpringDamper
     body_foot: int = eqx.field(static=True)
-    k: jax.Array
-    c: jax.Array
-    theta0: jax.Array
-    torque: jax.Array
     k1: jax.Array
     k2: jax.Array
     theta1: jax.Array
@@ -73,14 +72,40 @@ class PassiveKnee(jaxmbd.AbstractForce):
     hip_ref: jax.Array
     ankle_ref: jax.Array
 
+    @property
+    def k(self):
+        """The linear spring's stiffness (N m/rad)."""
+        return self.spring.k
+
+    @property
+    def c(self):
+        """The damping (N m s/rad)."""
+        return self.spring.c
+
+    @property
+    def theta0(self):
+        """The rest angle at the reference hip and ankle angles (rad)."""
+        return self.spring.theta0
+
+    @property
+    def torque(self):
+        """The constant flexing torque (N m)."""
+        return self.spring.torque
+
     def angles(self, q, qd):
         """(knee flexion rad, its rate rad/s, thigh angle rad, ankle angle rad)."""
-        theta = q[self.body_i, 2] - q[self.body_j, 2]
-        return theta, qd[self.body_i, 2] - qd[self.body_j, 2], q[self.body_i, 2], q[self.body_foot, 2] - q[self.body_j, 2]
+        theta, rate = self.spring.angle(q, qd)
+        thigh, shank = q[self.spring.body_i, 2], q[self.spring.body_j, 2]
+        return theta, rate, thigh, q[self.body_foot, 2] - shank
 
     def rest_angle(self, thigh, ankle):
         """The linear spring's rest angle (rad) at the given thigh and ankle angles (rad)."""
         return self.theta0 + self.g_hip * (thigh - self.hip_ref) + self.g_ankle * (ankle - self.ankle_ref)
+
+    def linear(self, q):
+        """`spring` with its rest angle where the thigh and ankle angles of q put it."""
+        _, _, thigh, ankle = self.angles(q, q)
+        return eqx.tree_at(lambda s: s.theta0, self.spring, self.rest_angle(thigh, ankle))
 
     def limits(self, theta):
         """The two exponential joint-limit moments (N m, flexing positive) at flexion theta rad."""
@@ -88,28 +113,27 @@ class PassiveKnee(jaxmbd.AbstractForce):
 
     def moment(self, q, qd):
         """The flexing knee moment M (N m)."""
-        theta, rate, thigh, ankle = self.angles(q, qd)
-        return self.limits(theta) - self.k * (theta - self.rest_angle(thigh, ankle)) - self.c * rate + self.torque
+        theta, _ = self.spring.angle(q, qd)
+        return self.limits(theta) + self.linear(q).moment(q, qd)
 
     def generalized(self, q, qd, t):
         m = self.moment(q, qd)
-        return jnp.zeros((q.shape[0], 3)).at[self.body_i, 2].add(m).at[self.body_j, 2].add(-m)
+        return jnp.zeros((q.shape[0], 3)).at[self.spring.body_i, 2].add(m).at[self.spring.body_j, 2].add(-m)
 
     def potential(self, q):
         """V (J) with -dV/dtheta the elastic part of M at the current rest angle; when the rest
         angle moves, `power_nonconservative` holds the rest of the elastic power."""
-        theta, _, thigh, ankle = self.angles(q, q)
-        rest = self.rest_angle(thigh, ankle)
-        return (0.5 * self.k * (theta - rest) ** 2 + self.k1 / self.k2 * jnp.exp(-self.k2 * (theta - self.theta1))
+        theta, _ = self.spring.angle(q, q)
+        return (self.linear(q).potential(q) + self.k1 / self.k2 * jnp.exp(-self.k2 * (theta - self.theta1))
                 + self.k3 / self.k4 * jnp.exp(-self.k4 * (self.theta2 - theta)))  # fmt: skip
 
     def power_nonconservative(self, q, qd, t):
         """Damper and torque power, and the work of the moving rest angle (W): the elastic
         moment's power is -dV/dt - k (theta - rest) d(rest)/dt."""
-        theta, rate, thigh, ankle = self.angles(q, qd)
+        theta, _, thigh, ankle = self.angles(q, qd)
         _, _, thigh_rate, ankle_rate = self.angles(qd, qd)
         rest_rate = self.g_hip * thigh_rate + self.g_ankle * ankle_rate
-        return (-self.c * rate + self.torque) * rate - self.k * (theta - self.rest_angle(thigh, ankle)) * rest_rate
+        return self.linear(q).power_nonconservative(q, qd, t) - self.k * (theta - self.rest_angle(thigh, ankle)) * rest_rate
 
 
 def with_passive_knee(model: jaxmbd.Model, foot: str, *, name="knee", exponential=True, coupling=True, hip_ref=0.0, ankle_ref=0.0) -> jaxmbd.Model:
@@ -129,7 +153,6 @@ def with_passive_knee(model: jaxmbd.Model, foot: str, *, name="knee", exponentia
     if not coupling:
         value["g_hip"] = value["g_ankle"] = 0.0
     a = lambda v: jnp.asarray(float(v))
-    new = PassiveKnee(name, old.body_i, old.body_j, model.body_names.index(foot) + 1, old.k, old.c, old.theta0, old.torque,
-                      **{key: a(value[key]) for key in ("k1", "k2", "theta1", "k3", "k4", "theta2", "g_hip", "g_ankle")},
+    new = PassiveKnee(name, old, model.body_names.index(foot) + 1, **{key: a(value[key]) for key in RIENER_EDRICH},
                       hip_ref=a(hip_ref), ankle_ref=a(ankle_ref))  # fmt: skip
     return eqx.tree_at(lambda m: m.forces, model, model.forces[:index] + (new,) + model.forces[index + 1 :])

@@ -26,8 +26,9 @@ def knee_force(coupling=True):
     if not coupling:
         v["g_hip"] = v["g_ankle"] = jnp.asarray(0.0)
     a = jnp.asarray
-    return passive_knee.PassiveKnee("knee", 1, 2, 3, a(3.0), a(0.4), a(0.6), a(0.2), v["k1"], v["k2"], v["theta1"], v["k3"], v["k4"],
-                                    v["theta2"], v["g_hip"], v["g_ankle"], a(0.3), a(-0.1))  # fmt: skip
+    spring = jaxmbd.RotationalSpringDamper("knee", 1, 2, a(3.0), a(0.4), a(0.6), a(0.2))
+    return passive_knee.PassiveKnee("knee", spring, 3, v["k1"], v["k2"], v["theta1"], v["k3"], v["k4"], v["theta2"], v["g_hip"],
+                                    v["g_ankle"], a(0.3), a(-0.1))  # fmt: skip
 
 
 def state(theta, thigh=0.5, ankle=0.2, rates=(0.0, 0.0, 0.0)):
