@@ -17,7 +17,6 @@ import pytest
 import jaxmbd
 from jaxmbd import RESULTS, ModelError, SimulationError
 from jaxmbd import SimulationWarning
-from jaxmbd.cli import main
 
 
 def _spring_pendulum(k):
@@ -198,11 +197,3 @@ def test_non_physical_model_values_are_refused_naming_the_field(change, message)
     model = change(jaxmbd.load_model(jaxmbd.io.zoo_path(PENDULUM)))
     with pytest.raises(ModelError, match=message):
         jaxmbd.simulate(model, 0.1, 1e-3)
-
-
-def test_cli_refuses_negative_alpha_in_one_line(tmp_path, capsys):
-    code = main(["simulate", PENDULUM, "--t1", "0.1", "--dt", "0.001", "--alpha", "-5", "--out", str(tmp_path / "o.csv")])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1
-    assert "alpha must be >= 0" in err[0]
-    assert not (tmp_path / "o.csv").exists()

@@ -18,6 +18,13 @@ def wrap(angle):
     return np.angle(np.exp(1j * np.asarray(angle)))
 
 
+def write_file(folder, name, text):
+    """`folder / name` written with `text`: a small input file of a test."""
+    p = folder / name
+    p.write_text(text)
+    return p
+
+
 def central_difference(f, x, rel_step=1e-6):
     """Central finite-difference gradient of a scalar f at x (1-D float array), step rel_step |x_i|
     (or rel_step where x_i = 0)."""
