@@ -32,7 +32,8 @@ class AbstractSolver(eqx.Module):
 
 class AbstractFixedStep(AbstractSolver):
     """A fixed-step explicit Runge-Kutta method run in a `lax.scan`, one step of `dt` per
-    iteration. Options of the loop (fields of every fixed-step solver):
+    iteration. Options of the loop (fields declared here once, with their defaults, as diffrax's
+    `AbstractRungeKutta` declares `scan_kind`):
 
     - `project`: project q and qd back onto the constraints after each step (least-norm
       corrections; default False: Baumgarte stabilisation alone).
@@ -41,9 +42,9 @@ class AbstractFixedStep(AbstractSolver):
     - `unroll`: steps unrolled per loop iteration (speed only, default 1).
     """
 
-    project: eqx.AbstractVar[bool]
-    checkpoint: eqx.AbstractVar[bool]
-    unroll: eqx.AbstractVar[int]
+    project: bool = False
+    checkpoint: bool = True
+    unroll: int = 1
 
     def __check_init__(self):
         check_positive(type(self).__name__, unroll=self.unroll)
@@ -59,10 +60,6 @@ class AbstractFixedStep(AbstractSolver):
 class RK4(AbstractFixedStep):
     """The classical fourth-order Runge-Kutta method, fixed step."""
 
-    project: bool = False
-    checkpoint: bool = True
-    unroll: int = 1
-
     def step(self, rhs, t, y, h):
         k1, diagnostics = rhs(t, y)
         k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
@@ -73,10 +70,6 @@ class RK4(AbstractFixedStep):
 
 class Gill(AbstractFixedStep):
     """The Runge-Kutta-Gill method (Gill 1951, as in seed 000): fourth order, fixed step."""
-
-    project: bool = False
-    checkpoint: bool = True
-    unroll: int = 1
 
     def step(self, rhs, t, y, h):
         k1, diagnostics = rhs(t, y)
