@@ -95,20 +95,25 @@ class RotationalSpringDamper(AbstractForce):
     theta0: jax.Array
     torque: jax.Array
 
-    def _angle(self, q, qd):
+    def angle(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> tuple[Float[Array, ""], Float[Array, ""]]:
+        """(theta rad, thetadot rad/s): phi_i - phi_j and its rate."""
         return q[self.body_i, 2] - q[self.body_j, 2], qd[self.body_i, 2] - qd[self.body_j, 2]
 
+    def moment(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> Float[Array, ""]:
+        """The torque on body i (N m): -k (theta - theta0) - c thetadot + torque."""
+        theta, thetadot = self.angle(q, qd)
+        return -self.k * (theta - self.theta0) - self.c * thetadot + self.torque
+
     def generalized(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> AugmentedBodyArray:
-        theta, thetadot = self._angle(q, qd)
-        tau = -self.k * (theta - self.theta0) - self.c * thetadot + self.torque
+        tau = self.moment(q, qd)
         return jnp.zeros((q.shape[0], 3)).at[self.body_i, 2].add(tau).at[self.body_j, 2].add(-tau)
 
     def potential(self, q: AugmentedBodyArray) -> Float[Array, ""]:
-        theta, _ = self._angle(q, q)
+        theta, _ = self.angle(q, q)
         return 0.5 * self.k * (theta - self.theta0) ** 2
 
     def power_nonconservative(self, q: AugmentedBodyArray, qd: AugmentedBodyArray, t: RealScalarLike) -> Float[Array, ""]:
-        _, thetadot = self._angle(q, qd)
+        _, thetadot = self.angle(q, qd)
         return (-self.c * thetadot + self.torque) * thetadot
 
 

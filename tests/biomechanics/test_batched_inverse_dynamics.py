@@ -1,15 +1,20 @@
 """Many OpenSim trials of one model through one compiled engine program: windows of different
 lengths of OpenSim's subject01 walk in one batch, each against OpenSim's own inverse dynamics of
 those files; padding to length buckets leaves the reactions exact; programs are reused by
-structure, not by values; the traced programs kept on disk by the command line."""
+structure, not by values, and the least recently used dropped beyond `PROGRAMS_KEPT`; the traced
+programs kept on disk by the command line, named by the model structure alone."""
 
 import os
 import warnings
 
+import equinox as eqx
+import jax
 import numpy as np
 import pytest
+from helpers import driven_pendulum
 from helpers.paths import SHARED_ABSENT, SUBJECT01
 
+import jaxmbd
 from jaxmbd import inverse_dynamics
 from jaxmbd.biomech import batched, opensim_inverse_dynamics, opensim_inverse_dynamics_batch
 from jaxmbd.datasets import read_storage
@@ -93,6 +98,55 @@ def test_traced_programs_kept_on_disk(tmp_path, monkeypatch):
         monkeypatch.setattr(batched, "_PROGRAMS", {})
         np.testing.assert_array_equal(_quiet(opensim_inverse_dynamics, **_trial(0.6, 1.0)).values, first.values)
         assert kept.stat().st_size > 1000  # written again
+    finally:
+        batched.use_program_cache(None)
+
+
+def _pendulum_trial(n, length=0.8, mass=1.3):
+    """(model, times, motion) of the driven pendulum of `helpers` along its driver: n samples 0.01 s apart."""
+    model, _, _ = driven_pendulum(length, mass)
+    sol = jaxmbd.kinematics(model, 0.01 * (n - 1), 0.01)
+    return model, np.asarray(sol.t), (np.asarray(sol.q), np.asarray(sol.qd), np.asarray(sol.qdd))
+
+
+def test_program_table_drops_the_least_recently_used(monkeypatch):
+    """With room for two programs: trials in the length buckets 16, 24, 16 again and 32 compile
+    three programs and drop bucket 24's, the least recently used; bucket 16's is still served."""
+    monkeypatch.setattr(batched, "_PROGRAMS", {})
+    monkeypatch.setattr(batched, "PROGRAMS_KEPT", 2)
+
+    def compile_s(n):
+        model, t, motion = _pendulum_trial(n)
+        _, (info,) = batched.driver_reactions([model], [t], [motion])
+        return info["compile_s"]
+
+    assert [compile_s(n) > 0.0 for n in (10, 20, 12, 30)] == [True, True, False, True]
+    assert len(batched._PROGRAMS) == 2
+    assert compile_s(14) == 0.0 and compile_s(22) > 0.0  # 16 kept, 24 dropped
+
+
+def test_kept_program_names_the_structure_not_the_objects(tmp_path):
+    """Two pendulums built apart, of other values, share one kept-program name, and another
+    structure has another; a static sentinel whose text holds its address (as `object()`'s) is
+    named by its type, and a structure holding a function gets no name (nothing stable names it)."""
+
+    class Sentinel:
+        pass
+
+    class Tagged(eqx.Module):
+        model: jaxmbd.Model
+        tag: object = eqx.field(static=True)
+
+    key = lambda tree: batched._serialized_path(jax.tree_util.tree_structure(tree), ((2,), "<f8"))
+    batched.use_program_cache(tmp_path)
+    try:
+        pendulum, other = _pendulum_trial(3)[0], _pendulum_trial(3, length=1.1, mass=2.0)[0]
+        assert key(pendulum) is not None and key(pendulum) == key(other)
+        assert key(pendulum) != key(jaxmbd.models.double_pendulum())
+        assert " at 0x" in repr(Sentinel())
+        tagged = key(Tagged(pendulum, Sentinel()))
+        assert tagged is not None and tagged == key(Tagged(other, Sentinel())) != key(pendulum)
+        assert key(Tagged(pendulum, lambda t: t)) is None
     finally:
         batched.use_program_cache(None)
 
