@@ -113,6 +113,7 @@ def test_circle_contact_collision(impacts):
         assert (vb[k] - va[k]) / V0 == pytest.approx(impact_restitution("flores", e, V0, mu), abs=RESTITUTION_TOL)
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_run_continues_from_its_final_state(impacts):
     """Split during the e = 0.9 impacts and continued from `final_state`, the run repeats the
     unsplit one (contact memory and work carried in the `State`); restarted from q and qd alone,

@@ -62,6 +62,7 @@ def spring_problem(swings):
     return params, residuals, z0
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_synthetic_recovery_of_the_knee_spring(swings, spring_problem):
     """Simulated with known k, c, theta0 on the measured thigh motion, start 30 % away. Without
     noise the fit recovers them to 1e-6. With 0.5 deg noise the errors stay within three standard
@@ -107,6 +108,13 @@ def test_cli_fit_writes_its_report(tmp_path):
     assert report["train_rmse_deg"] < report["pendulum_train_rmse_deg"]
     for name in ("fit_result.json", "parameters.csv", "swing_fit.png", "loss.png", "correlation.png", "checkpoint.json", "fit_config.json"):
         assert (out / name).is_file(), name
+
+
+@pytest.mark.slow  # a long study (a second fit): run by scripts/slow-tests
+def test_cli_fit_resume_repeats_the_saved_options(tmp_path):
+    """`jaxmbd fit --resume DIR` continues with the options saved in DIR (here the three free parameters)."""
+    out = tmp_path / "fit"
+    assert cli.main(["fit", "--out", str(out), "--max-iter", "2", "--no-progress", "--free", "forces.knee.k,forces.knee.c,forces.knee.theta0"]) == 0
     assert cli.main(["fit", "--resume", str(out), "--no-progress"]) == 0
     resumed = json.loads((out / "fit_report.json").read_text())
     assert len(resumed["fit"]["parameters"]) == 3

@@ -83,6 +83,7 @@ def test_moment_slope_against_finite_differences():
         np.testing.assert_allclose(float(jax.grad(m)(theta)), fd, rtol=1e-7)
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_passive_terms_off_is_the_linear_spring_damper(swings):
     """With k1 = k3 = 0 and no coupling the passive knee is the linear spring-damper: the same
     swing, simulated by the engine, to round-off."""

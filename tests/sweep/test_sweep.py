@@ -161,6 +161,7 @@ _SHARDED = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_two_device_sharded_sweep_equals_one_device(tmp_path):
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
     done = subprocess.run([sys.executable, "-c", _SHARDED, str(tmp_path / "two")], env=env, cwd=ROOT,
