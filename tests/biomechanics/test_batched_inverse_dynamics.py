@@ -109,6 +109,7 @@ def _pendulum_trial(n, length=0.8, mass=1.3):
     return model, np.asarray(sol.t), (np.asarray(sol.q), np.asarray(sol.qd), np.asarray(sol.qdd))
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_program_table_drops_the_least_recently_used(monkeypatch):
     """With room for two programs: trials in the length buckets 16, 24, 16 again and 32 compile
     three programs and drop bucket 24's, the least recently used; bucket 16's is still served."""

@@ -74,7 +74,7 @@ def test_kvaerno5_solves_the_stiff_spring_pendulum(k, rtol, reference_dt):
 
 
 # ---- failures hold the last good state -----------------------------------------------------------
-@pytest.mark.parametrize("integrator", ["tsit5", "kvaerno5"])
+@pytest.mark.parametrize("integrator", ["tsit5", pytest.param("kvaerno5", marks=pytest.mark.slow)])  # the stiff one: a long study
 def test_adaptive_failure_is_dated_and_holds_the_last_good_state(integrator):
     """Out of steps part-way: the time is the first saved time not reached, every later sample
     repeats the last one reached, nothing is NaN or inf."""

@@ -103,6 +103,7 @@ def test_checkpoint_does_not_change_gradient(reverse):
     np.testing.assert_allclose(plain, reverse, rtol=AD_RTOL, atol=AD_RTOL * np.linalg.norm(reverse))
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_forward_mode_matches_reverse_mode(reverse):
     forward = np.asarray(jax.jit(jax.jacfwd(loss))(jnp.asarray(P0)))
     np.testing.assert_allclose(forward, reverse, rtol=AD_RTOL, atol=AD_RTOL * np.linalg.norm(reverse))

@@ -167,6 +167,7 @@ def test_config_refuses_the_built_in_problems_options(capsys):
     assert "not --problem" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_input_drives_its_coordinate(tmp_path):
     """An [[input]] prescribes the first rod of the double pendulum from a CSV column in deg:
     the simulated rod angle passes through the samples (the spline's knots), the target is the

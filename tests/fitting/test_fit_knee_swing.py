@@ -98,6 +98,7 @@ def test_identifiability_flags_the_mass_scale(swings):
     assert "bodies.shank.mass" in flagged and "bodies.shank.inertia" in flagged, result.identifiability
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_cli_fit_writes_its_report(tmp_path):
     out = tmp_path / "fit"
     assert cli.main(["fit", "--out", str(out), "--max-iter", "2", "--no-progress", "--free", "forces.knee.k,forces.knee.c,forces.knee.theta0"]) == 0

@@ -56,6 +56,7 @@ def test_hinge_fit_matches_closed_form_least_squares(stride):
         np.testing.assert_allclose(r, np.linalg.norm(np.asarray(p) - fitted_tibia), atol=1e-9)
 
 
+@pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_synthetic_hinge_recovery_and_unidentifiable_pair(stride):
     """Known hinge (chosen, every coordinate >= 10 mm from 0) -> tibia plateau path at the true
     flexions; the fit is driven by the flexions with 0.5 deg noise and starts 30 % away. The weld
