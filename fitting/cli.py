@@ -40,9 +40,10 @@ def add_parser(commands):
     )
     fit.add_argument("config", nargs="?", metavar="CONFIG.toml", help="a fit described by a TOML file: model, inputs, targets, "
                      "parameters, windows (see docs/fitting.md); the built-in problems' options do not apply")  # fmt: skip
-    fit.add_argument("--problem", choices=("swing", "residual"), default="swing",
+    fit.add_argument("--problem", choices=("swing", "residual", "joint"), default="swing",
                      help="swing: knee swing by forward simulation (default); residual: segment parameters from the "
-                     "pelvis residual loads of a stride (OpenSim data)")
+                     "pelvis residual loads of a stride (OpenSim data); joint: the swing knee and the foot contacts "
+                     "with one parameter vector, on the knee angles and ground reactions of one stride, reported on another")
     fit.add_argument("--trial", default="csu", metavar="TRIAL",
                      help="csu (embedded Cleveland State trial, default), a CSU-format file, or opensim-subject01 "
                      "(registry name; set JAXMBD_DATA_MIRROR for an offline copy)")
@@ -117,6 +118,8 @@ def run(args):
         report = _from_config(args, config, out)
     elif args.problem == "swing":
         report = _swing(args, out)
+    elif args.problem == "joint":
+        report = _joint(args, out)
     else:
         report = _residual(args, out)
     report["wall_time_s"] = time.perf_counter() - started
@@ -317,6 +320,61 @@ def _residual(args, out):
     result.write(out)
     _print_table(result)
     return {"problem": "residual", **report, "fit": result.to_dict()}
+
+
+def _joint(args, out):
+    from .problems import joint_gait, knee_swing_models
+
+    refused = [k for k in ("free", "offset_torque", "swing_ablation", "t0", "t1") if getattr(args, k) not in (None, False)]
+    if refused or args.optimizer != "lm":
+        name = (refused or ["optimizer"])[0].replace("_", "-").replace("swing-ablation", "ablation")
+        raise ConfigurationError(f"--{name} does not apply to the joint problem (it fits every swing and contact parameter by "
+                                 "Levenberg-Marquardt; --train/--heldout pick the strides)")  # fmt: skip
+    if args.mass is not None and not args.mass > 0:
+        raise ConfigurationError(f"--mass must be positive, got {args.mass}")
+    if args.ik or args.setup or args.trial == "opensim-subject01":
+        ik, grf, osim = _opensim_files(args)
+        if grf is None:
+            raise ConfigurationError(f"--ik {ik}: the joint problem needs the ground reactions too (--grf, or an --setup naming them)")
+        by_side = joint_gait.opensim_strides(ik, grf, osim, in_degrees=args.in_degrees, mass=args.mass)
+        side = args.side or "r"
+        other = "l" if side == "r" else "r"
+        train = _stride(by_side.get(side, []), args.train, f"{ik} {side}")
+        heldout = _stride(by_side.get(other, []) + by_side.get(side, []) if args.heldout else by_side.get(other, []), args.heldout,
+                          f"{ik} {other}", exclude=train)  # fmt: skip
+        source = ik
+    else:
+        if args.side not in (None, "r"):
+            raise ConfigurationError(f"--side {args.side}: a CSU trial has the right leg only")
+        strides = joint_gait.csu_strides(None if args.trial == "csu" else args.trial, 67.2 if args.mass is None else args.mass)
+        source = "embedded CSU trial" if args.trial == "csu" else args.trial
+        # the later stride trains (its markers are complete); the earlier one, whose stance has a marker gap, is held out
+        train = _stride(strides[::-1], args.train, source)
+        heldout = _stride(strides[::-1], args.heldout, source, exclude=train)
+    model_class = knee_swing_models.MODEL_CLASSES[args.swing_model or "passive"]
+    fit = joint_gait.fit_joint(train, heldout, model_class=model_class, max_iter=args.max_iter, out=out, resume=bool(args.resume),
+                               progress=not args.no_progress)  # fmt: skip
+    fit.result.write(out)
+    joint_gait.plot_joint(fit, out / "joint_fit.png")
+    _print_table(fit.result)
+    r = fit.report
+    for tag, stride in (("train", train), ("heldout", heldout)):
+        print(f"{'training' if tag == 'train' else 'held-out'} {stride.label}: swing knee RMSE {r[f'{tag}_knee_rmse_deg']:.2f} deg; stance "
+              f"vertical GRF r {r[f'{tag}_grf_vertical_r']:.3f}, RMS {r[f'{tag}_grf_vertical_rms_pct_bw']:.1f} % BW; AP r "
+              f"{r[f'{tag}_grf_ap_r']:.3f}, RMS {r[f'{tag}_grf_ap_rms_pct_bw']:.1f} % BW; CoP RMS {100 * r[f'{tag}_cop_rms_m']:.1f} cm")  # fmt: skip
+    return {"problem": "joint", **joint_gait.description(fit), "source": source, "train": train.window(), "heldout": heldout.window(),
+            **r, "warnings": [], "fit": fit.result.to_dict()}  # fmt: skip
+
+
+def _stride(strides, window, source, exclude=None):
+    """The first of `strides` inside `window` (t0, t1) s (any when None), other than `exclude`."""
+    found = [s for s in strides if s is not exclude and (window is None or (window[0] - 1e-6 <= min(s.stance.heel_strike, s.swing.time[0])
+             and max(s.stance.toe_off, s.swing.time[-1]) <= window[1] + 1e-6))]  # fmt: skip
+    if not found:
+        what = "" if window is None else f" inside {window[0]}-{window[1]} s"
+        have = [s.label for s in strides if s is not exclude]
+        raise ValueError(f"{source}: no complete stride (stance and swing of one foot){what} for the joint fit; found {have or 'none'}")
+    return found[0]
 
 
 def _print_table(result):

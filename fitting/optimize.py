@@ -221,7 +221,7 @@ _JACOBIANS_KEPT = 8
 def _jacobian(residuals, mode):
     key = (residuals, mode)
     if key not in _JACOBIANS:
-        _JACOBIANS[key] = jax.jit(jax.jacfwd(residuals) if mode == "forward" else jax.jacrev(residuals))
+        _JACOBIANS[key] = jax.jit(mode if callable(mode) else jax.jacfwd(residuals) if mode == "forward" else jax.jacrev(residuals))
         while len(_JACOBIANS) > _JACOBIANS_KEPT:
             _JACOBIANS.popitem(last=False)
     return _JACOBIANS[key]
@@ -230,7 +230,7 @@ def _jacobian(residuals, mode):
 def least_squares(
     residuals: Callable[..., jax.Array], params: ParameterSet, *, args: tuple = (), z0: ArrayLike | None = None,
     max_iter: int = 100, tol: float = 1e-10, out: str | os.PathLike[str] | None = None, resume: bool = False,
-    progress: bool = True, jacobian: str = "forward", data_rows: int | None = None,
+    progress: bool = True, jacobian: str | Callable[..., jax.Array] = "forward", data_rows: int | None = None,
 ) -> FitResult:
     """Minimise 0.5 |residuals(z)|^2 by Levenberg-Marquardt (Nielsen's damping update).
 
@@ -242,7 +242,8 @@ def least_squares(
       both fall below it, or the gradient is below tol * (1 + loss).
     - `out`: folder for the checkpoint; `resume`: continue from `out`'s checkpoint (a larger
       `max_iter` continues a fit stopped by `max_iter`; other options must be the same).
-    - `jacobian`: "forward" (jacfwd, best for few parameters) or "reverse" (jacrev).
+    - `jacobian`: "forward" (jacfwd, best for few parameters), "reverse" (jacrev), or a function
+      (z, *args) -> (n, p) that gives the Jacobian itself (for residuals in independent blocks).
     - `data_rows`: how many leading residuals are data (the rest priors), for the
       identifiability report (see `uncertainty`).
 
@@ -257,7 +258,7 @@ def least_squares(
     fn = lambda z: compiled(z, *args)
     jac_fn = lambda z: jacobian_of(z, *args)
     half_square = lambda z: 0.5 * float(np.sum(np.asarray(fn(jnp.asarray(z))) ** 2))
-    fingerprint = _fingerprint(params, "levenberg-marquardt", {"tol": tol, "jacobian": jacobian}, args)
+    fingerprint = _fingerprint(params, "levenberg-marquardt", {"tol": tol, "jacobian": jacobian if isinstance(jacobian, str) else "given"}, args)
     if resume:
         path, saved = _load(out, fingerprint, half_square)
         z, history, status, message = saved["z"], saved["history"], saved["status"], saved["message"]

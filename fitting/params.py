@@ -291,6 +291,10 @@ class ParameterSet:
             model = model.replace(mass=model.mass.at[rows].multiply((self.total_mass - held) / free))
         return model
 
+    def put(self, model: Model, index: int, value: jax.Array) -> Model:
+        """`model` with parameter number `index` (of `parameters`) at the physical `value`."""
+        return self._set(model, self.parameters[index], self._leaves[index], value)
+
     @staticmethod
     def _set(model, p, leaf, value) -> Model:
         if leaf is None:
@@ -328,3 +332,33 @@ class ParameterSet:
     def initial_values(self) -> dict:
         """{scalar name: physical start value} as floats."""
         return {k: float(v) for k, v in self.values(self.z0).items()}
+
+
+def concatenated(*sets: ParameterSet) -> ParameterSet:
+    """One `ParameterSet` over the tuple of the sets' models: its z is the sets' z vectors end
+    to end (`offsets` says where each starts), `apply(None, z)` the tuple of models each with its
+    set's parameters, and the priors those of every set. For fits of several models to several
+    signals with one parameter vector. Labels must differ between the sets; sets with a
+    `total_mass` or a `prior_weight` other than 1 are refused (their rescaling would be lost).
+
+    **Raises:** `ModelError` naming the set or label at fault."""
+    parameters = []
+    for i, s in enumerate(sets):
+        if s.total_mass is not None or s.prior_weight != 1.0:
+            raise ModelError(f"parameter set {i}: total_mass and prior_weight cannot be concatenated")
+        for j, (p, value) in enumerate(zip(s.parameters, s.split(s.z0))):
+            parameters.append(dataclasses.replace(p, initial=tuple(np.reshape(np.asarray(value), -1)) if np.ndim(value) else float(value),
+                                                  name=p.label, setter=_routed(s, i, j)))  # fmt: skip
+    return ParameterSet(tuple(s.model for s in sets), parameters)  # pyright: ignore[reportArgumentType]
+
+
+def offsets(*sets: ParameterSet) -> list[int]:
+    """Where each set's z starts in the z of `concatenated(*sets)`, and its end: (len(sets) + 1,)."""
+    return [0, *np.cumsum([len(s) for s in sets]).tolist()]
+
+
+def _routed(s: ParameterSet, i: int, j: int) -> Callable:
+    def setter(models, value):
+        return (*models[:i], s.put(models[i], j, value), *models[i + 1 :])
+
+    return setter

@@ -182,11 +182,12 @@ def program(params: ParameterSet, nsamples: int, dt: float) -> Program:
     return _PROGRAMS[key]
 
 
-def _stack(models):
+def stack_models(models: Sequence[jaxmbd.Model]) -> jaxmbd.Model:
+    """The models' leaves stacked along a new leading axis (b, ...), as `Program.residuals` takes them."""
     return jax.tree.map(lambda *leaves: jnp.stack(leaves), *models)
 
 
-def _data(swings, nsamples):
+def measured_knees(swings: Sequence[Swing], nsamples: int) -> tuple[jax.Array, jax.Array]:
     """Measured knee (b, nsamples - 1) rad after toe-off, zero-padded, and its 0/1 mask."""
     measured = np.zeros((len(swings), nsamples - 1))
     mask = np.zeros_like(measured)
@@ -218,7 +219,7 @@ class MultiSwingFit:
         model = class_model(s, self.model_class, self.refs) if model is None else model
         batch = [model] + [class_model(t, self.model_class, self.refs) for t in self.train[1:]]
         n = self.program.nsamples
-        r = np.asarray(self.program.residuals(z, _stack(batch), jnp.zeros((len(batch), n - 1)), jnp.ones((len(batch), n - 1))))
+        r = np.asarray(self.program.residuals(z, stack_models(batch), jnp.zeros((len(batch), n - 1)), jnp.ones((len(batch), n - 1))))
         first = np.asarray(model.q0)
         knee = np.concatenate([[first[0, 2] - first[1, 2]], np.deg2rad(r[: n - 1])])[: len(s.time)]
         if np.all(np.isfinite(knee)):
@@ -262,7 +263,7 @@ def fit_swings(
     params = ParameterSet(models[0], class_parameters(train[0], model_class, free))
     nsamples = max([len(s.time) for s in train] + [nsamples or 0])
     prog = program(params, nsamples, train[0].duration / (len(train[0].time) - 1))
-    args = (_stack(models), *_data(train, nsamples))
+    args = (stack_models(models), *measured_knees(train, nsamples))
     z0 = None if resume else knee_swing.grid_start(params, lambda z: prog.residuals(z, *args))
     rows = len(train) * (nsamples - 1)  # the data block, zero rows of the padding included
     result = least_squares(prog.residuals, params, args=args, z0=z0, max_iter=max_iter, out=out, resume=resume, progress=progress, data_rows=rows)

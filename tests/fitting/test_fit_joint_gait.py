@@ -1,0 +1,83 @@
+"""One parameter vector over several models (`params.concatenated`), a Levenberg-Marquardt fit
+with a Jacobian given by blocks, and the joint knee-swing and foot-contact fit
+(`jaxmbd.fitting.problems.joint_gait`, `jaxmbd fit --problem joint`)."""
+
+import json
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmbd
+from jaxmbd import ModelError
+from jaxmbd.fitting import Parameter, ParameterSet, least_squares
+from jaxmbd.fitting.params import concatenated, offsets
+from jaxmbd.fitting.problems import joint_gait
+
+
+def _two_sets():
+    pendulum = jaxmbd.models.spring_pendulum(k=2.0, c=0.5)
+    double = jaxmbd.models.double_pendulum()
+    a = ParameterSet(pendulum, [Parameter("forces.spring.k", "log", unit="N/m", prior=(2.5, 0.5)), Parameter("forces.spring.c")])
+    b = ParameterSet(double, [Parameter("bodies.rod1.mass", "log", prior=(1.0, 0.2)), Parameter("bodies.rod2.com", initial=(0.01, -0.02))])
+    return a, b
+
+
+def test_concatenated_set_applies_each_part_to_its_own_model():
+    a, b = _two_sets()
+    joint = concatenated(a, b)
+    assert offsets(a, b) == [0, 2, 5]
+    np.testing.assert_allclose(joint.z0, np.concatenate([a.z0, b.z0]), rtol=1e-14)
+    assert joint.names == a.names + b.names and joint.units == a.units + b.units
+    z = jnp.asarray([0.3, 0.1, -0.2, 0.04, 0.03])
+    got = joint.apply(None, z)
+    want = (a.apply(None, z[:2]), b.apply(None, z[2:]))
+    for g, w in zip(got, want):
+        for x, y in zip(jax.tree.leaves(g), jax.tree.leaves(w)):
+            np.testing.assert_array_equal(x, y)
+    np.testing.assert_allclose(joint.prior_residuals(z), np.concatenate([a.prior_residuals(z[:2]), b.prior_residuals(z[2:])]))
+    assert joint.values(z) == {**a.values(z[:2]), **b.values(z[2:])}
+
+
+def test_concatenated_set_refuses_what_it_would_lose():
+    a, _ = _two_sets()
+    with pytest.raises(ModelError, match="given twice"):
+        concatenated(a, a)
+    heavy = ParameterSet(jaxmbd.models.double_pendulum(), [Parameter("bodies.rod1.mass", "log")], total_mass=3.0)
+    with pytest.raises(ModelError, match="total_mass"):
+        concatenated(a, heavy)
+
+
+def test_least_squares_with_a_given_jacobian_reaches_the_closed_form():
+    """Two independent straight-line fits in one vector, the Jacobian given by blocks: the
+    optimum is each line's normal-equation solution, with the standard errors of each."""
+    rng = np.random.default_rng(3)
+    x = np.linspace(0.0, 2.0, 30)
+    y1, y2 = 1.5 + 0.7 * x + 0.05 * rng.normal(size=30), -0.4 + 2.0 * x + 0.05 * rng.normal(size=30)
+    pendulum = jaxmbd.models.spring_pendulum(k=1.0, c=1.0)
+    first = ParameterSet(pendulum, [Parameter("forces.spring.k", name="a1"), Parameter("forces.spring.c", name="b1")])
+    second = ParameterSet(pendulum, [Parameter("forces.spring.k", name="a2"), Parameter("forces.spring.c", name="b2")])
+    joint = concatenated(first, second)
+    X = np.column_stack([np.ones_like(x), x])
+    residuals = lambda z: jnp.concatenate([X @ z[:2] - y1, X @ z[2:] - y2])
+    blocks = lambda z: jnp.block([[X, np.zeros_like(X)], [np.zeros_like(X), X]])
+    result = least_squares(residuals, joint, jacobian=blocks, progress=False)
+    for zs, y in ((slice(0, 2), y1), (slice(2, 4), y2)):
+        coef = np.linalg.lstsq(X, y, rcond=None)[0]
+        np.testing.assert_allclose(np.asarray(result.z)[zs], coef, rtol=1e-9)
+    forward = least_squares(residuals, joint, progress=False)
+    np.testing.assert_allclose(result.z, forward.z, rtol=1e-10)
+    np.testing.assert_allclose(list(result.stderr.values()), list(forward.stderr.values()), rtol=1e-8)
+
+
+def test_strides_pair_each_stance_with_its_swing():
+    stance = lambda hs, to: types.SimpleNamespace(heel_strike=hs, toe_off=to)
+    stances = [stance(0.618, 1.409), stance(1.245, 2.017), stance(3.0, 3.5)]
+    swings = [(0.165, 0.618), (1.409, 1.852), (2.017 + 0.05, 2.4)]
+    pairs = joint_gait.pair(stances, swings)  # pyright: ignore[reportArgumentType]
+    assert [(s.heel_strike, w) for s, w in pairs] == [(0.618, (1.409, 1.852))]
+    # a stance whose following swing is missing takes the swing that ends at its heel strike
+    pairs = joint_gait.pair([stance(1.245, 2.017)], [(0.788, 1.245)])  # pyright: ignore[reportArgumentType]
+    assert pairs[0][1] == (0.788, 1.245)
