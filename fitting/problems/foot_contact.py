@@ -1,10 +1,8 @@
 """Ground reactions from foot contact spheres on prescribed real foot motion, fitted.
 
-The foot's motion is prescribed: the IK coordinates of a trial (low-pass filtered as in
-`jaxmbd.biomech.gait7_trial`) run through the sagittal chain of the .osim model (pelvis, hip, the moving knee
-centre of the knee CustomJoint, ankle) to give each foot's pose and velocity. The trial is on a
-treadmill, so the foot's state is taken in the frame of the belt (an inertial frame moving at
-the belt velocity, measured as the median ankle velocity in stance), where the ground is still.
+The foot's motion is prescribed (`foot_contact_data`: `csu_stances` from the Cleveland State
+markers, `opensim_stances` from any OpenSim trial's IK through its model's kinematics), in the
+frame of the treadmill belt, where the ground is still.
 Contact spheres are the engine's `GroundContact` elements on a one-body foot model
 (`foot_model`): circles fixed in the foot (points from its centre of mass, m), whose normal
 force (Hunt-Crossley by default) and smooth Coulomb friction are evaluated on the prescribed
@@ -31,39 +29,32 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import numpy.typing as npt
-from jaxtyping import Array, ArrayLike, Float
-from scipy.interpolate import CubicSpline
+from jaxtyping import Array, Float
 
 from jaxmbd import GroundContact, Model, ModelBuilder
-from jaxmbd.datasets import gait_events, lowpass, read_storage
-from jaxmbd.datasets import OsimModel, read_osim
-from jaxmbd.biomech.gait7 import COORDINATES, Segment, segments_from_osim
+from jaxmbd.biomech.gait7 import Segment as Segment
 from jaxmbd.geometry import rotate
 
 from ..optimize import least_squares
 from ..params import Parameter, ParameterSet
 from ..result import FitResult
+from .foot_contact_data import CUTOFF as CUTOFF
+from .foot_contact_data import G as G
+from .foot_contact_data import RADIUS as RADIUS
+from .foot_contact_data import Spheres as Spheres
+from .foot_contact_data import Stance as Stance
+from .foot_contact_data import csu_stances as csu_stances
+from .foot_contact_data import opensim_stances as opensim_stances
 
-#: Sphere centres {name: (x, y) m} in the foot's segment frame.
-Spheres = Mapping[str, tuple[float, float]]
-
-G = 9.80665
 # Normal force law and IK low-pass cutoff (Hz) of the default fit: chosen on the training stance
 # only (lowest training cost of hunt-crossley / lankarani-nikravesh / flores at 6 and 12 Hz; see
 # docs/contact-fitting.md). 12 Hz keeps the heel-strike rise that 6 Hz smooths away.
 LAW = "flores"
-CUTOFF = 12.0
-# Evaluation rate (Hz): every third sample of the 600 Hz force plates.
-RATE = 200.0
-# Time kept before heel strike and after toe-off (s), so that force predicted in swing costs.
-MARGIN = 0.04
-# Time step of the central differences of the (spline) foot positions (s).
-FD_STEP = 1e-5
 # Start layout in the foot segment frame (m, origin at the ankle, OpenSim talus axes): heel under
-# the calcaneus, forefoot under the metatarsal heads, toe under the toe tips; each sphere's height
-# is then set so that it sinks START["depth"] at its lowest in the training stance.
+# the calcaneus, forefoot under the metatarsal heads, toe under the toe tips, `RADIUS` m each;
+# each sphere's height is then set so that it sinks START["depth"] at its lowest in the training
+# stance. A stance's own `layout` (the CSU markers') replaces it.
 SPHERES = {"heel": (-0.045, -0.06), "forefoot": (0.13, -0.06), "toe": (0.20, -0.05)}
-RADIUS = 0.03
 # Start values: stiffness N/m^n, exponent n, Hunt-Crossley damping chi s/m (restitution for LN
 # and Flores), friction coefficient, smoothing velocity m/s, ground height m (the force plate's
 # py), depth m.
@@ -86,118 +77,11 @@ POSITION_BOX = None
 SHARED = ("exponent", "damping", "mu", "smoothing", "ground_height")
 
 
-@dataclasses.dataclass(frozen=True)
-class Stance:
-    """One foot's stance: `time` (n,) s; measured `fy`, `fx` (n,) N (vertical, AP) and `cop` (n,)
-    m (lab frame); the foot's centre-of-mass state `q`, `qd` (n, 3) [x, y, phi] m, rad and m/s,
-    rad/s in the belt frame, which moves at `belt_velocity` m/s and coincides with the lab at
-    time[0]; `heel_strike`, `toe_off` s; `body_weight` N; `side` "r"/"l"; `foot` the foot's
-    `Segment` (mass, inertia, centre of mass in its segment frame)."""
-
-    side: str
-    time: np.ndarray
-    fy: np.ndarray
-    fx: np.ndarray
-    cop: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    belt_velocity: float
-    heel_strike: float
-    toe_off: float
-    body_weight: float
-    foot: Segment
-
-    @property
-    def com(self) -> np.ndarray:
-        """(2,) m: the foot's centre of mass in its segment frame."""
-        return np.asarray(self.foot.com, float)
-
-    @property
-    def in_stance(self) -> np.ndarray:
-        """(n,) bool: between heel strike and toe-off."""
-        return (self.time >= self.heel_strike) & (self.time <= self.toe_off)
-
-    def lab_x(self, x: Float[ArrayLike, " n"]) -> Float[Array, " n"] | np.ndarray:
-        """Lab-frame x (n,) m of belt-frame x (n,) m."""
-        return x + self.belt_velocity * (self.time - self.time[0])
-
-
-def coordinate_splines(ik_path: str | os.PathLike[str], cutoff: float = 6.0, order: int = 4) -> dict[str, CubicSpline]:
-    """Cubic splines of the IK coordinates (rad, m), zero-lag Butterworth filtered at `cutoff` Hz."""
-    ik = read_storage(ik_path)
-    rate = 1.0 / float(np.mean(np.diff(ik.time)))
-    out = {}
-    for c in COORDINATES:
-        v = ik.data[:, ik.columns.index(c)]
-        if ik.in_degrees and c not in ("pelvis_tx", "pelvis_ty"):
-            v = np.deg2rad(v)
-        out[c] = CubicSpline(ik.time, lowpass(v, rate, cutoff, order) if cutoff else v)
-    return out
-
-
-def foot_pose(osim: OsimModel, splines: Mapping[str, CubicSpline], side: str, t: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """Ankle position (n, 2) m and foot angle (n,) rad at times t (n,) through the sagittal chain
-    of `osim` with its moving knee centre."""
-    c = {k: splines[k](t) for k in COORDINATES}
-    hip_j, knee_j, ankle_j = (osim.joints[f"{j}_{side}"] for j in ("hip", "knee", "ankle"))
-    tilt = c["pelvis_tilt"]
-    hip = np.stack([c["pelvis_tx"], c["pelvis_ty"]], -1) + rotate(tilt, np.asarray(hip_j.parent.translation[:2]))
-    a_thigh = tilt + c[f"hip_flexion_{side}"]
-    theta = c[f"knee_angle_{side}"]
-    knee_local = np.array([knee_j.parent.translation[:2] + knee_j.translation(x)[:2] for x in theta]) - hip_j.child.translation[:2]
-    knee = hip + rotate(a_thigh, knee_local)
-    a_shank = a_thigh + theta
-    ankle = knee + rotate(a_shank, np.asarray(ankle_j.parent.translation[:2]) - knee_j.child.translation[:2])
-    return ankle - ankle_j.child.translation[:2], a_shank + c[f"ankle_angle_{side}"]
-
-
-def foot_state(
-    osim: OsimModel, splines: Mapping[str, CubicSpline], side: str, t: np.ndarray, com: npt.ArrayLike
-) -> tuple[np.ndarray, np.ndarray]:
-    """Centre-of-mass pose q (n, 3) and velocity qd (n, 3) of the foot (central differences of
-    step `FD_STEP` of the spline chain) in the lab frame."""
-    def pose(s):
-        ankle, phi = foot_pose(osim, splines, side, s)
-        return np.column_stack([ankle + rotate(phi, np.asarray(com)[None]), phi])
-
-    return pose(t), (pose(t + FD_STEP) - pose(t - FD_STEP)) / (2 * FD_STEP)
-
-
-def load_trial(
-    folder: str | os.PathLike[str], *, cutoff: float = CUTOFF, order: int = 4, rate: float = RATE, margin: float = MARGIN
-) -> dict[str, list[Stance]]:
+def load_trial(folder: str | os.PathLike[str], *, cutoff: float = CUTOFF) -> dict[str, list[Stance]]:
     """The complete stances of both feet in OpenSim's subject01 walk (or a folder with the same
-    files): {"r": [Stance, ...], "l": [...]}, each from heel strike - margin to toe-off + margin."""
-    osim = read_osim(os.path.join(folder, "subject01.osim"))
-    splines = coordinate_splines(os.path.join(folder, "subject01_walk_IK.mot"), cutoff, order)
-    grf = read_storage(os.path.join(folder, "subject01_walk_grf.mot"))
-    col = lambda name: grf.data[:, grf.columns.index(name)]
-    t_ik = splines["pelvis_tx"].x
-    weight = sum(b.mass for b in osim.bodies.values()) * G
-    out = {}
-    for side, prefix in (("r", ""), ("l", "1_")):
-        foot = segments_from_osim(osim, side).foot
-        com = np.asarray(foot.com, float)
-        fy = col(prefix + "ground_force_vy")
-        events = gait_events(grf.time, fy)
-        stances = []
-        for hs in events.heel_strikes:
-            later = events.toe_offs[events.toe_offs > hs]
-            if not later.size or hs - margin < t_ik[0] or later[0] + margin > t_ik[-1]:
-                continue
-            t = np.arange(hs - margin, later[0] + margin, 1.0 / rate)
-            q, qd = foot_state(osim, splines, side, t, com)
-            ankle_vx = qd[:, 0] + qd[:, 2] * rotate(q[:, 2], com[None])[:, 1]
-            belt = float(np.median(ankle_vx[(t >= hs) & (t <= later[0])]))
-            q[:, 0] -= belt * (t - t[0])
-            qd[:, 0] -= belt
-            fx, px = (np.interp(t, grf.time, col(prefix + f"ground_force_{c}")) for c in ("vx", "px"))
-            stances.append(Stance(
-                side, t, np.interp(t, grf.time, fy), fx, px, q, qd, belt,
-                float(hs), float(later[0]), weight, foot,
-            ))  # fmt: skip
-        out[side] = stances
-    return out
+    files): `opensim_stances` of subject01_walk_IK.mot, subject01_walk_grf.mot, subject01.osim."""
+    files = ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")
+    return opensim_stances(*(os.path.join(folder, f) for f in files), cutoff=cutoff)
 
 
 def contacts(model: Model) -> list[GroundContact]:
@@ -230,11 +114,11 @@ def foot_model(
     start: Mapping[str, float] | None = None,
 ) -> tuple[Model, dict[str, float]]:
     """The stance's foot as one free body with a `GroundContact` per sphere {name: (x, y) m in the segment frame}
-    (default `SPHERES`), each sphere's height set so that it sinks `start["depth"]` at its lowest
+    (default the stance's `layout`, else `SPHERES`), each sphere's height set so that it sinks `start["depth"]` at its lowest
     in `stance`. Returns (model, touch {name: y m from the centre of mass at which it would just
     touch})."""
     start = {**START, **(start or {})}
-    spheres = SPHERES if spheres is None else spheres
+    spheres = (stance.layout or SPHERES) if spheres is None else spheres
     damping = start["damping"] if law == "hunt-crossley" else start["restitution"]
     mb = ModelBuilder(gravity=(0.0, -G))
     mb.body("foot", stance.foot.mass, stance.foot.izz, stance.q[0], stance.qd[0])

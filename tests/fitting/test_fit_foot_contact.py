@@ -127,18 +127,26 @@ def test_heldout_stance_fit(fit):
 @needs_data
 @pytest.mark.slow
 def test_prescribed_foot_matches_engine_kinematics():
-    """The closed-form chain (with the moving knee) against jaxmbd.kinematics of the driven
-    7-body model of `jaxmbd.biomech.gait7_trial` (constraint solve), foot_r pose and velocity."""
+    """The foot of the OpenSim loader (the model's own kinematics, legs found by topology, the
+    moving knee) against jaxmbd.kinematics of the driven 7-body model of
+    `jaxmbd.biomech.gait7_trial` (constraint solve), foot_r pose and velocity."""
     from jaxmbd import kinematics
     from jaxmbd.biomech import gait7_trial
+    from jaxmbd.biomech import SagittalModel
+    from jaxmbd.biomech.legs import legs
     from jaxmbd.datasets import read_osim
     from jaxmbd.biomech.gait7 import COORDINATES, pose
+    from jaxmbd.fitting.problems import foot_contact_data
 
     paths = [os.path.join(DATA, f) for f in ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")]
     model, knots, coords, segments, _ = gait7_trial.trial_model(*paths, window=(0.9, 1.0), moving_knee=True)
     k0 = int(np.argmin(np.abs(knots - 0.9)))
     sol = kinematics(model, knots[k0] + 0.05, 1 / 60, t0=knots[k0], q_guess=pose(segments, dict(zip(COORDINATES, coords[k0]))))
-    q, qd = foot_contact.foot_state(read_osim(paths[2]), foot_contact.coordinate_splines(paths[0]), "r", np.asarray(sol.t), segments.foot.com)
+    sag = SagittalModel(read_osim(paths[2]))
+    leg = legs(sag)["r"]
+    np.testing.assert_allclose(leg.foot.com, segments.foot.com, atol=1e-12)
+    spline = foot_contact_data.coordinate_splines(sag, paths[0], cutoff=6.0)
+    q, qd = foot_contact_data.foot_state(sag, leg, spline, np.asarray(sol.t))
     i = model.body_names.index("foot_r")
     np.testing.assert_allclose(np.asarray(sol.q)[:, i], q, atol=1e-12)
     np.testing.assert_allclose(np.asarray(sol.qd)[:, i], qd, atol=1e-5)
