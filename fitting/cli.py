@@ -9,6 +9,10 @@ swing_fit.png, loss.png, correlation.png, checkpoint.json (the one-file checkpoi
 `jaxmbd.fitting.optimize`) and fit_config.json (what `--resume` repeats), each written atomically.
 `--resume` of a fit killed before its first checkpoint runs it again from the start.
 
+`jaxmbd fit --problem joint` fits the swing knee and the foot contacts with one parameter vector
+to one stride's knee angles and ground reactions and reports on another (`problems.joint_gait`):
+joint_fit.png in place of the swing figures, checkpoints in start-<i>/ (one per contact start).
+
 `jaxmbd fit CONFIG.toml` runs the fit a TOML file describes instead (`fit_config`, `config_fit`;
 docs/fitting.md): the same files, with fit_windows.png (measured against fitted, per target and
 window) in place of the swing figures and fit_config.json naming the config file.

@@ -336,7 +336,7 @@ class ParameterSet:
 
 def concatenated(*sets: ParameterSet) -> ParameterSet:
     """One `ParameterSet` over the tuple of the sets' models: its z is the sets' z vectors end
-    to end (`offsets` says where each starts), `apply(None, z)` the tuple of models each with its
+    to end, `apply(None, z)` the tuple of models each with its
     set's parameters, and the priors those of every set. For fits of several models to several
     signals with one parameter vector. Labels must differ between the sets; sets with a
     `total_mass` or a `prior_weight` other than 1 are refused (their rescaling would be lost).
@@ -350,11 +350,6 @@ def concatenated(*sets: ParameterSet) -> ParameterSet:
             parameters.append(dataclasses.replace(p, initial=tuple(np.reshape(np.asarray(value), -1)) if np.ndim(value) else float(value),
                                                   name=p.label, setter=_routed(s, i, j)))  # fmt: skip
     return ParameterSet(tuple(s.model for s in sets), parameters)  # pyright: ignore[reportArgumentType]
-
-
-def offsets(*sets: ParameterSet) -> list[int]:
-    """Where each set's z starts in the z of `concatenated(*sets)`, and its end: (len(sets) + 1,)."""
-    return [0, *np.cumsum([len(s) for s in sets]).tolist()]
 
 
 def _routed(s: ParameterSet, i: int, j: int) -> Callable:

@@ -78,11 +78,13 @@ def uncertainty(
 
     data = jac if data_rows is None else jac[:data_rows]
     scales = np.where(values != 0, np.abs(values), 1.0) if scales is None else np.asarray(scales, float)
+    scales = np.where(np.isfinite(scales) & (scales > 0), scales, 1.0)  # a value driven to infinity: no scale of its own
     relative = data * scales
     _, rs, rvt = np.linalg.svd(relative, full_matrices=False)
     top = rs[0] if rs.size and rs[0] > 0 else 1.0
     rs = rs / top
-    warnings = []
+    warnings = [f"{names[int(i)]} went to {values[i]}: the data do not bound it (its term has no effect at the optimum)"
+                for i in np.nonzero(~np.isfinite(values))[0]]  # fmt: skip
     for k in np.nonzero(rs < WEAK_DIRECTION)[0]:
         warnings.append(
             f"weakly determined combination (relative singular value {rs[k]:.1e}): relative changes "

@@ -10,10 +10,13 @@ named by what it fits:
 - `orthosis_geometry` (`fit_geometry`, `fit_spring`): the seed-002 knee orthosis's hinge
   fitted to the healthy knee's tibia path, then its spring to the knee loads;
 - `foot_contact` (`fit_grf`): foot contact spheres on prescribed foot motion fitted to the
-  measured ground reactions.
+  measured ground reactions;
+- `joint_gait` (`fit_joint`): the swing knee and the foot contacts with one parameter vector, on
+  the knee angles and ground reactions of one stride.
 """
 
 from . import foot_contact as foot_contact
+from . import joint_gait as joint_gait
 from . import knee_swing as knee_swing
 from . import knee_swing_data as knee_swing_data
 from . import knee_swing_models as knee_swing_models
@@ -21,6 +24,7 @@ from . import orthosis_geometry as orthosis_geometry
 from . import passive_knee as passive_knee
 from . import residual_loads as residual_loads
 from .foot_contact import fit_grf as fit_grf
+from .joint_gait import fit_joint as fit_joint
 from .knee_swing import fit_swing as fit_swing
 from .knee_swing_models import fit_swings as fit_swings
 from .knee_swing_models import leave_one_out as leave_one_out

@@ -26,7 +26,7 @@ with its own drivers and initial state.
 
 import dataclasses
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..optimize import least_squares
-from ..params import ParameterSet, concatenated, offsets
+from ..params import ParameterSet, concatenated
 from ..result import FitResult
 from . import foot_contact, knee_swing, knee_swing_data, knee_swing_models
 from .foot_contact import Stance
@@ -154,43 +154,23 @@ def fit_joint(
     swings, refs, swing_params, prog, swing_args, knee_rows = _swing_block(train.swing, heldout.swing, model_class, free)
     swing_residuals = lambda zs: prog.residuals(zs, *swing_args)
     zs0 = None if resume else knee_swing.grid_start(swing_params, swing_residuals)
-    best = None
+    best, built = None, None
     for i, overrides in enumerate(foot_contact.STARTS):
         foot, touch = foot_contact.foot_model(train.stance, start=overrides)
         contact_params = ParameterSet(foot, foot_contact.default_parameters(foot, touch))
-        joint = concatenated(swing_params, contact_params)
-        _, split, _ = offsets(swing_params, contact_params)
-
-        def blocks(z, contact_params=contact_params, split=split):
-            zs, zc = z[:split], z[split:]
-            grf = foot_contact.grf_residuals(contact_params.apply(None, zc), train.stance)
-            return swing_residuals(zs), grf, contact_params.prior_residuals(zc)
-
-        def residuals(z, blocks=blocks):
-            knee, grf, contact_prior = blocks(z)
-            return jnp.concatenate([KNEE_WEIGHT * knee[:knee_rows], GRF_WEIGHT * grf, knee[knee_rows:], contact_prior])
-
-        def jacobian(z, blocks=blocks, split=split):
-            zs, zc = z[:split], z[split:]
-            js = jax.jacfwd(lambda a: blocks(jnp.concatenate([a, zc]))[0])(zs)
-            jg, jp = jax.jacfwd(lambda b: blocks(jnp.concatenate([zs, b]))[1:])(zc)
-            zero = lambda rows, cols: jnp.zeros((rows, cols))
-            ns, nc = zs.shape[0], zc.shape[0]
-            return jnp.concatenate([
-                jnp.concatenate([KNEE_WEIGHT * js[:knee_rows], zero(knee_rows, nc)], 1),
-                jnp.concatenate([zero(jg.shape[0], ns), GRF_WEIGHT * jg], 1),
-                jnp.concatenate([js[knee_rows:], zero(js.shape[0] - knee_rows, nc)], 1),
-                jnp.concatenate([zero(jp.shape[0], ns), jp], 1),
-            ])  # fmt: skip
-
+        spec = [(p.label, str(p.transform), p.prior) for p in contact_params.parameters]
+        if built is None or built[0] != spec:  # the starts differ in start values only: one compiled program serves them all
+            built = (spec, contact_params, *joint_residuals(swing_residuals, knee_rows, contact_params, train.stance))
+        _, base, residuals, jacobian = built
+        joint = concatenated(swing_params, base)
         z0 = None if resume else jnp.concatenate([jnp.asarray(zs0), contact_params.z0])
         folder = None if out is None else os.path.join(out, f"start-{i}")
         rows = knee_rows + 2 * train.stance.time.shape[0]
-        result = least_squares(jax.jit(residuals), joint, z0=z0, max_iter=max_iter, out=folder, resume=resume, progress=progress,
+        result = least_squares(residuals, joint, z0=z0, max_iter=max_iter, out=folder, resume=resume, progress=progress,
                                jacobian=jacobian, data_rows=rows)  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:
-            best = (cost, result, joint, contact_params, split)
+            best = (cost, result, joint, base, len(swing_params))
     assert best is not None
     _, result, joint, contact_params, split = best
     z = np.asarray(result.z)
@@ -198,6 +178,38 @@ def fit_joint(
     foot = contact_params.apply(None, jnp.asarray(z[split:]))
     curves, report = evaluate(swing_fit, foot, dataclasses.replace(train, swing=swings[0]), dataclasses.replace(heldout, swing=swings[1]))
     return JointFit(result, joint, swing_fit, foot, train, heldout, curves, report)
+
+
+def joint_residuals(
+    swing_residuals: Callable[[jax.Array], jax.Array], knee_rows: int, contact_params: ParameterSet, stance: Stance
+) -> tuple[Callable[[jax.Array], jax.Array], Callable[[jax.Array], jax.Array]]:
+    """The compiled joint residuals z -> [knee rows * KNEE_WEIGHT, GRF rows * GRF_WEIGHT, swing
+    priors, contact priors] and their Jacobian assembled from the two blocks."""
+    split = len(contact_params.z0)
+
+    def blocks(z):
+        zs, zc = z[:-split], z[-split:]
+        grf = foot_contact.grf_residuals(contact_params.apply(None, zc), stance)
+        return swing_residuals(zs), grf, contact_params.prior_residuals(zc)
+
+    def residuals(z):
+        knee, grf, contact_prior = blocks(z)
+        return jnp.concatenate([KNEE_WEIGHT * knee[:knee_rows], GRF_WEIGHT * grf, knee[knee_rows:], contact_prior])
+
+    def jacobian(z):
+        zs, zc = z[:-split], z[-split:]
+        js = jax.jacfwd(lambda a: blocks(jnp.concatenate([a, zc]))[0])(zs)
+        jg, jp = jax.jacfwd(lambda b: blocks(jnp.concatenate([zs, b]))[1:])(zc)
+        ns, nc = zs.shape[0], zc.shape[0]
+        zero = jnp.zeros
+        return jnp.concatenate([
+            jnp.concatenate([KNEE_WEIGHT * js[:knee_rows], zero((knee_rows, nc))], 1),
+            jnp.concatenate([zero((jg.shape[0], ns)), GRF_WEIGHT * jg], 1),
+            jnp.concatenate([js[knee_rows:], zero((js.shape[0] - knee_rows, nc))], 1),
+            jnp.concatenate([zero((jp.shape[0], ns)), jp], 1),
+        ])  # fmt: skip
+
+    return jax.jit(residuals), jacobian
 
 
 def _block_result(result: FitResult, params: ParameterSet, z: np.ndarray) -> FitResult:

@@ -13,7 +13,7 @@ import pytest
 import jaxmbd
 from jaxmbd import ModelError
 from jaxmbd.fitting import Parameter, ParameterSet, least_squares
-from jaxmbd.fitting.params import concatenated, offsets
+from jaxmbd.fitting.params import concatenated
 from jaxmbd.fitting.problems import joint_gait
 
 
@@ -28,7 +28,6 @@ def _two_sets():
 def test_concatenated_set_applies_each_part_to_its_own_model():
     a, b = _two_sets()
     joint = concatenated(a, b)
-    assert offsets(a, b) == [0, 2, 5]
     np.testing.assert_allclose(joint.z0, np.concatenate([a.z0, b.z0]), rtol=1e-14)
     assert joint.names == a.names + b.names and joint.units == a.units + b.units
     z = jnp.asarray([0.3, 0.1, -0.2, 0.04, 0.03])
@@ -81,3 +80,69 @@ def test_strides_pair_each_stance_with_its_swing():
     # a stance whose following swing is missing takes the swing that ends at its heel strike
     pairs = joint_gait.pair([stance(1.245, 2.017)], [(0.788, 1.245)])  # pyright: ignore[reportArgumentType]
     assert pairs[0][1] == (0.788, 1.245)
+
+
+def test_a_parameter_driven_to_infinity_is_named_not_a_crash():
+    """A log parameter whose term stops acting (a contact that never touches) can run off to
+    infinity; the uncertainty report names it instead of failing in its SVD."""
+    from jaxmbd.fitting.uncertainty import uncertainty
+
+    rng = np.random.default_rng(0)
+    jac = np.column_stack([rng.normal(size=20), rng.normal(size=20), np.zeros(20)])
+    unc = uncertainty(jac, 0.1 * rng.normal(size=20), [1.0, 2.0, np.inf], ["a", "b", "heel.stiffness"], 20, [1.0, 2.0, np.inf])
+    assert np.isfinite(unc.stderr[:2]).all() and unc.stderr[2] == np.inf
+    assert any(w.startswith("heel.stiffness went to inf") for w in unc.warnings)
+
+
+def test_csu_strides_are_the_trials_two_gait_cycles():
+    """The embedded trial's strides: each complete stance (force plate above 20 N) with the
+    swing from its toe-off to the next heel strike (events of the data README)."""
+    strides = joint_gait.csu_strides()
+    events = [(s.stance.heel_strike, s.stance.toe_off, s.swing.time[0], s.swing.time[-1]) for s in strides]
+    np.testing.assert_allclose(events, [(7.21, 7.986, 7.99, 8.40), (8.404, 9.173, 9.18, 9.59)], atol=0.011)
+    for s in strides:
+        assert s.stance.side == "r" and 60 < s.stance.body_weight / 9.80665 < 75
+
+
+@pytest.mark.parametrize("option, message", [(["--free", "forces.knee.k"], "--free does not apply to the joint problem"),
+                                             (["--side", "l"], "a CSU trial has the right leg only"),
+                                             (["--optimizer", "adam"], "--optimizer does not apply to the joint problem")])  # fmt: skip
+def test_cli_joint_refuses_options_that_do_not_apply(tmp_path, capsys, option, message):
+    from jaxmbd import cli
+
+    assert cli.main(["fit", "--problem", "joint", "--out", str(tmp_path), "--no-progress", *option]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_joint_jacobian_by_blocks_is_the_full_jacobian():
+    """The Jacobian assembled from the swing and contact blocks equals forward-mode
+    differentiation of the whole residual vector (so no parameter of one block acts on the
+    other's rows), at a point away from the start."""
+    from jaxmbd.fitting.problems import foot_contact, knee_swing_models
+
+    train, heldout = joint_gait.csu_strides()[::-1]
+    _, _, swing_params, prog, args, rows = joint_gait._swing_block(train.swing, heldout.swing, knee_swing_models.MODEL_CLASSES["passive"], None)
+    foot, touch = foot_contact.foot_model(train.stance)
+    contact_params = ParameterSet(foot, foot_contact.default_parameters(foot, touch))
+    residuals, jacobian = joint_gait.joint_residuals(lambda zs: prog.residuals(zs, *args), rows, contact_params, train.stance)
+    z = jnp.concatenate([swing_params.z0, contact_params.z0]) + 0.05 * jnp.asarray(np.random.default_rng(1).normal(size=len(swing_params) + len(contact_params)))
+    np.testing.assert_allclose(jacobian(z), jax.jacfwd(residuals)(z), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_cli_joint_fit_on_the_embedded_trial(tmp_path):
+    """`jaxmbd fit --problem joint`: the report's keys, finite figures, and a fit that beats its
+    baselines on the held-out stride's swing."""
+    from jaxmbd import cli
+
+    out = tmp_path / "joint"
+    assert cli.main(["fit", "--problem", "joint", "--out", str(out), "--no-progress", "--max-iter", "30"]) == 0
+    report = json.loads((out / "fit_report.json").read_text())
+    for tag in ("train", "heldout"):
+        for key in ("knee_rmse_deg", "grf_vertical_r", "grf_vertical_rms_pct_bw", "grf_ap_r", "grf_ap_rms_pct_bw", "cop_rms_m"):
+            assert np.isfinite(report[f"{tag}_{key}"]), key
+    assert report["problem"] == "joint" and report["train"]["heel_strike_s"] > report["heldout"]["heel_strike_s"]
+    assert report["heldout_knee_rmse_deg"] < min(report["swing"]["replay_heldout_rmse_deg"], report["swing"]["pendulum_heldout_rmse_deg"])
+    assert report["train_grf_vertical_r"] > 0.9 and report["heldout_grf_vertical_r"] > 0.85
+    assert (out / "joint_fit.png").stat().st_size > 10_000 and (out / "start-1").is_dir()
