@@ -9,6 +9,13 @@ swing_fit.png, loss.png, correlation.png, checkpoint.json (the one-file checkpoi
 `jaxmbd.fitting.optimize`) and fit_config.json (what `--resume` repeats), each written atomically.
 `--resume` of a fit killed before its first checkpoint runs it again from the start.
 
+`jaxmbd fit --problem contact` fits heel, forefoot and toe contact spheres of a foot with
+prescribed motion to the ground reaction of one stance and reports on another
+(`problems.foot_contact`): by default the embedded CSU trial, trained on the stance 8.404-9.173 s
+and held out on 7.20-7.986 s; with OpenSim files, trained on the `--side` foot (default r) and held
+out on the other foot. It writes grf_fit.png and contact-fit.toml (the fitted foot as a model
+file) beside the report, and one checkpoint folder per start (start-0, start-1).
+
 `jaxmbd fit CONFIG.toml` runs the fit a TOML file describes instead (`fit_config`, `config_fit`;
 docs/fitting.md): the same files, with fit_windows.png (measured against fitted, per target and
 window) in place of the swing figures and fit_config.json naming the config file.
@@ -30,6 +37,8 @@ DEFAULT_OUT = "fit-output"
 CONFIG = "fit_config.json"
 REPORT = "fit_report.json"
 DEFAULT_MAX_ITER = 60
+#: The contact problem's default (each of its two starts converges within it on the CSU and subject01 trials).
+CONTACT_MAX_ITER = 150
 
 
 def add_parser(commands):
@@ -40,9 +49,10 @@ def add_parser(commands):
     )
     fit.add_argument("config", nargs="?", metavar="CONFIG.toml", help="a fit described by a TOML file: model, inputs, targets, "
                      "parameters, windows (see docs/fitting.md); the built-in problems' options do not apply")  # fmt: skip
-    fit.add_argument("--problem", choices=("swing", "residual"), default="swing",
+    fit.add_argument("--problem", choices=("swing", "residual", "contact"), default="swing",
                      help="swing: knee swing by forward simulation (default); residual: segment parameters from the "
-                     "pelvis residual loads of a stride (OpenSim data)")
+                     "pelvis residual loads of a stride (OpenSim data); contact: foot contact spheres fitted to the "
+                     "ground reaction of one stance, tested on another (CSU or OpenSim data)")
     fit.add_argument("--trial", default="csu", metavar="TRIAL",
                      help="csu (embedded Cleveland State trial, default), a CSU-format file, or opensim-subject01 "
                      "(registry name; set JAXMBD_DATA_MIRROR for an offline copy)")
@@ -55,10 +65,12 @@ def add_parser(commands):
     fit.add_argument("--in-degrees", type=yes_no, metavar="yes|no", help="the coordinates' angle unit, when the file does not say")
     fit.add_argument("--mass", type=float, metavar="KG", help="body mass: CSU trials (default 67.2 kg); OpenSim trials scale the "
                      "model's segments to it")  # fmt: skip
-    fit.add_argument("--side", choices=("l", "r"), help="leg of an OpenSim trial (swing problem; default l)")
+    fit.add_argument("--side", choices=("l", "r"), help="leg of an OpenSim trial (swing problem; default l); contact problem: "
+                     "the foot trained on (default r), the other one is held out")  # fmt: skip
     fit.add_argument("--train", nargs=2, type=float, metavar=("T0", "T1"),
-                     help="training swing: toe-off, heel strike (s); residual problem: the stride analysed")
-    fit.add_argument("--heldout", nargs=2, type=float, metavar=("T0", "T1"), help="held-out swing (s)")
+                     help="training swing: toe-off, heel strike (s); residual problem: the stride analysed; contact problem: "
+                     "the training stance, heel strike and toe-off (s)")  # fmt: skip
+    fit.add_argument("--heldout", nargs=2, type=float, metavar=("T0", "T1"), help="held-out swing (s); contact problem: held-out stance")
     fit.add_argument("--t0", type=float, metavar="T0", help="swings are looked for from this time (s) on")
     fit.add_argument("--t1", type=float, metavar="T1", help="swings are looked for up to this time (s)")
     fit.add_argument("--free", metavar="NAMES", help="comma-separated free parameters (default: all of the problem's)")
@@ -71,7 +83,8 @@ def add_parser(commands):
                      "(one training swing, no cross-validation)")  # fmt: skip
     fit.add_argument("--optimizer", choices=("lm", "adam", "lbfgs"), default="lm",
                      help="lm: Levenberg-Marquardt (default); adam or lbfgs (optax) on the same loss")
-    fit.add_argument("--max-iter", type=int, metavar="N", help=f"iterations (default {DEFAULT_MAX_ITER}; CONFIG.toml: its [optimizer] max_iter)")
+    fit.add_argument("--max-iter", type=int, metavar="N", help=f"iterations (default {DEFAULT_MAX_ITER}, contact problem {CONTACT_MAX_ITER} per start; CONFIG.toml: its "
+                     "[optimizer] max_iter)")  # fmt: skip
     fit.add_argument("--out", default=DEFAULT_OUT, metavar="DIR", help=f"output folder (default ./{DEFAULT_OUT})")
     fit.add_argument("--resume", metavar="DIR", help="continue the interrupted fit in DIR with its saved options")
     fit.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -101,15 +114,18 @@ def run(args):
         args.config = None
         for k, v in saved.items():
             setattr(args, k, v)
-        args.resume = (out / CHECKPOINT).is_file()  # killed before the first checkpoint: start again
+        # killed before the first checkpoint: start again (the contact problem: per start)
+        args.resume = (out / CHECKPOINT).is_file() or any(out.glob(f"*/{CHECKPOINT}"))
     else:
         out = pathlib.Path(args.out)
     config = _load_config(args)
     if not args.resume:
         out.mkdir(parents=True, exist_ok=True)
-        (out / CHECKPOINT).unlink(missing_ok=True)  # an earlier fit's: gone before its options are replaced
+        for old in [out / CHECKPOINT, *out.glob(f"start-*/{CHECKPOINT}")]:  # an earlier fit's: gone before its options are replaced
+            old.unlink(missing_ok=True)
         if config is None:
-            args.max_iter = DEFAULT_MAX_ITER if args.max_iter is None else args.max_iter
+            default = CONTACT_MAX_ITER if args.problem == "contact" else DEFAULT_MAX_ITER
+            args.max_iter = default if args.max_iter is None else args.max_iter
         keys = OPTIONS if config is None else CONFIG_OPTIONS
         write_atomic(out / CONFIG, json.dumps({k: getattr(args, k) for k in keys}, indent=2) + "\n")
     started = time.perf_counter()
@@ -117,6 +133,8 @@ def run(args):
         report = _from_config(args, config, out)
     elif args.problem == "swing":
         report = _swing(args, out)
+    elif args.problem == "contact":
+        report = _contact(args, out)
     else:
         report = _residual(args, out)
     report["wall_time_s"] = time.perf_counter() - started
@@ -297,6 +315,103 @@ def _within(windows, args):
     t0 = -np.inf if args.t0 is None else args.t0
     t1 = np.inf if args.t1 is None else args.t1
     return [w for w in windows if w[0] >= t0 and w[1] <= t1]
+
+
+#: Options of the other built-in problems, refused by the contact problem when given.
+NOT_CONTACT = ("swing_model", "swing_ablation", "offset_torque", "optimizer")
+#: A stance given by --train / --heldout matches a found one whose heel strike and toe-off lie this close (s).
+STANCE_TOLERANCE = 0.05
+
+
+def _contact(args, out):
+    from .problems import foot_contact
+
+    given = [k for k in NOT_CONTACT if getattr(args, k) != BUILT_IN_DEFAULTS[k]]
+    if given:
+        raise ConfigurationError(f"--problem contact does not take --{given[0].replace('_', '-').replace('swing-ablation', 'ablation')} "
+                                 "(an option of the swing problem; the contact problem is fitted by Levenberg-Marquardt)")  # fmt: skip
+    if args.mass is not None and not args.mass > 0:
+        raise ConfigurationError(f"--mass must be positive, got {args.mass}")
+    if args.ik or args.setup or args.trial == "opensim-subject01":
+        ik, grf, osim = _opensim_files(args)
+        if grf is None:
+            raise ConfigurationError(f"--ik {ik}: the contact problem needs the ground reactions too (--grf)")
+        loads = None
+        if args.setup:
+            from jaxmbd.datasets import read_inverse_dynamics_setup
+
+            loads = read_inverse_dynamics_setup(args.setup).external_loads_file
+        side = args.side or "r"
+        found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads)
+        if args.mass is not None:
+            found = {k: [foot_contact.with_body_mass(s, args.mass) for s in v] for k, v in found.items()}
+        other = "l" if side == "r" else "r"
+        train = _stance(found.get(side, []), args.train, "--train", f"{grf}: {side} foot")
+        heldout = _stance(found.get(other, []), args.heldout, "--heldout", f"{grf}: {other} foot")
+    else:
+        if args.side == "l":
+            raise ConfigurationError("--side l: the CSU trial is of the right leg (its stances are trained and held out on that foot)")
+        data = None if args.trial == "csu" else args.trial
+        found = foot_contact.csu_stances(data, mass=67.2 if args.mass is None else args.mass)
+        source = found[0].source if found else str(data or "the embedded CSU trial")
+        if len(found) < 2 and not (args.train and args.heldout):
+            raise ValueError(f"{source}: {len(found)} complete stance(s) found from the force plate above 20 N; the fit needs two")
+        train = _stance(found, args.train, "--train", source, default=1)
+        heldout = _stance(found, args.heldout, "--heldout", source, default=0)
+        if train is heldout:
+            raise ConfigurationError(f"--train and --heldout pick the same stance ({train.heel_strike:.3f}-{train.toe_off:.3f} s)")
+    free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
+    fit = foot_contact.fit_grf(train, heldout, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress)
+    result = fit.result
+    result.write(out)
+    foot_contact.plot_grf(fit, out / "grf_fit.png")
+    from jaxmbd import dump_model
+
+    write_atomic(out / "contact-fit.toml", dump_model(fit.model, name=f"foot with contacts fitted to {train.source} stance "
+                                                      f"{train.heel_strike:.3f}-{train.toe_off:.3f} s"))  # fmt: skip
+    _print_table(result)
+    figures = {}
+    for tag, stance in (("train", fit.train), ("heldout", fit.heldout)):
+        r = fit.report[tag]
+        figures.update({f"{tag}_grf_vertical_r": r["vertical"]["r"], f"{tag}_grf_vertical_rms_pct_bw": r["vertical"]["rms_bw_pct"],
+                        f"{tag}_grf_ap_r": r["ap"]["r"], f"{tag}_grf_ap_rms_pct_bw": r["ap"]["rms_bw_pct"], f"{tag}_cop_rms_m": r["cop_rms_m"]})  # fmt: skip
+        print(f"{'training' if tag == 'train' else 'held-out'} stance ({stance.side}) {stance.heel_strike:.3f}-{stance.toe_off:.3f} s: "
+              f"vertical r {r['vertical']['r']:.3f}, RMS {r['vertical']['rms_bw_pct']:.1f} % BW; AP r {r['ap']['r']:.3f}, "
+              f"RMS {r['ap']['rms_bw_pct']:.1f} % BW; CoP RMS {100 * r['cop_rms_m']:.1f} cm")  # fmt: skip
+    first = foot_contact.contacts(fit.model)[0]
+    return {
+        "problem": "contact",
+        "model_class": f"{first.law} normal force and smooth Coulomb friction ({first.friction}) on {len(foot_contact.contacts(fit.model))} "
+        f"contact spheres ({', '.join(c.name for c in foot_contact.contacts(fit.model))}; radius {first.radius:g} m) of a one-body "
+        "foot whose motion is prescribed",
+        "signals": "measured: vertical and anterior-posterior ground reaction (N) and centre of pressure (m) of each stance, the "
+        "training stance's forces the target; prescribed: the foot's pose and velocity from the filtered markers (CSU) or IK "
+        "(OpenSim), in the frame of the treadmill belt; the held-out foot levelled to the training one from its kinematics alone",
+        "train": _stance_entry(fit.train),
+        "heldout": _stance_entry(fit.heldout),
+        **figures,
+        "warnings": foot_contact.plausibility(fit),
+        "fit": result.to_dict(),
+    }
+
+
+def _stance(stances, window, option, source, default=0):
+    """The stance of `stances` that `window` (heel strike, toe-off s, or None: stances[default]) names."""
+    found = ", ".join(f"{s.heel_strike:.3f}-{s.toe_off:.3f}" for s in stances) or "none"
+    if window is None:
+        if len(stances) <= default:
+            raise ValueError(f"{source}: {len(stances)} complete stance(s) found (vertical force above 20 N); the fit needs a "
+                             "training and a held-out stance")  # fmt: skip
+        return stances[default]
+    for s in stances:
+        if abs(s.heel_strike - window[0]) <= STANCE_TOLERANCE and abs(s.toe_off - window[1]) <= STANCE_TOLERANCE:
+            return s
+    raise ConfigurationError(f"{option} {window[0]:g} {window[1]:g}: no complete stance of {source} starts and ends within "
+                             f"{STANCE_TOLERANCE:g} s of these times; found (heel strike-toe-off s): {found}")  # fmt: skip
+
+
+def _stance_entry(stance):
+    return {"source": stance.source, "side": stance.side, "t0_s": stance.heel_strike, "t1_s": stance.toe_off}
 
 
 def _residual(args, out):

@@ -21,6 +21,7 @@ kinematics alone.
 import dataclasses
 import math
 import os
+import pathlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -32,10 +33,11 @@ import numpy.typing as npt
 from jaxtyping import Array, Float
 
 from jaxmbd import GroundContact, Model, ModelBuilder
+from jaxmbd.files import figure, save_figure
 from jaxmbd.biomech.gait7 import Segment as Segment
 from jaxmbd.geometry import rotate
 
-from ..optimize import least_squares
+from ..optimize import CHECKPOINT, least_squares
 from ..params import Parameter, ParameterSet
 from ..result import FitResult
 from .foot_contact_data import CUTOFF as CUTOFF
@@ -257,10 +259,16 @@ def evaluate(model: Model, train: Stance, heldout: Stance) -> tuple[dict[str, di
     return curves, report
 
 
+def start_folder(out: str | os.PathLike[str], k: int) -> pathlib.Path:
+    """The checkpoint folder of start k (0-based) of `fit_grf` inside `out`."""
+    return pathlib.Path(out) / f"start-{k}"
+
+
 @dataclasses.dataclass
 class GrfFit:
     """`result` (`FitResult`), `params` (`ParameterSet`), the fitted foot `model`, the `train`
-    and (levelled) `heldout` stances, the predicted `curves` and the `report` (see `evaluate`)."""
+    and (levelled) `heldout` stances, the predicted `curves`, the `report` (see `evaluate`) and
+    `heldout_measured`, the held-out stance before levelling."""
 
     result: FitResult
     params: ParameterSet
@@ -269,6 +277,7 @@ class GrfFit:
     heldout: Stance
     curves: dict
     report: dict
+    heldout_measured: Stance
 
 
 def fit_grf(
@@ -287,6 +296,8 @@ def fit_grf(
     rotate: bool = False,
     shared_stiffness: bool = False,
     progress: bool = False,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
 ) -> GrfFit:
     """Fit the foot contacts to `train`'s measured vertical and AP GRF (Levenberg-Marquardt with
     the position priors) from `foot_model(train, spheres, ...)` and evaluate them on `heldout`
@@ -294,17 +305,22 @@ def fit_grf(
 
     `start`: overrides of `START` (dict), or a list of them for a multi-start that keeps the fit
     of lowest training cost (default `STARTS`); the held-out stance plays no part in the choice.
-    `shared_stiffness`: one stiffness for all spheres instead of one each."""
+    `shared_stiffness`: one stiffness for all spheres instead of one each. `out`: a folder that
+    gets one checkpoint folder per start (`start_folder`); `resume` continues each start that
+    has a checkpoint there (a finished one returns its fit) and fits the others afresh."""
     starts = STARTS if start is None else [start] if isinstance(start, dict) else list(start)
     best = None
-    for overrides in starts:
+    for k, overrides in enumerate(starts):
         model, touch = foot_model(train, spheres, radius=RADIUS if radius is None else radius, law=law, friction=friction, start=overrides)
         params = ParameterSet(model, default_parameters(model, touch, free, shared_stiffness))
 
         def residuals(z, params=params):
             return jnp.concatenate([grf_residuals(params.apply(None, z), train, ap_weight), params.prior_residuals(z)])
 
-        result = least_squares(jax.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * train.time.shape[0])
+        folder = None if out is None else start_folder(out, k)
+        again = resume and folder is not None and (folder / CHECKPOINT).is_file()
+        result = least_squares(jax.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * train.time.shape[0],
+                               out=folder, resume=again)  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:
             best = (cost, result, params)
@@ -312,6 +328,61 @@ def fit_grf(
         raise ValueError("fit_grf: no start values (start=[])")
     _, result, params = best
     fitted = params.apply(None, jnp.asarray(result.z))
-    heldout = level(heldout, train, fitted, rotate) if levelled else heldout
-    curves, report = evaluate(fitted, train, heldout)
-    return GrfFit(result, params, fitted, train, heldout, curves, report)
+    levelled_heldout = level(heldout, train, fitted, rotate) if levelled else heldout
+    curves, report = evaluate(fitted, train, levelled_heldout)
+    return GrfFit(result, params, fitted, train, levelled_heldout, curves, report, heldout)
+
+
+#: A training vertical r below this, or a held-out foot levelled by more than `LEVEL_WARNING` m,
+#: is reported: the data (side, stance times, force columns, units) are likely off.
+TRAIN_R_MIN = 0.9
+LEVEL_WARNING = 0.01
+
+
+def plausibility(fit: GrfFit) -> list[str]:
+    """Warnings for a fit no foot makes: a poor training fit, a held-out foot far from the
+    training foot's height."""
+    notes = []
+    r = fit.report["train"]["vertical"]["r"]
+    if not r >= TRAIN_R_MIN:
+        notes.append(f"the fitted contacts miss the training stance's vertical force (r {r:.3f} < {TRAIN_R_MIN:g}): check the side, "
+                     "the stance times, the force columns and the coordinate unit")  # fmt: skip
+    raised = float(np.mean(fit.heldout.q[:, 1] - fit.heldout_measured.q[:, 1]))
+    if abs(raised) > LEVEL_WARNING:
+        notes.append(f"the held-out foot was moved {1000 * raised:+.1f} mm to the training foot's height (`level`): the kinematics "
+                     "of the two stances disagree on the foot's height")  # fmt: skip
+    return notes
+
+
+def with_body_mass(stance: Stance, mass: float) -> Stance:
+    """`stance` of a subject of `mass` kg: body weight, and the foot's mass and inertia scaled."""
+    scale = mass * G / stance.body_weight
+    foot = dataclasses.replace(stance.foot, mass=stance.foot.mass * scale, izz=stance.foot.izz * scale)
+    return dataclasses.replace(stance, body_weight=mass * G, foot=foot)
+
+
+def plot_grf(fit: GrfFit, path: str | os.PathLike[str]) -> None:
+    """Measured against predicted vertical and AP GRF (N) and centre of pressure (m, lab, where
+    the measured fy > 20 % BW) of the training and held-out stances (PNG, written atomically, on
+    a `matplotlib.figure.Figure`)."""
+    fig, axes = figure((11, 8), 3, 2, sharex="col")
+    for col, (tag, stance) in enumerate((("train", fit.train), ("heldout", fit.heldout))):
+        c, r, t = fit.curves[tag], fit.report[tag], stance.time
+        name = f"{'training' if tag == 'train' else 'held-out'} stance ({stance.side})"
+        for row, key, label in ((0, "fy", "vertical"), (1, "fx", "anterior-posterior")):
+            ax = axes[row, col]
+            ax.plot(t, getattr(stance, key), "k-", label="measured")
+            ax.plot(t, c[key], "C3--", label="contact model")
+            m = r["vertical" if key == "fy" else "ap"]
+            ax.set_title(f"{name}: {label} GRF, r = {m['r']:.3f}, RMS = {m['rms_bw_pct']:.1f} % BW", fontsize=9)
+            ax.set_ylabel("N")
+        loaded = stance.fy > 0.2 * stance.body_weight
+        ax = axes[2, col]
+        ax.plot(t[loaded], stance.cop[loaded], "k.", ms=3, label="measured")
+        ax.plot(t[loaded], c["cop"][loaded], "C3--", label="contact model")
+        ax.set_title(f"centre of pressure (fy > 20 % BW): RMS {100 * r['cop_rms_m']:.1f} cm", fontsize=9)
+        ax.set_ylabel("x (m, lab)")
+        ax.set_xlabel("time (s)")
+    axes[0, 0].legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)

@@ -6,8 +6,11 @@ import numpy as np
 import pytest
 
 from jaxmbd.biomech import csu_leg
+from jaxmbd.datasets import DataFormatError
 from jaxmbd.fitting.problems import foot_contact
 from jaxmbd.geometry import rotate
+
+from helpers.paths import SUBJECT01, needs_shared
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +82,80 @@ def test_csu_stances_of_a_loaded_trial_and_bad_mass(csu):
     assert again[1].foot.mass == pytest.approx(0.0145 * 80.0)
     with pytest.raises(ValueError, match="body mass"):
         foot_contact.csu_stances(mass=0.0)
+
+
+# The earlier subject01-only loader (the gait7 chain of subject01.osim written out by hand) gave,
+# for the right and left stances: heel strike, toe-off (s), belt velocity (m/s), and at sample 40
+# the foot's q [x m, y m, phi rad] and qd, fy N, fx N, cop m.
+EARLIER = {
+    "r": (0.6181779724279948, 1.4086472888836172, -1.0874325965596319,
+          [0.9990782871789246, 0.07666516240446969, 0.021036900474709123], [-0.02466072643725581, -0.07189130794560405, -0.34019192438807655],
+          740.400616222493, -98.18611235116909, 0.7360746095528581),
+    "l": (1.2451939093090028, 2.017089844196774, -1.0935133505318415,
+          [0.9962313732573462, 0.07350033451222636, -0.00463952225769422], [-0.007022289282318184, -0.08168124901938856, -0.29900950389537273],
+          752.9384053777965, -101.82335927811138, 0.7147243272563527),
+}  # fmt: skip
+FILES = ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")
+
+
+def _check_earlier(stances):
+    for side, (hs, to, belt, q, qd, fy, fx, cop) in EARLIER.items():
+        (s,) = stances[side]
+        assert (s.heel_strike, s.toe_off) == pytest.approx((hs, to), abs=1e-12)
+        assert s.belt_velocity == pytest.approx(belt, abs=1e-9) and s.body_weight == pytest.approx(72.6 * foot_contact.G, rel=1e-3)
+        np.testing.assert_allclose(s.q[40], q, atol=1e-12)
+        np.testing.assert_allclose(s.qd[40], qd, atol=1e-8)  # central differences of step 1e-5 s
+        assert (s.fy[40], s.fx[40], s.cop[40]) == pytest.approx((fy, fx, cop), abs=1e-9)
+
+
+def _renamed_grf(tmp_path, rename):
+    """A copy of subject01's GRF file with its column labels renamed by `rename(label)`."""
+    lines = (SUBJECT01 / FILES[1]).read_text().splitlines(keepends=True)
+    k = next(i for i, line in enumerate(lines) if line.startswith("time"))
+    lines[k] = "\t".join(rename(c) for c in lines[k].rstrip("\r\n").split("\t")) + "\n"
+    path = tmp_path / "walk_grf.mot"
+    path.write_text("".join(lines))
+    return path
+
+
+SIDE_NAMES = {
+    "ground_force_r_vy": lambda c: c.replace("1_ground_", "ground_").replace("_force_", "_force_l_").replace("_torque_", "_torque_l_")
+    if c.startswith("1_") else c.replace("_force_", "_force_r_").replace("_torque_", "_torque_r_"),
+    "r_ground_force_vy": lambda c: c.replace("1_ground", "l_ground") if c.startswith("1_") else c if c == "time" else "r_" + c,
+    "nearest body": lambda c: c.replace("1_ground", "left_foot_ground") if c.startswith("1_") else c if c == "time" else "plate2_" + c,
+}
+
+
+@needs_shared
+def test_opensim_stances_are_the_earlier_loaders():
+    """subject01 through the general loader (legs by topology, the model's own kinematics):
+    the numbers of the earlier subject01-only loader, to rounding."""
+    _check_earlier(foot_contact.load_trial(SUBJECT01))
+
+
+@needs_shared
+@pytest.mark.parametrize("layout", sorted(SIDE_NAMES))
+def test_opensim_stances_find_the_feet_of_renamed_columns(tmp_path, layout):
+    """The same stances from GRF columns named by side, or by nothing that says the side (the
+    groups go to the foot nearest their centre of pressure)."""
+    grf = _renamed_grf(tmp_path, SIDE_NAMES[layout])
+    _check_earlier(foot_contact.opensim_stances(SUBJECT01 / FILES[0], grf, SUBJECT01 / FILES[2]))
+
+
+@needs_shared
+def test_opensim_stances_with_external_loads_swapped(tmp_path):
+    """An ExternalLoads file decides: one that applies the '1_' group to calcn_r makes it the right foot."""
+    xml = (SUBJECT01 / "subject01_walk_grf.xml").read_text()
+    swapped = xml.replace("<applied_to_body>calcn_r<", "<applied_to_body>X<").replace("<applied_to_body>calcn_l<", "<applied_to_body>calcn_r<")
+    loads = tmp_path / "loads.xml"
+    loads.write_text(swapped.replace("<applied_to_body>X<", "<applied_to_body>calcn_l<"))
+    found = foot_contact.opensim_stances(*(SUBJECT01 / f for f in FILES), external_loads=loads)
+    assert found["r"][0].heel_strike == pytest.approx(EARLIER["l"][0], abs=1e-12)
+    assert found["l"][0].heel_strike == pytest.approx(EARLIER["r"][0], abs=1e-12)
+
+
+@needs_shared
+def test_opensim_stances_of_an_unknown_column_layout(tmp_path):
+    grf = _renamed_grf(tmp_path, lambda c: c.replace("ground_force_v", "Fv").replace("ground_force_p", "COP").replace("ground_torque_", "T"))
+    with pytest.raises(DataFormatError, match=str(grf)):
+        foot_contact.opensim_stances(SUBJECT01 / FILES[0], grf, SUBJECT01 / FILES[2])

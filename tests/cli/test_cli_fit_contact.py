@@ -1,0 +1,122 @@
+"""`jaxmbd fit --problem contact`: the report of the default run on the embedded CSU trial, its
+resume, OpenSim files, and the options and inputs it refuses (before anything is compiled)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from jaxmbd import cli
+from jaxmbd.fitting import optimize
+
+from helpers.paths import SUBJECT01, needs_shared
+
+FIGURES = [f"{tag}_{name}" for tag in ("train", "heldout")
+           for name in ("grf_vertical_r", "grf_vertical_rms_pct_bw", "grf_ap_r", "grf_ap_rms_pct_bw", "cop_rms_m")]  # fmt: skip
+FILES = ("fit_report.json", "fit_result.json", "parameters.csv", "history.csv", "grf_fit.png", "contact-fit.toml", "fit_config.json")
+# Training vertical r of the default run measured 0.951 (docs/contact-fitting.md); a fit that
+# lost the stance's shape (a wrong sign, side or unit) falls far below this.
+TRAIN_VERTICAL_R_MIN = 0.93
+# The heel-to-MT5 marker distance of the CSU foot is 0.174 m: a CoP error as large as the foot is off it.
+FOOT_LENGTH = 0.174
+
+
+def _report(out):
+    return json.loads((out / "fit_report.json").read_text())
+
+
+@pytest.mark.slow  # about 40 s: two starts of the fit
+def test_default_contact_fit_report(tmp_path, capsys):
+    out = tmp_path / "fit"
+    assert cli.main(["fit", "--problem", "contact", "--out", str(out), "--no-progress"]) == 0
+    report = _report(out)
+    assert report["problem"] == "contact" and all((out / f).is_file() for f in FILES)
+    for key in FIGURES:
+        assert math.isfinite(report[key]), key
+        assert -1.0 <= report[key] <= 1.0 if key.endswith("_r") else report[key] > 0.0, key
+    assert report["train_grf_vertical_r"] > TRAIN_VERTICAL_R_MIN
+    assert report["train_cop_rms_m"] < FOOT_LENGTH / 2 and report["heldout_cop_rms_m"] < FOOT_LENGTH / 2
+    assert (report["train"]["t0_s"], report["train"]["t1_s"]) == pytest.approx((8.404, 9.173), abs=2e-3)
+    assert (report["heldout"]["t0_s"], report["heldout"]["t1_s"]) == pytest.approx((7.20, 7.986), abs=2e-3)
+    assert report["train"]["side"] == report["heldout"]["side"] == "r"
+    assert "held-out stance (r) 7.200-7.986 s: vertical r" in capsys.readouterr().out
+
+
+@pytest.mark.slow  # three runs of a short fit
+def test_contact_resume_continues_to_the_same_numbers(tmp_path, monkeypatch):
+    """A fit interrupted (Ctrl-C) in its second start (after the 8th checkpoint write: start 0's 5
+    iterations, then 3 of start 1's) and resumed gives the report of the uninterrupted fit."""
+    argv = ["fit", "--problem", "contact", "--max-iter", "5", "--no-progress", "--out"]
+    assert cli.main([*argv, str(tmp_path / "full")]) == 0
+    real, calls = optimize.write_atomic, []
+
+    def write(path, data):
+        real(path, data)
+        calls.append(path)
+        if len(calls) == 8:
+            raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(optimize, "write_atomic", write)
+        assert cli.main([*argv, str(tmp_path / "cut")]) == 130
+    assert json.loads((tmp_path / "cut" / "start-1" / "checkpoint.json").read_text())["payload"]["iteration"] == 3
+    checkpoints = []
+
+    def counted(path, data):
+        real(path, data)
+        checkpoints.extend([path] if path.name == "checkpoint.json" else [])
+
+    with monkeypatch.context() as m:
+        m.setattr(optimize, "write_atomic", counted)
+        assert cli.main(["fit", "--resume", str(tmp_path / "cut"), "--no-progress"]) == 0
+    assert [p.parent.name for p in checkpoints] == ["start-1", "start-1"]  # start 0 done, start 1 continued: iterations 4 and 5
+    full, resumed = _report(tmp_path / "full"), _report(tmp_path / "cut")
+    assert resumed["fit"] == full["fit"]
+    assert [resumed[k] for k in FIGURES] == [full[k] for k in FIGURES]
+    assert (tmp_path / "cut" / "history.csv").read_text() == (tmp_path / "full" / "history.csv").read_text()
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--swing-model", "linear"], "--problem contact does not take --swing-model"),
+    (["--optimizer", "adam"], "--problem contact does not take --optimizer"),
+    (["--side", "l"], "--side l: the CSU trial is of the right leg"),
+    (["--mass", "-3"], "--mass must be positive"),
+    (["--train", "1", "2"], "--train 1 2: no complete stance of"),
+    (["--train", "8.404", "9.173", "--heldout", "8.40", "9.17"], "--train and --heldout pick the same stance"),
+])  # fmt: skip
+def test_contact_options_refused(tmp_path, capsys, argv, message):
+    assert cli.main(["fit", "--problem", "contact", "--out", str(tmp_path), "--no-progress", *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "internal error" not in err
+
+
+def test_contact_needs_the_grf_of_opensim_files(tmp_path, capsys):
+    assert cli.main(["fit", "--problem", "contact", "--ik", "walk_ik.mot", "--model", "m.osim", "--out", str(tmp_path), "--no-progress"]) == 2
+    assert "the contact problem needs the ground reactions too (--grf)" in capsys.readouterr().err
+
+
+@needs_shared
+def test_contact_grf_file_it_cannot_read(tmp_path, capsys):
+    """A GRF file without ground-reaction columns: one error line naming the file, exit 2."""
+    grf = tmp_path / "plates.mot"
+    text = (SUBJECT01 / "subject01_walk_grf.mot").read_text()
+    grf.write_text(text.replace("ground_force_v", "Fv").replace("ground_force_p", "COP").replace("ground_torque_", "T"))
+    files = ["--ik", str(SUBJECT01 / "subject01_walk_IK.mot"), "--grf", str(grf), "--model", str(SUBJECT01 / "subject01.osim")]
+    assert cli.main(["fit", "--problem", "contact", *files, "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert str(grf) in err and "no ground reaction columns" in err
+
+
+@needs_shared
+@pytest.mark.slow  # two starts of the fit on subject01
+def test_contact_fit_of_opensim_files(tmp_path):
+    """Any OpenSim trial by its three files: trained on the right foot, held out on the left, the
+    numbers of docs/contact-fitting.md (train r 0.978, held out 0.933)."""
+    files = ["--ik", str(SUBJECT01 / "subject01_walk_IK.mot"), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"),
+             "--model", str(SUBJECT01 / "subject01.osim")]  # fmt: skip
+    assert cli.main(["fit", "--problem", "contact", *files, "--out", str(tmp_path), "--no-progress"]) == 0
+    report = _report(tmp_path)
+    assert (report["train"]["side"], report["heldout"]["side"]) == ("r", "l")
+    assert report["train_grf_vertical_r"] > 0.97 and report["heldout_grf_vertical_r"] > 0.925
+    assert np.isfinite([report[k] for k in FIGURES]).all()
