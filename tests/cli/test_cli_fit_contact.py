@@ -120,3 +120,21 @@ def test_contact_fit_of_opensim_files(tmp_path):
     assert (report["train"]["side"], report["heldout"]["side"]) == ("r", "l")
     assert report["train_grf_vertical_r"] > 0.97 and report["heldout_grf_vertical_r"] > 0.925
     assert np.isfinite([report[k] for k in FIGURES]).all()
+
+
+@needs_shared
+def test_contact_setup_finds_the_files_and_the_loads(tmp_path, capsys):
+    """`--setup` names the model, the IK and the ExternalLoads file (whose data file is the GRF),
+    and the ExternalLoads file decides the feet: with its bodies swapped, the right foot's stance
+    is the '1_' group's. A --train window that matches no stance is one error line listing the
+    stances found there."""
+    loads = (SUBJECT01 / "subject01_walk_grf.xml").read_text().replace("<datafile>", f"<datafile>{SUBJECT01}/", 1)
+    swapped = loads.replace(">calcn_r<", ">X<").replace(">calcn_l<", ">calcn_r<").replace(">X<", ">calcn_l<")
+    (tmp_path / "loads.xml").write_text(swapped)
+    setup = tmp_path / "setup.xml"
+    setup.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000"><InverseDynamicsTool name="id">'
+                     f"<model_file>{SUBJECT01 / 'subject01.osim'}</model_file><coordinates_file>{SUBJECT01 / 'subject01_walk_IK.mot'}"
+                     "</coordinates_file><external_loads_file>loads.xml</external_loads_file></InverseDynamicsTool></OpenSimDocument>\n")  # fmt: skip
+    assert cli.main(["fit", "--problem", "contact", "--setup", str(setup), "--train", "0.1", "0.5", "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--train 0.1 0.5: no complete stance of" in err and "r foot" in err and "found (heel strike-toe-off s): 1.245-2.017" in err
