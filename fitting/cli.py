@@ -318,7 +318,7 @@ def _within(windows, args):
 
 
 #: Options of the other built-in problems, refused by the contact problem when given.
-NOT_CONTACT = ("swing_model", "swing_ablation", "offset_torque", "optimizer")
+NOT_CONTACT = ("swing_model", "swing_ablation", "offset_torque", "optimizer", "t0", "t1")
 #: A stance given by --train / --heldout matches a found one whose heel strike and toe-off lie this close (s).
 STANCE_TOLERANCE = 0.05
 
@@ -326,10 +326,11 @@ STANCE_TOLERANCE = 0.05
 def _contact(args, out):
     from .problems import foot_contact
 
-    given = [k for k in NOT_CONTACT if getattr(args, k) != BUILT_IN_DEFAULTS[k]]
+    given = [k for k in NOT_CONTACT if getattr(args, k) != BUILT_IN_DEFAULTS.get(k)]
     if given:
         raise ConfigurationError(f"--problem contact does not take --{given[0].replace('_', '-').replace('swing-ablation', 'ablation')} "
-                                 "(an option of the swing problem; the contact problem is fitted by Levenberg-Marquardt)")  # fmt: skip
+                                 "(an option of the swing problem; the contact problem is fitted by Levenberg-Marquardt on the "
+                                 "stances that --train and --heldout pick)")  # fmt: skip
     if args.mass is not None and not args.mass > 0:
         raise ConfigurationError(f"--mass must be positive, got {args.mass}")
     if args.ik or args.setup or args.trial == "opensim-subject01":

@@ -80,6 +80,8 @@ def test_contact_resume_continues_to_the_same_numbers(tmp_path, monkeypatch):
 @pytest.mark.parametrize(("argv", "message"), [
     (["--swing-model", "linear"], "--problem contact does not take --swing-model"),
     (["--optimizer", "adam"], "--problem contact does not take --optimizer"),
+    (["--ablation"], "--problem contact does not take --ablation"),
+    (["--t0", "8.0"], "--problem contact does not take --t0"),
     (["--side", "l"], "--side l: the CSU trial is of the right leg"),
     (["--mass", "-3"], "--mass must be positive"),
     (["--train", "1", "2"], "--train 1 2: no complete stance of"),
