@@ -9,11 +9,12 @@ named by what it fits:
   leave-one-swing-out cross-validation in `knee_swing_models` (`fit_swings`, `leave_one_out`);
 - `orthosis_geometry` (`fit_geometry`, `fit_spring`): the seed-002 knee orthosis's hinge
   fitted to the healthy knee's tibia path, then its spring to the knee loads;
-- `foot_contact` (`fit_grf`): foot contact spheres on prescribed foot motion fitted to the
-  measured ground reactions.
+- `foot_contact` (`fit_grf`; stances in `foot_contact_data`: `csu_stances`, `opensim_stances`):
+  foot contact spheres on prescribed foot motion fitted to the measured ground reactions.
 """
 
 from . import foot_contact as foot_contact
+from . import foot_contact_data as foot_contact_data
 from . import knee_swing as knee_swing
 from . import knee_swing_data as knee_swing_data
 from . import knee_swing_models as knee_swing_models

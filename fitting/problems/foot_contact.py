@@ -5,15 +5,15 @@ markers, `opensim_stances` from any OpenSim trial's IK through its model's kinem
 frame of the treadmill belt, where the ground is still.
 Contact spheres are the engine's `GroundContact` elements on a one-body foot model
 (`foot_model`): circles fixed in the foot (points from its centre of mass, m), whose normal
-force (Hunt-Crossley by default) and smooth Coulomb friction are evaluated on the prescribed
+force (Flores by default, `LAW`) and smooth Coulomb friction are evaluated on the prescribed
 states; the foot's GRF is their sum and the centre of pressure the vertical-force weighted x of
 their contact points.
 
 `fit_grf` adjusts the spheres' positions and stiffnesses, the exponent, damping, friction,
 smoothing velocity and ground height (inside physical boxes) by Levenberg-Marquardt so that one
 stance's predicted vertical and anterior-posterior GRF track the measured ones, and reports
-Pearson r and RMS (% body weight) on that stance and on the other foot's stance, never seen by
-the fit. Inverse kinematics places the two feet at heights that differ by millimetres, which a
+Pearson r and RMS (% body weight) on that stance and on a held-out stance (the other foot's with
+OpenSim data), never seen by the fit. Inverse kinematics places the two feet at heights that differ by millimetres, which a
 stiff contact turns into large forces: the held-out foot is first levelled (`level`) from its
 kinematics alone.
 """
