@@ -91,14 +91,16 @@ def csu_strides(trial: Any = None, mass: float = 67.2) -> list[Stride]:
 
 def opensim_strides(
     ik: str | os.PathLike[str], grf: str | os.PathLike[str], osim: str | os.PathLike[str], *, in_degrees: bool | None = None,
-    mass: float | None = None,
+    mass: float | None = None, external_loads: str | os.PathLike[str] | None = None,
 ) -> dict[str, list[Stride]]:  # fmt: skip
     """The strides of both feet of an OpenSim trial {"r": [...], "l": [...]}: each foot's complete
-    stances (`foot_contact.opensim_stances`) with their swings (`knee_swing_data.opensim_swings`,
-    windows from the same ground reactions)."""
-    stances = foot_contact.opensim_stances(ik, grf, osim, in_degrees=in_degrees)
+    stances (`foot_contact.opensim_stances`, feet mapped by `external_loads` when given) with their
+    swings (`knee_swing_data.opensim_swings`, windows from the same ground reactions); `mass` kg
+    scales the segments and sets the body weight."""
+    stances = foot_contact.opensim_stances(ik, grf, osim, in_degrees=in_degrees, external_loads=external_loads)
     out = {}
     for side, found in stances.items():
+        found = found if mass is None else [foot_contact.with_body_mass(s, mass) for s in found]
         trial = knee_swing_data.opensim_trial(ik, osim, side, in_degrees=in_degrees, mass=mass)
         windows, _ = knee_swing_data.opensim_swing_windows(trial, grf)
         pairs = pair(found, windows)
