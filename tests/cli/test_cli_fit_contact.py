@@ -9,6 +9,7 @@ import pytest
 
 from jaxmbd import cli
 from jaxmbd.fitting import optimize
+from jaxmbd.fitting.problems import foot_contact
 
 from helpers.paths import SUBJECT01, needs_shared
 
@@ -40,6 +41,14 @@ def test_default_contact_fit_report(tmp_path, capsys):
     assert (report["train"]["t0_s"], report["train"]["t1_s"]) == pytest.approx((8.404, 9.173), abs=2e-3)
     assert (report["heldout"]["t0_s"], report["heldout"]["t1_s"]) == pytest.approx((7.20, 7.986), abs=2e-3)
     assert report["train"]["side"] == report["heldout"]["side"] == "r"
+    # the fitted spheres (x from the foot's centre of mass) stay on the foot: from 3 cm behind the
+    # heel marker to the toes, 9 cm past the MT5 marker
+    stance = foot_contact.csu_stances()[1]
+    assert stance.layout is not None
+    heel, mt5 = stance.layout["heel"][0] - stance.com[0], stance.layout["forefoot"][0] - stance.com[0]
+    fitted = {p["name"]: p["fitted"] for p in report["fit"]["parameters"]}
+    for name in ("heel", "forefoot", "toe"):
+        assert heel - 0.03 <= fitted[f"{name}.x"] <= mt5 + 0.09, name
     assert "held-out stance (r) 7.200-7.986 s: vertical r" in capsys.readouterr().out
 
 
