@@ -246,6 +246,7 @@ def _swing(args, out):
         swings = knee_swing_data.opensim_swings(trial, found)
         notes = list(trial.warnings)
     else:
+        _csu_options(args)
         data = None if args.trial == "csu" else args.trial
         mass = 67.2 if args.mass is None else args.mass
         if args.mass is not None and not args.mass > 0:
@@ -318,6 +319,16 @@ def _cross_validated(args, swings, free, out):
     return fit, extra
 
 
+def _csu_options(args):
+    """Refuse the OpenSim options that a CSU trial would silently ignore."""
+    if args.side == "l":
+        raise ConfigurationError("--side l: a CSU trial has the right leg only (its markers and force plate are of that leg)")
+    for option in ("grf", "model", "in_degrees"):
+        if getattr(args, option) is not None:
+            raise ConfigurationError(f"--{option.replace('_', '-')} applies to OpenSim trials (with --ik or --setup), not to the CSU "
+                                     f"trial {args.trial}, whose one file holds markers (m) and force plate")  # fmt: skip
+
+
 def _within(windows, args):
     """The swings inside --t0/--t1 (all of them without those options)."""
     t0 = -np.inf if args.t0 is None else args.t0
@@ -358,8 +369,7 @@ def _contact(args, out):
         train = _stance(found.get(side, []), args.train, "--train", f"{grf}: {side} foot")
         heldout = _stance(found.get(other, []), args.heldout, "--heldout", f"{grf}: {other} foot")
     else:
-        if args.side == "l":
-            raise ConfigurationError("--side l: the CSU trial is of the right leg (its stances are trained and held out on that foot)")
+        _csu_options(args)
         data = None if args.trial == "csu" else args.trial
         found = foot_contact.csu_stances(data, mass=67.2 if args.mass is None else args.mass)
         source = found[0].source if found else str(data or "the embedded CSU trial")
@@ -470,8 +480,7 @@ def _joint(args, out):
                           f"{ik} {other}", exclude=train)  # fmt: skip
         source = ik
     else:
-        if args.side not in (None, "r"):
-            raise ConfigurationError(f"--side {args.side}: a CSU trial has the right leg only")
+        _csu_options(args)
         strides = joint_gait.csu_strides(None if args.trial == "csu" else args.trial, 67.2 if args.mass is None else args.mass)
         source = "embedded CSU trial" if args.trial == "csu" else args.trial
         # the later stride trains (its markers are complete); the earlier one, whose stance has a marker gap, is held out

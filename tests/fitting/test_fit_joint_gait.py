@@ -106,6 +106,7 @@ def test_csu_strides_are_the_trials_two_gait_cycles():
 
 @pytest.mark.parametrize("option, message", [(["--free", "forces.knee.k"], "--free does not apply to the joint problem"),
                                              (["--side", "l"], "a CSU trial has the right leg only"),
+                                             (["--model", "m.osim"], "--model applies to OpenSim trials"),
                                              (["--optimizer", "adam"], "--optimizer does not apply to the joint problem")])  # fmt: skip
 def test_cli_joint_refuses_options_that_do_not_apply(tmp_path, capsys, option, message):
     from jaxmbd import cli
