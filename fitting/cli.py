@@ -454,7 +454,7 @@ def _residual(args, out):
 
 
 def _joint(args, out):
-    from .problems import joint_gait, knee_swing_models
+    from .problems import foot_contact, joint_gait, knee_swing_models
 
     refused = [k for k in ("free", "offset_torque", "swing_ablation", "t0", "t1") if getattr(args, k) not in (None, False)]
     if refused or args.optimizer != "lm":
@@ -498,7 +498,7 @@ def _joint(args, out):
               f"vertical GRF r {r[f'{tag}_grf_vertical_r']:.3f}, RMS {r[f'{tag}_grf_vertical_rms_pct_bw']:.1f} % BW; AP r "
               f"{r[f'{tag}_grf_ap_r']:.3f}, RMS {r[f'{tag}_grf_ap_rms_pct_bw']:.1f} % BW; CoP RMS {100 * r[f'{tag}_cop_rms_m']:.1f} cm")  # fmt: skip
     return {"problem": "joint", **joint_gait.description(fit), "source": source, "train": train.window(), "heldout": heldout.window(),
-            **r, "warnings": [], "fit": fit.result.to_dict()}  # fmt: skip
+            **r, "warnings": foot_contact.cop_warnings(train.stance, heldout.stance), "fit": fit.result.to_dict()}  # fmt: skip
 
 
 def _stride(strides, window, source, exclude=None):

@@ -248,13 +248,14 @@ def level(stance: Stance, reference: Stance, model: Model, rotate: bool = False)
 
 def evaluate(model: Model, train: Stance, heldout: Stance) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
     """Predicted curves {tag: predict(...)} and {train|heldout: {vertical|ap: metrics, cop_rms_m}}
-    (centre of pressure RMS over the samples with measured fy > 20 % body weight)."""
+    (centre of pressure RMS over the samples with measured fy > 20 % body weight; NaN for a GRF
+    file without a centre of pressure, see `without_cop`)."""
     curves, report = {}, {}
     for tag, s in (("train", train), ("heldout", heldout)):
         p = {k: np.asarray(v) for k, v in predict(model, s).items()}
         curves[tag] = p
         loaded = s.fy > 0.2 * s.body_weight
-        cop = float(np.sqrt(np.mean((p["cop"] - s.cop)[loaded] ** 2)))
+        cop = math.nan if without_cop(s) else float(np.sqrt(np.mean((p["cop"] - s.cop)[loaded] ** 2)))
         report[tag] = {"vertical": metrics(p["fy"], s.fy, s.body_weight), "ap": metrics(p["fx"], s.fx, s.body_weight), "cop_rms_m": cop}
     return curves, report
 
@@ -339,6 +340,18 @@ TRAIN_R_MIN = 0.9
 LEVEL_WARNING = 0.01
 
 
+def without_cop(stance: Stance) -> bool:
+    """Whether the measured centre of pressure is zero at every loaded sample (fy > 20 % body
+    weight): a GRF file whose point columns carry nothing (e.g. a simulation's output)."""
+    return not np.any(stance.cop[stance.fy > 0.2 * stance.body_weight])
+
+
+def cop_warnings(*stances: Stance) -> list[str]:
+    """A warning for each stance whose GRF file gives no centre of pressure (its CoP RMS is NaN)."""
+    return [f"the {s.side} foot's ground reaction (trial {s.source}) has no centre of pressure (point columns zero in stance): its "
+            "cop_rms_m is NaN" for s in stances if without_cop(s)]  # fmt: skip
+
+
 def plausibility(fit: GrfFit) -> list[str]:
     """Warnings for a fit no foot makes: a poor training fit, a held-out foot far from the
     training foot's height."""
@@ -351,7 +364,7 @@ def plausibility(fit: GrfFit) -> list[str]:
     if abs(raised) > LEVEL_WARNING:
         notes.append(f"the held-out foot was moved {1000 * raised:+.1f} mm to the training foot's height (`level`): the kinematics "
                      "of the two stances disagree on the foot's height")  # fmt: skip
-    return notes
+    return notes + cop_warnings(fit.train, fit.heldout)
 
 
 def with_body_mass(stance: Stance, mass: float) -> Stance:

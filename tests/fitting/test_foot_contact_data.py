@@ -159,3 +159,20 @@ def test_opensim_stances_of_an_unknown_column_layout(tmp_path):
     grf = _renamed_grf(tmp_path, lambda c: c.replace("ground_force_v", "Fv").replace("ground_force_p", "COP").replace("ground_torque_", "T"))
     with pytest.raises(DataFormatError, match=str(grf)):
         foot_contact.opensim_stances(SUBJECT01 / FILES[0], grf, SUBJECT01 / FILES[2])
+
+
+def test_a_grf_file_without_centre_of_pressure_gives_nan_and_a_warning(csu):
+    """A GRF file whose point columns are zero (a simulation's output, e.g. Moco's) has no CoP to
+    compare with: the CoP RMS is NaN and named in a warning, never a number against zeros."""
+    import dataclasses
+    import math
+
+    train, other = csu[1], csu[0]
+    blank = dataclasses.replace(other, cop=np.zeros_like(other.cop))
+    assert not foot_contact.without_cop(train) and foot_contact.without_cop(blank)
+    model, _ = foot_contact.foot_model(train)
+    _, report = foot_contact.evaluate(model, train, blank)
+    assert math.isfinite(report["train"]["cop_rms_m"]) and math.isnan(report["heldout"]["cop_rms_m"])
+    assert math.isfinite(report["heldout"]["vertical"]["r"])
+    (warning,) = foot_contact.cop_warnings(train, blank)
+    assert "no centre of pressure" in warning and "cop_rms_m is NaN" in warning
