@@ -160,10 +160,20 @@ def _diffrax(model, y0: State, t0, t1, ts, solver: Adaptive, dt, max_violation, 
     return ys, status, jnp.where(failed, ts[jnp.minimum(first, ns - 1)], jnp.nan), row
 
 
+def _extremes(energies):
+    """(largest kinetic energy, ranges of the gravity and elastic energies, largest |total| and
+    |work|) in J, by one max-reduction over the run (a range as max x + max -x, equal to max - min)."""
+    e = energies
+    peaks = jnp.max(jnp.stack([e["kinetic"], e["gravity"], -e["gravity"], e["elastic"], -e["elastic"], jnp.abs(e["total"]),
+                               jnp.abs(e["work"])]), axis=1)  # fmt: skip
+    return peaks[0], peaks[1] + peaks[2], peaks[3] + peaks[4], peaks[5], peaks[6]
+
+
 def energy_scale(energies):
     """Energy scale of a run (J) from `jaxmbd.energy`'s dict: the largest kinetic energy plus the
     ranges of the gravity and elastic energies."""
-    return jnp.max(energies["kinetic"]) + jnp.ptp(energies["gravity"]) + jnp.ptp(energies["elastic"])
+    kinetic, gravity, elastic, _, _ = _extremes(energies)
+    return kinetic + gravity + elastic
 
 
 def check_energy(model: Model, solution: Solution, tolerance):
@@ -171,12 +181,13 @@ def check_energy(model: Model, solution: Solution, tolerance):
     balance error |total - total[0] - work| exceeds `tolerance` times `energy_scale` (plus
     rounding: 64 eps of the largest |total| and |work|). Failed runs are left as they are."""
     e = energy(model, solution)
-    scale = energy_scale(e)
-    rounding = 64 * jnp.finfo(scale.dtype).eps * (jnp.max(jnp.abs(e["total"])) + jnp.max(jnp.abs(e["work"])))
+    kinetic, gravity, elastic, total, work = _extremes(e)
+    scale = kinetic + gravity + elastic
+    rounding = 64 * jnp.finfo(scale.dtype).eps * (total + work)
     exceeded = jnp.abs(e["balance"]) > tolerance * scale + rounding
+    first = jnp.argmax(exceeded)
     status, t_fail, row = first_failure(
-        solution.status, solution.t_fail, solution.fail_row, RESULTS.energy_drift, jnp.any(exceeded),
-        solution.t[jnp.argmax(exceeded)],
+        solution.status, solution.t_fail, solution.fail_row, RESULTS.energy_drift, exceeded[first], solution.t[first]
     )
     return eqx.tree_at(lambda s: (s.status, s.t_fail, s.fail_row), solution, (status, t_fail, row))
 

@@ -32,9 +32,11 @@ def split_reactions(model: Model, system: ConstraintSystem, lam):
     Entry [c, 0] acts on the first body of constraint c, [c, 1] on the second:
     [Fx N, Fy N, torque about the body's centre of mass N m], from -Phi_q^T lambda.
     """
-    agg = jnp.asarray(_aggregation(model))
-    on_i = agg @ (-system.jac_i * lam[:, None])
-    on_j = agg @ (-system.jac_j * lam[:, None])
+    agg = jnp.asarray(_aggregation(model))[:, :, None]
+    # sums over each constraint's rows as broadcast-and-reduce, which XLA fuses with their
+    # neighbours (a `dot` is a kernel of its own)
+    on_i = jnp.sum(agg * (-system.jac_i * lam[:, None])[None], axis=1)
+    on_j = jnp.sum(agg * (-system.jac_j * lam[:, None])[None], axis=1)
     return jnp.stack([on_i, on_j], axis=1)
 
 
@@ -72,7 +74,7 @@ def instant_outputs(model: Model, system: ConstraintSystem, q, qd, t, lam):
     """What a `Solution` reports at one instant besides the state: (reactions (nconstraint, 2, 3),
     driver reactions (ndriver,), max |Phi|, max |Phi_q qd + Phi_t|)."""
     position = jnp.max(jnp.abs(system.phi), initial=0.0)
-    velocity = jnp.max(jnp.abs(system.jac @ qd.reshape(-1) + system.phi_t), initial=0.0)
+    velocity = jnp.max(jnp.abs(jnp.sum(system.jac * qd.reshape(1, -1), axis=1) + system.phi_t), initial=0.0)
     return split_reactions(model, system, lam), driver_reactions(model, q, t, lam), position, velocity
 
 
