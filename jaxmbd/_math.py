@@ -90,24 +90,31 @@ def gauss_jordan_spd(a, b, unroll_max=12):
     m = a.shape[-1]
     aug = jnp.concatenate([a, b[:, None]], axis=1)
     rows = jnp.arange(m)[:, None]
-    diagonal = jnp.diagonal(a)
 
-    def step(k, carry):
-        aug, ratios = carry
+    def eliminate(k, aug):
+        """aug with column k eliminated, and row k's pivot ratio."""
         row = jax.lax.dynamic_index_in_dim(aug, k, axis=0, keepdims=True)
         pivot = jax.lax.dynamic_index_in_dim(row, k, axis=1, keepdims=True)
-        ratios = ratios.at[k].set(pivot[0, 0] / diagonal[k])
+        ratio = pivot[0, 0] / a[k, k]
         # A zero (or, by rounding, negative) pivot means a row dependent on the ones before:
         # drop it (x_k = 0) instead of dividing by zero, so the ratios stay finite and report it.
         row = row / jnp.where(pivot > 0, pivot, jnp.inf)
         factor = jax.lax.dynamic_index_in_dim(aug, k, axis=1, keepdims=True)
-        return jnp.where(rows == k, row, aug - factor * row), ratios
+        return jnp.where(rows == k, row, aug - factor * row), ratio
 
-    carry = (aug, jnp.zeros(m, a.dtype))
     if m <= unroll_max:
+        # ratios gathered in a list and stacked once: no update of an array per row
+        ratios = []
         for k in range(m):
-            carry = step(k, carry)
+            aug, ratio = eliminate(k, aug)
+            ratios.append(ratio)
+        ratios = jnp.stack(ratios) if m else jnp.zeros(0, a.dtype)
     else:
-        carry = jax.lax.fori_loop(0, m, step, carry)
-    aug, ratios = carry
+
+        def step(k, carry):
+            aug, ratios = carry
+            aug, ratio = eliminate(k, aug)
+            return aug, ratios.at[k].set(ratio)
+
+        aug, ratios = jax.lax.fori_loop(0, m, step, (aug, jnp.zeros(m, a.dtype)))
     return aug[:, m], ratios
