@@ -6,10 +6,10 @@ lowered program as CPU seconds of this process (`time.process_time`, less sensit
 time to other work on a shared machine; XLA compiles on one thread) and wall seconds, and the
 number of fusions (kernels) in the optimised program, which compile time follows. Tracing and
 lowering are not counted. Compare two source trees by running this script in each, back to back.
-Run: `python benchmarks/bench_compile.py [--repeats R]` (the best of R compilations).
+JAX keeps a compiled program in memory, so each program is compiled once per run: repeat the
+run to see the spread. Run: `python benchmarks/bench_compile.py`.
 """
 
-import argparse
 import json
 import os
 import re
@@ -27,27 +27,17 @@ sys.path.insert(0, os.path.dirname(__file__))
 from timing import machine_info
 
 
-def _arguments():
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--repeats", type=int, default=2, help="compilations of each program (the best is reported)")
-    return parser.parse_args()
-
-
-def compile_cost(fn, *args, repeats):
-    """Best CPU and wall seconds of compiling `fn` lowered at `args`, and its fusion count."""
+def compile_cost(fn, *args):
+    """CPU and wall seconds of compiling `fn` lowered at `args`, and its fusion count."""
     lowered = jax.jit(fn).lower(*args)
-    cpu, wall = [], []
-    for _ in range(repeats):
-        start_cpu, start_wall = time.process_time(), time.perf_counter()
-        compiled = lowered.compile()
-        cpu.append(time.process_time() - start_cpu)
-        wall.append(time.perf_counter() - start_wall)
+    start_cpu, start_wall = time.process_time(), time.perf_counter()
+    compiled = lowered.compile()
+    cpu, wall = time.process_time() - start_cpu, time.perf_counter() - start_wall
     fusions = len(re.findall(r"^\s*\S+ = \S+ fusion\(", compiled.as_text(), re.M))
-    return {"compile_cpu_s": round(min(cpu), 3), "compile_wall_s": round(min(wall), 3), "fusions": fusions}
+    return {"compile_cpu_s": round(cpu, 3), "compile_wall_s": round(wall, 3), "fusions": fusions}
 
 
 def main():
-    args = _arguments()
     pendulum, four_bar = jaxmbd.models.pendulum(), jaxmbd.models.four_bar()
     designs = jax.tree.map(lambda x: jnp.stack([x] * 4) if isinstance(x, jax.Array) else x, four_bar)
     kinematics = lambda m: jaxmbd.kinematics(m, 1.0, 1e-3, throw=False)
@@ -56,7 +46,7 @@ def main():
         "four_bar_kinematics": (kinematics, four_bar),
         "four_bar_kinematics_vmap4": (jax.vmap(kinematics), designs),
     }
-    report = {name: compile_cost(fn, model, repeats=args.repeats) for name, (fn, model) in cases.items()}
+    report = {name: compile_cost(fn, model) for name, (fn, model) in cases.items()}
     print(json.dumps({"machine": machine_info(), **report}))
 
 
