@@ -137,7 +137,10 @@ def test_position_gradient_wrt_length(slider_crank):
         q, _ = jaxmbd.solve_position(_with_rod_half(slider_crank, half), T_SOLVE, guess, max_iter=max_iter)
         return q[2, 0]
 
-    grad = jax.jit(jax.grad(slider_x), static_argnums=2)
+    # one compiled program for every case: the iteration limit is a traced argument, and the
+    # finite differences below evaluate its value
+    value_and_grad = jax.jit(jax.value_and_grad(slider_x))
+    grad = lambda half, guess, max_iter: value_and_grad(half, guess, max_iter)[1]
     g_far = grad(half0, guess_far, 50)
     g_far_many = grad(half0, guess_far, 500)
     g_exact = grad(half0, guess_exact, 50)  # zero Newton iterations needed
@@ -145,7 +148,7 @@ def test_position_gradient_wrt_length(slider_crank):
     analytic = L / math.sqrt(L**2 - s**2)  # d/dl of sqrt(l^2 - s^2)
     for g in (g_far, g_far_many, g_exact):
         assert abs(float(g) - analytic) < GRAD_TOL
-    fd = central_difference(lambda p: jax.jit(slider_x)(p[0], guess_exact), [half0])[0]
+    fd = central_difference(lambda p: value_and_grad(float(p[0]), guess_exact, 50)[0], [half0])[0]
     assert float(g_far) == pytest.approx(fd, rel=FD_RTOL)
 
 
