@@ -161,6 +161,22 @@ _SHARDED = textwrap.dedent("""
 """)
 
 
+def test_processes_take_their_own_designs_and_merge_to_the_single_process_table(tmp_path, monkeypatch):
+    """Under jax.distributed (faked: process_count 2), process p runs index % 2 == p into
+    sweep-<p>.csv; merge_tables gives the one-process table."""
+    from jaxmbd.fitting.sweep import merge_tables
+
+    model, design = jaxmbd.models.slider_crank(), _crank_design(7)  # as the resume test just before: one compile
+    one = sweep(model, design, design.grid(), KIN, out=tmp_path / "one", chunk=2, progress=False)
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    for p in (0, 1):
+        monkeypatch.setattr(jax, "process_index", lambda p=p: p)
+        part = sweep(model, design, design.grid(), KIN, out=tmp_path / "two", chunk=2, progress=False)
+        assert list(part["index"]) == list(range(p, 7, 2))
+    assert not (tmp_path / "two" / "sweep.csv").exists()
+    _same(one, merge_tables(tmp_path / "two"))
+
+
 @pytest.mark.slow  # a long study (tens of seconds): run by scripts/slow-tests
 def test_two_device_sharded_sweep_equals_one_device(tmp_path):
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2", "JAX_PLATFORMS": "cpu"}
@@ -389,19 +405,3 @@ def test_inverse_dynamics_on_measured_motion_against_pendulum_closed_form(tmp_pa
         np.testing.assert_allclose(table["motion_reaction_rms"][row], np.sqrt(np.mean(torque**2)), rtol=1e-4)
     np.testing.assert_allclose(table["rod.phi_range"], 2 * amp, rtol=1e-4)
     assert np.all(table["status"] == 0)
-
-
-def test_processes_take_their_own_designs_and_merge_to_the_single_process_table(tmp_path, monkeypatch):
-    """Under jax.distributed (faked: process_count 2), process p runs index % 2 == p into
-    sweep-<p>.csv; merge_tables gives the one-process table."""
-    from jaxmbd.fitting.sweep import merge_tables
-
-    model, design = jaxmbd.models.slider_crank(), _crank_design(7)  # as the resume test: one compile
-    one = sweep(model, design, design.grid(), KIN, out=tmp_path / "one", chunk=2, progress=False)
-    monkeypatch.setattr(jax, "process_count", lambda: 2)
-    for p in (0, 1):
-        monkeypatch.setattr(jax, "process_index", lambda p=p: p)
-        part = sweep(model, design, design.grid(), KIN, out=tmp_path / "two", chunk=2, progress=False)
-        assert list(part["index"]) == list(range(p, 7, 2))
-    assert not (tmp_path / "two" / "sweep.csv").exists()
-    _same(one, merge_tables(tmp_path / "two"))
