@@ -77,15 +77,8 @@ def loss(p, checkpoint=True):
 
 
 @pytest.fixture(scope="module")
-def loss_and_gradient():
-    """The loss and its reverse-mode gradient as one compiled program; the finite differences
-    evaluate its loss, so that the file compiles the run once."""
-    return jax.jit(jax.value_and_grad(loss))
-
-
-@pytest.fixture(scope="module")
-def reverse(loss_and_gradient):
-    return np.asarray(loss_and_gradient(jnp.asarray(P0))[1])
+def reverse():
+    return np.asarray(jax.jit(jax.grad(loss))(jnp.asarray(P0)))
 
 
 def test_initial_state_is_consistent():
@@ -95,8 +88,9 @@ def test_initial_state_is_consistent():
     assert np.max(np.abs(sys.jac @ model.qd0.reshape(-1) + sys.phi_t)) < 1e-14
 
 
-def test_reverse_mode_matches_finite_differences(reverse, loss_and_gradient):
-    fd = central_difference(lambda p: loss_and_gradient(jnp.asarray(p))[0], P0, rel_step=1e-6)
+def test_reverse_mode_matches_finite_differences(reverse):
+    forward = jax.jit(loss)
+    fd = central_difference(forward, P0, rel_step=1e-6)
     assert np.all(np.abs(reverse) > 1e-4), "every parameter must influence the loss"
     atol = FD_ATOL_REL * np.linalg.norm(fd)
     for name, g, f in zip(NAMES, reverse, fd):
