@@ -33,7 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..optimize import least_squares
+from ..optimize import CHECKPOINT, least_squares
 from ..params import ParameterSet, concatenated
 from ..result import FitResult
 from . import foot_contact, knee_swing, knee_swing_data, knee_swing_models
@@ -155,7 +155,7 @@ def fit_joint(
     lowest training cost is kept. `free` names swing parameters to keep free (default all)."""
     swings, refs, swing_params, prog, swing_args, knee_rows = _swing_block(train.swing, heldout.swing, model_class, free)
     swing_residuals = lambda zs: prog.residuals(zs, *swing_args)
-    zs0 = None if resume else knee_swing.grid_start(swing_params, swing_residuals)
+    zs0 = None
     best, built = None, None
     for i, overrides in enumerate(foot_contact.STARTS):
         foot, touch = foot_contact.foot_model(train.stance, start=overrides)
@@ -165,10 +165,13 @@ def fit_joint(
             built = (spec, contact_params, *joint_residuals(swing_residuals, knee_rows, contact_params, train.stance))
         _, base, residuals, jacobian = built
         joint = concatenated(swing_params, base)
-        z0 = None if resume else jnp.concatenate([jnp.asarray(zs0), contact_params.z0])
-        folder = None if out is None else os.path.join(out, f"start-{i}")
+        folder = None if out is None else foot_contact.start_folder(out, i)
+        again = resume and folder is not None and (folder / CHECKPOINT).is_file()  # killed before this start's first checkpoint: from its start
+        if not again and zs0 is None:
+            zs0 = knee_swing.grid_start(swing_params, swing_residuals)
+        z0 = None if again else jnp.concatenate([jnp.asarray(zs0), contact_params.z0])
         rows = knee_rows + 2 * train.stance.time.shape[0]
-        result = least_squares(residuals, joint, z0=z0, max_iter=max_iter, out=folder, resume=resume, progress=progress,
+        result = least_squares(residuals, joint, z0=z0, max_iter=max_iter, out=folder, resume=again, progress=progress,
                                jacobian=jacobian, data_rows=rows)  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:

@@ -147,3 +147,32 @@ def test_cli_joint_fit_on_the_embedded_trial(tmp_path):
     assert report["heldout_knee_rmse_deg"] < min(report["swing"]["replay_heldout_rmse_deg"], report["swing"]["pendulum_heldout_rmse_deg"])
     assert report["train_grf_vertical_r"] > 0.9 and report["heldout_grf_vertical_r"] > 0.85
     assert (out / "joint_fit.png").stat().st_size > 10_000 and (out / "start-1").is_dir()
+
+
+@pytest.mark.slow  # three runs of a short joint fit
+def test_cli_joint_resume_after_an_interrupt_in_the_first_start(tmp_path, monkeypatch):
+    """A joint fit interrupted (Ctrl-C) in its first start, before the second start has a
+    checkpoint, resumes the first and runs the second from its start: the report of the
+    uninterrupted fit."""
+    from jaxmbd import cli
+    from jaxmbd.fitting import optimize
+
+    argv = ["fit", "--problem", "joint", "--max-iter", "3", "--no-progress", "--out"]
+    assert cli.main([*argv, str(tmp_path / "full")]) == 0
+    real, calls = optimize.write_atomic, []
+
+    def write(path, data):
+        real(path, data)
+        calls.append(path)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(optimize, "write_atomic", write)
+        assert cli.main([*argv, str(tmp_path / "cut")]) == 130
+    assert not (tmp_path / "cut" / "start-1").exists()
+    assert cli.main(["fit", "--resume", str(tmp_path / "cut"), "--no-progress"]) == 0
+    full, resumed = (json.loads((tmp_path / t / "fit_report.json").read_text()) for t in ("full", "cut"))
+    assert resumed["fit"] == full["fit"]
+    assert [resumed[k] for k in ("heldout_knee_rmse_deg", "heldout_grf_vertical_r", "heldout_cop_rms_m")] == [
+        full[k] for k in ("heldout_knee_rmse_deg", "heldout_grf_vertical_r", "heldout_cop_rms_m")]
