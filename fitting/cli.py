@@ -227,6 +227,19 @@ def _opensim_files(args):
     return str(folder / "subject01_walk_IK.mot"), str(folder / "subject01_walk_grf.mot"), str(folder / "subject01.osim")
 
 
+def _grf_files(args):
+    """(ik, grf, osim, external_loads) of an OpenSim trial for a problem that needs its ground
+    reactions; the ExternalLoads file is the setup's, when there is one."""
+    ik, grf, osim = _opensim_files(args)
+    if grf is None:
+        raise ConfigurationError(f"--ik {ik}: the {args.problem} problem needs the ground reactions too (--grf)")
+    if not args.setup:
+        return ik, grf, osim, None
+    from jaxmbd.datasets import read_inverse_dynamics_setup
+
+    return ik, grf, osim, read_inverse_dynamics_setup(args.setup).external_loads_file
+
+
 def _swing(args, out):
     from jaxmbd.biomech import csu_leg
 
@@ -353,14 +366,7 @@ def _contact(args, out):
     if args.mass is not None and not args.mass > 0:
         raise ConfigurationError(f"--mass must be positive, got {args.mass}")
     if args.ik or args.setup or args.trial == "opensim-subject01":
-        ik, grf, osim = _opensim_files(args)
-        if grf is None:
-            raise ConfigurationError(f"--ik {ik}: the contact problem needs the ground reactions too (--grf)")
-        loads = None
-        if args.setup:
-            from jaxmbd.datasets import read_inverse_dynamics_setup
-
-            loads = read_inverse_dynamics_setup(args.setup).external_loads_file
+        ik, grf, osim, loads = _grf_files(args)
         side = args.side or "r"
         found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads)
         if args.mass is not None:
@@ -464,14 +470,7 @@ def _joint(args, out):
     if args.mass is not None and not args.mass > 0:
         raise ConfigurationError(f"--mass must be positive, got {args.mass}")
     if args.ik or args.setup or args.trial == "opensim-subject01":
-        ik, grf, osim = _opensim_files(args)
-        if grf is None:
-            raise ConfigurationError(f"--ik {ik}: the joint problem needs the ground reactions too (--grf, or an --setup naming them)")
-        loads = None
-        if args.setup:
-            from jaxmbd.datasets import read_inverse_dynamics_setup
-
-            loads = read_inverse_dynamics_setup(args.setup).external_loads_file
+        ik, grf, osim, loads = _grf_files(args)
         by_side = joint_gait.opensim_strides(ik, grf, osim, in_degrees=args.in_degrees, mass=args.mass, external_loads=loads)
         side = args.side or "r"
         other = "l" if side == "r" else "r"
