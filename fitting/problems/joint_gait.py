@@ -162,9 +162,9 @@ def fit_joint(
         contact_params = ParameterSet(foot, foot_contact.default_parameters(foot, touch))
         spec = [(p.label, str(p.transform), p.prior) for p in contact_params.parameters]
         if built is None or built[0] != spec:  # the starts differ in start values only: one compiled program serves them all
-            built = (spec, contact_params, *joint_residuals(swing_residuals, knee_rows, contact_params, train.stance))
-        _, base, residuals, jacobian = built
-        joint = concatenated(swing_params, base)
+            built = (spec, contact_params, concatenated(swing_params, contact_params),
+                     *joint_residuals(swing_residuals, knee_rows, contact_params, train.stance))  # fmt: skip
+        _, base, joint, residuals, jacobian = built
         folder = None if out is None else foot_contact.start_folder(out, i)
         again = resume and folder is not None and (folder / CHECKPOINT).is_file()  # killed before this start's first checkpoint: from its start
         if not again and zs0 is None:
@@ -175,9 +175,10 @@ def fit_joint(
                                jacobian=jacobian, data_rows=rows)  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:
-            best = (cost, result, joint, base, len(swing_params))
+            best = (cost, result, joint, base)
     assert best is not None
-    _, result, joint, contact_params, split = best
+    _, result, joint, contact_params = best
+    split = len(swing_params)
     z = np.asarray(result.z)
     swing_fit = knee_swing_models.MultiSwingFit(_block_result(result, swing_params, z[:split]), swing_params, model_class, refs, tuple(swings[:1]), prog)
     foot = contact_params.apply(None, jnp.asarray(z[split:]))
