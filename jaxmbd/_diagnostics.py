@@ -74,15 +74,18 @@ def jacobian_singular_values(model: Model, q: BodyArray, t: RealScalarLike) -> F
 
 
 @jax.jit
-def smallest_singular_values(model: Model, t: Float[Array, " ns"], q: Float[Array, "ns nbody 3"]) -> Float[Array, " ns"]:
+def smallest_singular_values(
+    model: Model, t: Float[Array, " ns"], q: Float[Array, "ns nbody 3"], estimate: Float[Array, " ns"] | None = None
+) -> Float[Array, " ns"]:
     """Smallest singular value of Phi_q (m, n), m <= n, at each of the times t (ns,) s and
     postures q (ns, nbody, 3): the singularity margin of a run (Phi_q entries are 1 or m).
 
     Cheaper than `singularity` (no full SVD at every time): the left singular vector u comes from
     inverse iteration with (Phi_q Phi_q^T)^-1, started at each time from the previous time's
     vector along the motion, and sigma_min = |Phi_q^T u| (never below the true value, with an
-    error quadratic in the error of u). The smallest of them is then recomputed exactly by the
-    Jacobi SVD at its time. Returns (ns,).
+    error quadratic in the error of u). `estimate` (ns,), such upper estimates already at hand
+    (`Solution.jacobian_sigma_min` of a kinematic analysis), replaces that iteration. The
+    smallest of them is then recomputed exactly by the Jacobi SVD at its time. Returns (ns,).
     """
     model = model.prepared()
     m = model.nconstraints
@@ -92,7 +95,7 @@ def smallest_singular_values(model: Model, t: Float[Array, " ns"], q: Float[Arra
     def jacobian(ti, qi):
         return constraint_system(model, qi, jnp.zeros_like(qi), ti).jac
 
-    def estimate(u, jac, iterations):
+    def estimate_at(u, jac, iterations):
         gram_inv = inverse(jac @ jac.T, floored=True)
         for _ in range(iterations):
             z = gram_inv @ u
@@ -100,11 +103,14 @@ def smallest_singular_values(model: Model, t: Float[Array, " ns"], q: Float[Arra
         return u, jnp.linalg.norm(jac.T @ u)
 
     def at(u, x):
-        u, s = estimate(u, jacobian(*x), STEP_ITERATIONS)
+        u, s = estimate_at(u, jacobian(*x), STEP_ITERATIONS)
         return u, s
 
-    u0, _ = estimate(singular_start(m, q.dtype), jacobian(t[0], q[0]), START_ITERATIONS)
-    _, sigma = jax.lax.scan(at, u0, (t, q))
+    if estimate is None:
+        u0, _ = estimate_at(singular_start(m, q.dtype), jacobian(t[0], q[0]), START_ITERATIONS)
+        _, sigma = jax.lax.scan(at, u0, (t, q))
+    else:
+        sigma = estimate
     k = jnp.argmin(sigma)
     return sigma.at[k].set(svd_jacobi(jacobian(t[k], q[k]).T)[0][-1])
 

@@ -1,6 +1,7 @@
 """Kinematic analysis: Newton-Raphson position solve with implicit gradients, velocity and
 acceleration solves, assembly of consistent initial conditions."""
 
+import dataclasses
 import functools
 from typing import NamedTuple
 
@@ -19,7 +20,13 @@ from ._system import constraint_system, generalized_forces, gravity_forces
 # Relative reciprocal condition number below which a square Jacobian counts as singular.
 SINGULAR_RCOND = 1e-12
 # Inverse-iteration steps per instant for that estimate, each from the previous instant's vector.
-SINGULAR_ITERATIONS = 1
+SINGULAR_ITERATIONS = 3
+# ... and at the first instant, from a fixed vector.
+SINGULAR_START_ITERATIONS = 30
+# Position solves start with chord steps (the previous instant's Phi_q^-1, no new elimination)
+# while each cuts max|Phi| by this factor, at most CHORD_STEPS of them; Newton finishes.
+CHORD_CONTRACTION = 0.25
+CHORD_STEPS = 12
 
 
 def _newton(residual_and_jac, q0, tol, max_iter, least_norm):
@@ -126,9 +133,12 @@ def kinematics(
 ) -> Solution:
     """Kinematic analysis of a zero-dof (fully driven) model on t0, t0 + dt, ..., t1.
 
-    Position by Newton-Raphson from the previous time's solution (the first from `q_guess`,
-    default `model.q0`), then velocity and acceleration, then inverse dynamics: multipliers,
-    joint reactions and driver forces (`Solution.driver_reactions`).
+    Position from the prediction q + dt qd + dt^2/2 qdd of the previous time's solution (the
+    first from `q_guess`, default `model.q0`): chord steps with the previous time's Phi_q^-1
+    while they converge fast, then Newton-Raphson to `tol`. Then velocity and acceleration, then
+    inverse dynamics: multipliers, joint reactions and driver forces (`Solution.driver_reactions`),
+    all from one elimination of Phi_q per time, and an estimate of its smallest singular value
+    (`Solution.jacobian_sigma_min`).
 
     **Raises:** before tracing, `ValueError` for a bad time grid or option and `ModelError` if
     the model does not have zero degrees of freedom or holds non-finite or non-physical values;
@@ -155,12 +165,14 @@ def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
     weight = gravity_forces(model)
     q_guess = jax.lax.stop_gradient(q_guess)
 
-    def at(carry, t):
-        held, u, status, t_fail, row = carry
+    def at(carry, x):
+        t, first = x
+        held, jac_inv, u, status, t_fail, row = carry
         active = status == RESULTS.successful
-        q_star, phi, jac, converged = _position(static, t, _predict(held, dt), active, tol, max_iter)
+        q_star, phi, jac, converged = _position(static, t, _predict(held, dt), jac_inv, active, tol, max_iter)
         jac_inv = inverse(jac, floored=True)
-        smin, u = smallest_singular_estimate(jac_inv, u, SINGULAR_ITERATIONS)
+        iterations = jnp.where(first, SINGULAR_START_ITERATIONS, SINGULAR_ITERATIONS)
+        smin, u = smallest_singular_estimate(jac_inv, u, iterations)
         rcond = smin / jnp.maximum(jnp.linalg.norm(jac), 1e-300)
         status, t_fail, row = first_failure(
             status, t_fail, row, RESULTS.singular_jacobian, rcond < SINGULAR_RCOND, t, jnp.argmax(jnp.abs(u))
@@ -168,7 +180,7 @@ def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
         status, t_fail, row = first_failure(status, t_fail, row, RESULTS.newton_failed, ~converged, t, jnp.argmax(jnp.abs(phi)))
         new = _derived(model, t, q_star, jac, jac_inv, weight)
         held = jax.tree.map(lambda a, b: jnp.where(status == RESULTS.successful, a, b), new, held)
-        return (held, u, status, t_fail, row), held
+        return (held, jac_inv, u, status, t_fail, row), (held, smin)
 
     def derived_shape(q):
         eye = jnp.eye(q.size, dtype=q.dtype)
@@ -176,10 +188,12 @@ def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
 
     shapes = jax.eval_shape(derived_shape, q_guess)
     held0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)._replace(q=q_guess)
+    jac_inv0 = inverse(constraint_system(static, q_guess, jnp.zeros_like(q_guess), t0).jac, floored=True)
     u0 = singular_start(model.nconstraints, q_guess.dtype)
-    carry0 = (held0, u0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
-    (_, _, status, t_fail, row), out = jax.lax.scan(at, carry0, ts)
-    return make_solution(model, ts, out.q, out.qd, out.qdd, out.lam, out.outputs, jnp.zeros_like(ts), status, t_fail, row)
+    carry0 = (held0, jac_inv0, u0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
+    (_, _, _, status, t_fail, row), (out, smin) = jax.lax.scan(at, carry0, (ts, jnp.arange(nsteps + 1) == 0))
+    sol = make_solution(model, ts, out.q, out.qd, out.qdd, out.lam, out.outputs, jnp.zeros_like(ts), status, t_fail, row)
+    return dataclasses.replace(sol, jacobian_sigma_min=smin)
 
 
 class _Instant(NamedTuple):
@@ -197,27 +211,48 @@ def _predict(held: _Instant, dt):
     return jax.lax.stop_gradient(held.q + dt * held.qd + 0.5 * dt * dt * held.qdd)
 
 
-def _position(static, t, q, active, tol, max_iter):
-    """Newton-Raphson on Phi(q, t) = 0 from q (nbody, 3): at least one step, then more while
-    max|Phi| >= tol (only for `active` runs, up to `max_iter` steps). Returns (q, Phi, Phi_q at
-    q, converged); no derivatives."""
+def _position(static, t, q, jac_inv, active, tol, max_iter):
+    """Phi(q, t) = 0 from q (nbody, 3), for `active` runs only: chord steps q <- q - J0^-1 Phi
+    with the inverse jac_inv (n, n) of a nearby Phi_q (the previous instant's) while each cuts
+    max|Phi| at least by CHORD_CONTRACTION (at most CHORD_STEPS), then Newton-Raphson steps
+    with a fresh Phi_q while max|Phi| >= tol (at most `max_iter`). Returns (q, Phi, Phi_q at q,
+    converged); no derivatives."""
+
+    def residual(q):
+        return constraint_system(static, q, jnp.zeros_like(q), t).phi
 
     def residual_and_jac(q):
         sys = constraint_system(static, q, jnp.zeros_like(q), t)
         return sys.phi, sys.jac
 
+    def error(phi):
+        return jnp.max(jnp.abs(phi), initial=0.0)
+
+    def contracting(state):
+        _, phi, it, going = state
+        return going & (error(phi) >= tol) & (it < CHORD_STEPS)
+
+    def chord(state):
+        q, phi, it, _ = state
+        trial = q - (jac_inv @ phi).reshape(q.shape)
+        phi_trial = residual(trial)
+        better = error(phi_trial) < CHORD_CONTRACTION * error(phi)  # False for nan
+        return jnp.where(better, trial, q), jnp.where(better, phi_trial, phi), it + 1, better
+
+    q, _, _, _ = jax.lax.while_loop(contracting, chord, (q, residual(q), 0, active))
+
     def unconverged(state):
         _, phi, _, it = state
-        err = jnp.max(jnp.abs(phi), initial=0.0)
-        return active & ((err >= tol) | (it == 0)) & (it < max_iter) & jnp.isfinite(err)
+        err = error(phi)
+        return active & (err >= tol) & (it < max_iter) & jnp.isfinite(err)
 
-    def step(state):
+    def newton(state):
         q, phi, jac, it = state
         q = q - solve_square(jac, phi).reshape(q.shape)
         return (q, *residual_and_jac(q), it + 1)
 
-    q, phi, jac, _ = jax.lax.while_loop(unconverged, step, (q, *residual_and_jac(q), 0))
-    return q, phi, jac, jnp.max(jnp.abs(phi), initial=0.0) < tol
+    q, phi, jac, _ = jax.lax.while_loop(unconverged, newton, (q, *residual_and_jac(q), 0))
+    return q, phi, jac, error(phi) < tol
 
 
 def _derived(model, t, q_star, jac, jac_inv, weight) -> _Instant:

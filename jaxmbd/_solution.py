@@ -84,6 +84,11 @@ class Solution(eqx.Module):
       Flores contact used at each saved time (dynamics of models with such contacts; else None).
     - `state`: the saved states as one `State` of (ns, ...) histories; `final_state` the last
       one, to continue the run from (`simulate(..., state0=solution.final_state)`).
+    - `jacobian_sigma_min` (ns,): an upper estimate of the smallest singular value of the square
+      Phi_q at each saved time (Phi_q entries are 1 or m; kinematic analysis only, else None),
+      from one step of inverse iteration per instant on the analysis' own Phi_q^-1, started
+      from the previous instant's singular vector: tight near a singular posture, where
+      inverse iteration converges fastest; `jaxmbd.smallest_singular_values` iterates further.
     - `status` (): a `RESULTS` code; `t_fail` (): time of the first failure (nan if none);
       `fail_row` (): constraint row that failed (-1 if unknown). After a failure the state is
       held: at the last state within `max_violation` when the constraints were lost (the sample
@@ -109,6 +114,7 @@ class Solution(eqx.Module):
     reaction_names: tuple[str, ...] = eqx.field(static=True)
     driver_names: tuple[str, ...] = eqx.field(static=True)
     contact_memory: jax.Array | None = None
+    jacobian_sigma_min: jax.Array | None = None
 
     @property
     def state(self) -> State:

@@ -97,15 +97,18 @@ def solve_square(a, b):
 
 def smallest_singular_estimate(a_inv, u, iterations):
     """Smallest singular value s of a square a and its left singular vector (n,), from a^-1
-    (n, n) by `iterations` steps of inverse iteration on (a a^T)^-1 = a^-T a^-1 from the unit
+    (n, n) by `iterations` (an int or a traced integer) steps of inverse iteration on (a a^T)^-1 = a^-T a^-1 from the unit
     vector u (n,) (e.g. the previous instant's vector along a smooth motion); returns (s, u).
 
     Each step costs two products with a^-1. The estimate 1 / |a^-1 u| is never below the true
     value and converges at the rate (s_min / s_next)^2 per step, fastest as a approaches
     singularity; use `svd_jacobi` where all singular values are needed."""
-    for _ in range(iterations):
+
+    def step(_, u):
         z = a_inv.T @ (a_inv @ u)
-        u = z / jnp.linalg.norm(z)
+        return z / jnp.linalg.norm(z)
+
+    u = jax.lax.fori_loop(0, iterations, step, u)
     return 1.0 / jnp.linalg.norm(a_inv @ u), u
 
 

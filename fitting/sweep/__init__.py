@@ -25,7 +25,8 @@ coordinate, trapezoid rule; P > 0 when the driver feeds energy in), `<driver>_po
 body), `<coordinate>_range` (m or rad: max - min of a chosen body coordinate), `max_violation`
 (m or rad: max |Phi|), `singularity_margin` (min over the saved times of the smallest singular
 value of the constraint Jacobian Phi_q, by `jaxmbd.smallest_singular_values`: inverse iteration
-warm-started along the motion, its minimum recomputed by the exact Jacobi SVD) and
+warm-started along the motion, for a kinematic analysis its own `Solution.jacobian_sigma_min`,
+the minimum recomputed by the exact Jacobi SVD) and
 `<name>_tracking_rms` (`Tracking`; m or rad: RMS of a coordinate minus data interpolated
 linearly at the saved times, over the samples inside the data's time span). Metrics use only
 the samples before `t_fail_s`; a design failing at t0 has nan ones.

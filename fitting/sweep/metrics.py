@@ -116,8 +116,9 @@ def _masked(x, valid, how):
 
 
 def _margins(model, sol):
-    """Smallest singular value of Phi_q at every saved time, (ns,)."""
-    return smallest_singular_values(model, sol.t, sol.q)
+    """Smallest singular value of Phi_q at every saved time, (ns,): a kinematic analysis' own
+    estimates, else inverse iteration; the smallest exact."""
+    return smallest_singular_values(model, sol.t, sol.q, sol.jacobian_sigma_min)
 
 
 def _checked_status(sol, analysis, margins):

@@ -64,18 +64,21 @@ KNEE_DESIGNS = {  # (lever, guide offset) m, as examples/slider-knee-sweep.toml;
 }
 
 
+@pytest.mark.parametrize("source", ["inverse iteration", "kinematics estimate"])
 @pytest.mark.parametrize("design", sorted(KNEE_DESIGNS))
-def test_smallest_singular_values_match_numpy_svd_on_the_slider_knee(design):
+def test_smallest_singular_values_match_numpy_svd_on_the_slider_knee(design, source):
     """At the example sweep's sampling: every time within 1e-5 relative of LAPACK's SVD, the
     minimum (the sweep's singularity margin) within 1e-12 relative, or 1e-6 where it is ~1e-8
-    (where the two SVDs themselves agree to about that)."""
+    (where the two SVDs themselves agree to about that); from the function's own inverse
+    iteration and from the kinematic analysis' estimates (`Solution.jacobian_sigma_min`)."""
     lever, guide = KNEE_DESIGNS[design]
     model = jaxmbd.models.slider_knee.slider_knee()
     pset = Design([Variable("joints.lever-pin.points_j[1]", 0, 1), Variable("joints.mount.points_i[1]", 0, 1)]).parameter_set(model)
     model = pset.apply(None, jnp.asarray([lever, guide]))
     sol = jaxmbd.kinematics(model, 6.0, 0.05, throw=False)
     reference = _numpy_sigma_min(model, sol)
-    sigma = np.asarray(jaxmbd.smallest_singular_values(model, sol.t, sol.q))
+    estimate = sol.jacobian_sigma_min if source == "kinematics estimate" else None
+    sigma = np.asarray(jaxmbd.smallest_singular_values(model, sol.t, sol.q, estimate))
     np.testing.assert_allclose(sigma, reference, rtol=1e-5, err_msg="sigma_min at every saved time")
     assert np.all(sigma >= reference * (1 - 1e-9) - 1e-15), "the estimate is an upper bound (to round-off)"
     tight = 1e-6 if reference.min() < 1e-6 else 1e-12
