@@ -29,7 +29,7 @@ from timing import machine_info
 
 def compile_cost(fn, *args):
     """CPU and wall seconds of compiling `fn` lowered at `args`, and its fusion count."""
-    lowered = jax.jit(fn).lower(*args)
+    lowered = jaxmbd.jit(fn).lower(*args)
     start_cpu, start_wall = time.process_time(), time.perf_counter()
     compiled = lowered.compile()
     cpu, wall = time.process_time() - start_cpu, time.perf_counter() - start_wall

@@ -3,6 +3,7 @@
 Measures, in one run: compile time, steps/s of one trajectory, trajectory-steps/s of vmapped
 batches, a 256-mass sweep of 1000 steps each, reverse-mode gradient time over forward time, and
 the in-run NumPy baseline (`numpy_baseline.py`, a straightforward port of the same formulation).
+Programs are compiled with `jaxmbd.jit` (jax.jit with `jaxmbd.compiler_options()`).
 Run: `python benchmarks/bench_double_pendulum.py [--quick] [--devices N]`. With `--devices N` the
 host CPU is split into N XLA devices and the batched runs are sharded over them (jax.sharding).
 """
@@ -72,7 +73,7 @@ def main():
 
     # One trajectory: the first call includes compilation. `trajectory` keeps q only; the full
     # Solution also evaluates accelerations, multipliers and reactions at every saved step.
-    compile_s, run_s = best_time(jax.jit(trajectory), model, repeats=repeats)
+    compile_s, run_s = best_time(jaxmbd.jit(trajectory), model, repeats=repeats)
     out["single"] = {"compile_s": compile_s, "run_s": run_s, "steps_per_s": nsteps / run_s}
     full_c, full_r = best_time(lambda m: jaxmbd.simulate(m, t1, DT, solver=SOLVER), model, repeats=repeats)
     out["single_full_solution"] = {"compile_s": full_c, "run_s": full_r, "steps_per_s": nsteps / full_r}
@@ -82,13 +83,13 @@ def main():
     out["batched"] = []
     for batch in batches:
         masses = batch_of(jnp.linspace(0.5, 1.5, batch))
-        fn = jax.jit(jax.vmap(lambda m1: trajectory(with_mass(model, m1))))
+        fn = jaxmbd.jit(jax.vmap(lambda m1: trajectory(with_mass(model, m1))))
         c, r = best_time(fn, masses, repeats=max(1, repeats // 2))
         out["batched"].append({"batch": batch, "compile_s": c, "run_s": r, "trajectory_steps_per_s": batch * nsteps / r})
 
     # 256-mass sweep, 1000 steps each.
     masses = batch_of(jnp.linspace(0.5, 1.5, 256))
-    sweep = jax.jit(jax.vmap(lambda m1: jaxmbd.simulate(with_mass(model, m1), 1.0, DT, solver=SOLVER).q))
+    sweep = jaxmbd.jit(jax.vmap(lambda m1: jaxmbd.simulate(with_mass(model, m1), 1.0, DT, solver=SOLVER).q))
     c, r = best_time(sweep, masses, repeats=repeats)
     out["sweep_256_masses_1000_steps"] = {"compile_s": c, "run_s": r, "trajectory_steps_per_s": 256 * 1000 / r}
 
@@ -97,8 +98,8 @@ def main():
         q = jaxmbd.simulate(eqx.tree_at(lambda m: m.mass, model, mass), t1, DT, solver=SOLVER).q
         return jnp.sum(q[:, :, 2] ** 2)
 
-    fwd_c, fwd_r = best_time(jax.jit(loss), model.mass, repeats=repeats)
-    grad_c, grad_r = best_time(jax.jit(jax.grad(loss)), model.mass, repeats=repeats)
+    fwd_c, fwd_r = best_time(jaxmbd.jit(loss), model.mass, repeats=repeats)
+    grad_c, grad_r = best_time(jaxmbd.jit(jax.grad(loss)), model.mass, repeats=repeats)
     out["gradient"] = {
         "forward_run_s": fwd_r,
         "grad_run_s": grad_r,

@@ -3,7 +3,8 @@
 Four-bar kinematic sweep: the zoo four-bar with its rocker's ground pivot moved within +-3 cm
 (x and y), one crank revolution at dt = 1e-3 s (1001 samples), positions by Newton-Raphson,
 velocities, accelerations and the motor torque by inverse dynamics at every sample:
-`jax.jit(jax.vmap(...))` of `jaxmbd.kinematics` against the vectorised NumPy baseline
+`jaxmbd.jit(jax.vmap(...))` of `jaxmbd.kinematics` (jax.jit with `jaxmbd.compiler_options()`;
+plain `jax.jit` reported beside it) against the vectorised NumPy baseline
 (`numpy_four_bar.py`, `np.linalg.solve` on stacked (B, 9, 9) arrays) at the same batch sizes,
 run back to back, their torques checked against each other.
 
@@ -97,8 +98,9 @@ def four_bar_scan(bar):
     rows = []
     for b in FOUR_BAR_BATCHES:
         values = design.lhs(b, seed=3)
-        f = jax.jit(jax.vmap(torque))
+        f = jaxmbd.jit(jax.vmap(torque))  # jax.jit with jaxmbd.compiler_options()
         compile_s, run_s = best_time(f, jnp.asarray(values), repeats=REPEATS)
+        plain_compile_s, plain_run_s = best_time(jax.jit(jax.vmap(torque)), jnp.asarray(values), repeats=REPEATS)
         torques, status = jax.device_get(f(jnp.asarray(values)))
         start = time.perf_counter()
         reference = four_bar_torques(values, np.asarray(model.q0), FOUR_BAR_DT, nsteps)
@@ -107,7 +109,8 @@ def four_bar_scan(bar):
         if np.any(status != 0) or not difference < FOUR_BAR_TORQUE_RTOL:
             raise RuntimeError(f"four-bar batch {b}: status {np.unique(status)}, torque difference {difference:.3g} relative")
         rows.append({"batch": b, "compile_s": round(compile_s - run_s, 3), "run_s": round(run_s, 5),
-                     "designs_per_s": round(b / run_s, 2), "numpy_run_s": round(numpy_s, 5),
+                     "designs_per_s": round(b / run_s, 2), "plain_jax_jit_compile_s": round(plain_compile_s - plain_run_s, 3),
+                     "plain_jax_jit_designs_per_s": round(b / plain_run_s, 2), "numpy_run_s": round(numpy_s, 5),
                      "numpy_designs_per_s": round(b / numpy_s, 2), "ratio_over_numpy": round(numpy_s / run_s, 2),
                      "torque_difference_relative": difference})  # fmt: skip
         bar.update(1)

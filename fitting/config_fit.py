@@ -179,7 +179,7 @@ class ConfigFit:
                 terms += _weighted(cfg, self.windows.predicted(model, w, start)[0], group)
             return jnp.concatenate([*terms, self.params.prior_residuals(z)])
 
-        self.residuals = jax.jit(residuals)
+        self.residuals = jaxmbd.jit(residuals)
 
     def starts(self, z) -> list:
         """[(value, rate) per target, or None for the model's start] per training window."""
@@ -215,7 +215,7 @@ class ConfigFit:
             fitted, _ = self.windows.predicted(model, w, pairs(params.split(z)), self.cfg.initial_span)
             return jnp.concatenate(_weighted(self.cfg, fitted, measured))
 
-        z = least_squares(jax.jit(residuals), params, max_iter=50, tol=self.cfg.tol, progress=False).z
+        z = least_squares(jaxmbd.jit(residuals), params, max_iter=50, tol=self.cfg.tol, progress=False).z
         return pairs(params.split(jnp.asarray(z)))
 
 

@@ -30,6 +30,7 @@ import optax
 from jax.typing import ArrayLike
 from tqdm.auto import tqdm
 
+import jaxmbd
 from jaxmbd.files import write_atomic
 
 from .params import ParameterSet
@@ -221,7 +222,7 @@ _JACOBIANS_KEPT = 8
 def _jacobian(residuals, mode):
     key = (residuals, mode)
     if key not in _JACOBIANS:
-        _JACOBIANS[key] = jax.jit(mode if callable(mode) else jax.jacfwd(residuals) if mode == "forward" else jax.jacrev(residuals))
+        _JACOBIANS[key] = jaxmbd.jit(mode if callable(mode) else jax.jacfwd(residuals) if mode == "forward" else jax.jacrev(residuals))
         while len(_JACOBIANS) > _JACOBIANS_KEPT:
             _JACOBIANS.popitem(last=False)
     return _JACOBIANS[key]
@@ -253,7 +254,7 @@ def least_squares(
     **Raises:** `CheckpointError` (a `ValueError`) for a checkpoint that cannot be resumed,
     `FileNotFoundError` when `resume` finds none.
     """
-    compiled = residuals if hasattr(residuals, "lower") else jax.jit(residuals)
+    compiled = residuals if hasattr(residuals, "lower") else jaxmbd.jit(residuals)
     jacobian_of = _jacobian(residuals, jacobian)
     fn = lambda z: compiled(z, *args)
     jac_fn = lambda z: jacobian_of(z, *args)
@@ -339,7 +340,7 @@ def minimize(
         raise ValueError(f"unknown optimizer {optimizer!r}; use 'adam' or 'lbfgs'")
     value_and_grad = optax.value_and_grad_from_state(loss) if optimizer == "lbfgs" else jax.value_and_grad(loss)
 
-    @jax.jit
+    @jaxmbd.jit
     def step(z, state):
         if optimizer == "lbfgs":
             value, grad = value_and_grad(z, state=state)
@@ -387,6 +388,6 @@ def minimize(
         best, best_z = final, np.asarray(z)
     r = jac = None
     if residuals is not None:
-        r = np.asarray(jax.jit(residuals)(jnp.asarray(best_z)))
-        jac = np.asarray(jax.jit(jax.jacfwd(residuals))(jnp.asarray(best_z)))
+        r = np.asarray(jaxmbd.jit(residuals)(jnp.asarray(best_z)))
+        jac = np.asarray(jaxmbd.jit(jax.jacfwd(residuals))(jnp.asarray(best_z)))
     return _result(params, best_z, history, status, message, r, jac)

@@ -47,6 +47,8 @@ from ._forces import GeneralizedForce as GeneralizedForce
 from ._forces import RotationalSpringDamper as RotationalSpringDamper
 from ._forces import SpringDamper as SpringDamper
 from ._functions import AbstractFunction as AbstractFunction
+from ._compile import compiler_options as compiler_options
+from ._compile import jit as jit
 from ._functions import Constant as Constant
 from ._functions import Linear as Linear
 from ._functions import PiecewiseLinear as PiecewiseLinear

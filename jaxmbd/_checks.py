@@ -9,6 +9,7 @@ import jax
 import jax.core
 import numpy as np
 
+from ._compile import jit
 from ._custom_types import ArrayLike, Float
 from ._errors import ModelError
 from ._model import Model
@@ -19,7 +20,7 @@ from ._system import constraint_system
 RANK_TOL = 1e-9
 
 
-@jax.jit
+@jit
 def _jacobian(model, q, t):
     return constraint_system(model.prepared(), q, jax.numpy.zeros_like(q), t).jac
 

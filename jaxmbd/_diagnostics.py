@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._compile import jit
 from ._custom_types import Array, BodyArray, Float, RealScalarLike
 from ._model import Model
 from ._solution import Solution
@@ -18,7 +19,7 @@ from ._system import augment, constraint_system
 START_ITERATIONS, STEP_ITERATIONS = 30, 6
 
 
-@jax.jit
+@jit
 def energy(model: Model, solution: Solution) -> dict[str, Float[Array, " ns"]]:
     """Energies along a solution, each (ns,) J.
 
@@ -45,7 +46,7 @@ def energy(model: Model, solution: Solution) -> dict[str, Float[Array, " ns"]]:
     }
 
 
-@functools.partial(jax.jit, static_argnames="threshold")
+@functools.partial(jit, static_argnames="threshold")
 def singularity(model: Model, solution: Solution, threshold: float = 1e-3) -> dict[str, Float[Array, " ns"] | Float[Array, ""]]:
     """Smallest singular value and condition number of Phi_q (m, n), m <= n, along a solution.
 
@@ -73,7 +74,7 @@ def jacobian_singular_values(model: Model, q: BodyArray, t: RealScalarLike) -> F
     return svd_jacobi(constraint_system(model, q, jnp.zeros_like(q), t).jac.T)[0]
 
 
-@jax.jit
+@jit
 def smallest_singular_values(
     model: Model, t: Float[Array, " ns"], q: Float[Array, "ns nbody 3"], estimate: Float[Array, " ns"] | None = None
 ) -> Float[Array, " ns"]:

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from ._checks import check_constraint_rank, check_history_size, check_model_values, check_time_grid
+from ._compile import jit
 from ._contact import initial_memory, memory_indices, memory_rate, step_memory, with_memory
 from ._diagnostics import energy
 from ._dynamics import accelerations, mass_terms
@@ -288,7 +289,7 @@ def initial_state(model: Model, state0: State | None) -> State:
     return State(q, qd, jnp.asarray(state0.work, dtype=float), memory if nmemory else None)
 
 
-@functools.partial(jax.jit, static_argnames=("t0", "t1", "dt", "nsteps", "solver", "save_every", "checks", "contact_memory"))
+@functools.partial(jit, static_argnames=("t0", "t1", "dt", "nsteps", "solver", "save_every", "checks", "contact_memory"))
 def _simulate(model, state0, *, t0, t1, dt, nsteps, solver, save_every, checks, contact_memory):
     model = model.prepared()
     y0 = state0

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 
+from ._compile import jit
 from ._custom_types import Array, Float
 from ._linalg import solve_spd
 from ._model import Model
@@ -23,7 +24,7 @@ def multipliers(model: Model, q, qd, qdd, t, system=None):
     return solve_spd(system.jac @ jt, system.jac @ rhs)[0]
 
 
-@jax.jit
+@jit
 def inverse_dynamics(
     model: Model, t: Float[Array, " ns"], q: Float[Array, "ns nbody 3"], qd: Float[Array, "ns nbody 3"], qdd: Float[Array, "ns nbody 3"]
 ) -> dict[str, Array]:

@@ -8,6 +8,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._compile import jit
 from ._custom_types import ArrayLike, BodyArray, BoolScalar, Float, RealScalarLike
 from ._checks import check_constraint_rank, check_fully_driven, check_history_size, check_model_values, check_positive, check_time_grid
 from ._linalg import min_norm_correction
@@ -102,7 +103,7 @@ def assemble(
     return _assemble(model, t, q, qd, tol=tol, max_iter=max_iter)
 
 
-@functools.partial(jax.jit, static_argnames=("tol", "max_iter"))
+@functools.partial(jit, static_argnames=("tol", "max_iter"))
 def _assemble(model, t, q, qd, *, tol, max_iter):
     model = model.prepared()
     q = model.q0 if q is None else jnp.asarray(q, dtype=float)
@@ -157,7 +158,7 @@ def kinematics(
     return finish(sol, throw)
 
 
-@functools.partial(jax.jit, static_argnames=("t0", "dt", "nsteps", "tol", "max_iter"))
+@functools.partial(jit, static_argnames=("t0", "dt", "nsteps", "tol", "max_iter"))
 def _kinematics(model, q_guess, *, t0, dt, nsteps, tol, max_iter):
     ts = t0 + dt * jnp.arange(nsteps + 1)
     model = model.prepared()

@@ -20,6 +20,7 @@ import numpy as np
 
 from . import __version__
 from ._checks import check_model_values
+from ._compile import jit
 from ._diagnostics import energy, max_constraint_violation
 from ._errors import ConfigurationError, ModelError, SimulationError
 from ._integrate import energy_scale, simulate
@@ -124,7 +125,7 @@ def _load(spec):
 def _timed(analysis, model):
     """Compile `analysis(model)` ahead of time, then run it once: (result, compile_s, run_s)."""
     start = time.perf_counter()
-    compiled = jax.jit(analysis).lower(model).compile()
+    compiled = jit(analysis).lower(model).compile()
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
     result = jax.block_until_ready(compiled(model))
@@ -137,7 +138,7 @@ def _simulate(args):
         if getattr(args, key) is not None:
             model = model.replace(**{key: jnp.asarray(getattr(args, key))})
     check_model_values(model, f"simulate {args.model}")
-    q, qd, converged = jax.jit(assemble)(model)
+    q, qd, converged = jit(assemble)(model)
     if not bool(converged):
         raise SimulationError(f"{args.model}: assembly of the initial conditions did not converge")
     model = model.replace(q0=q, qd0=qd)

@@ -32,6 +32,7 @@ import numpy as np
 import numpy.typing as npt
 from jaxtyping import Array, Float
 
+import jaxmbd
 from jaxmbd import GroundContact, Model, ModelBuilder
 from jaxmbd.files import figure, save_figure
 from jaxmbd.biomech.gait7 import Segment as Segment
@@ -320,7 +321,7 @@ def fit_grf(
 
         folder = None if out is None else start_folder(out, k)
         again = resume and folder is not None and (folder / CHECKPOINT).is_file()
-        result = least_squares(jax.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * train.time.shape[0],
+        result = least_squares(jaxmbd.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * train.time.shape[0],
                                out=folder, resume=again)  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:

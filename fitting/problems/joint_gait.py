@@ -33,6 +33,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import jaxmbd
+
 from ..optimize import CHECKPOINT, least_squares
 from ..params import ParameterSet, concatenated
 from ..result import FitResult
@@ -215,7 +217,7 @@ def joint_residuals(
             jnp.concatenate([zero((jp.shape[0], ns)), jp], 1),
         ])  # fmt: skip
 
-    return jax.jit(residuals), jacobian
+    return jaxmbd.jit(residuals), jacobian
 
 
 def _block_result(result: FitResult, params: ParameterSet, z: np.ndarray) -> FitResult:

@@ -20,7 +20,6 @@ import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
@@ -173,7 +172,7 @@ def fit_swing(
         knee, _ = simulate_knee(params.apply(None, z), train)
         return jnp.concatenate([angle_tracking(knee[1:], measured), params.prior_residuals(z)])
 
-    residuals = jax.jit(residuals)
+    residuals = jaxmbd.jit(residuals)
     z0 = None if resume else grid_start(params, residuals)
     if optimizer == "lm":
         result = least_squares(residuals, params, z0=z0, max_iter=max_iter, out=out, resume=resume, progress=progress, data_rows=measured.shape[0])

@@ -178,7 +178,7 @@ def program(params: ParameterSet, nsamples: int, dt: float) -> Program:
             err = jnp.where(jaxmbd.RESULTS.is_failure(status)[:, None], jnp.nan, err)
             return jnp.concatenate([err.reshape(-1), params.prior_residuals(z)])
 
-        _PROGRAMS[key] = Program(jax.jit(residuals), nsamples, dt)
+        _PROGRAMS[key] = Program(jaxmbd.jit(residuals), nsamples, dt)
     return _PROGRAMS[key]
 
 

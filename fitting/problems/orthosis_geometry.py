@@ -182,7 +182,7 @@ def tibia_path(model: jaxmbd.Model, t: Float[ArrayLike, " n"]) -> Float[Array, "
     return jnp.where(jnp.all(converged), q, jnp.nan)
 
 
-_tibia_path = jax.jit(tibia_path)
+_tibia_path = jaxmbd.jit(tibia_path)
 
 
 def _checked(q):

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+import jaxmbd
 from jaxmbd import RESULTS, ModelError, constraint_system
 
 from jaxmbd.files import write_csv
@@ -132,14 +133,14 @@ def optimize_designs(model, design, analysis, objective, starts, bounds=(), *, s
         value, g = f(u)
         return sign * value / scale + jnp.sum((jnp.maximum(0.0, lam + rho * g) ** 2 - lam**2) / (2 * rho))
 
-    @jax.jit
+    @jaxmbd.jit
     def step(u, state, lam, rho, scale):
         loss = lambda v: lagrangian(v, lam, rho, scale)
         value, grad = optax.value_and_grad_from_state(loss)(u, state=state)
         updates, state = opt.update(grad, state, u, value=value, grad=grad, value_fn=loss)
         return optax.apply_updates(u, updates), state, value
 
-    evaluate = jax.jit(f)
+    evaluate = jaxmbd.jit(f)
     results = []
     from tqdm import tqdm
 

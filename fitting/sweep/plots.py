@@ -20,6 +20,7 @@ import pathlib
 import jax
 import numpy as np
 
+import jaxmbd
 from jaxmbd import RESULTS, ModelError
 from jaxmbd.files import figure, save_figure
 
@@ -135,7 +136,7 @@ def plot_best_motions(loaded, table, rows, coordinate, file):
     pset = design.parameter_set(model)
     z = np.stack([table[n][rows] for n in design.names], 1)
     body, axis = coordinate_index(model, coordinate)
-    sols = jax.jit(jax.vmap(lambda zi: solve_design(model, pset, analysis, zi)[1]))(z)
+    sols = jaxmbd.jit(jax.vmap(lambda zi: solve_design(model, pset, analysis, zi)[1]))(z)
     fig, ax = figure((6, 4))
     for r, (t, q) in enumerate(zip(np.asarray(sols.t), np.asarray(sols.q))):
         ax.plot(t, q[:, body, axis], label=", ".join(f"{n}={table[n][rows[r]]:.4g}" for n in design.names))

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+import jaxmbd
 from jaxmbd import ModelError, check_constraint_rank, check_fully_driven
 from jaxmbd.files import append_rows, csv_line, write_atomic
 
@@ -38,7 +39,7 @@ def evaluator(model, design: Design, analysis: Analysis, metrics: Metrics):
     def one(z):
         return design_metrics(*solve_design(model, pset, analysis, z), analysis, metrics)
 
-    return jax.jit(jax.vmap(one))
+    return jaxmbd.jit(jax.vmap(one))
 
 
 _LAST = {}  # the last evaluator, so that a resumed or repeated sweep in one process compiles once

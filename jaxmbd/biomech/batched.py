@@ -24,7 +24,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from jaxmbd import PiecewiseLinear, Spline, inverse_dynamics
+from jaxmbd import PiecewiseLinear, Spline, inverse_dynamics, jit
 from jaxmbd.files import write_atomic
 
 #: Shortest padded trial (samples) and the smallest batch bucket.
@@ -158,28 +158,30 @@ def _serialized_path(tree, avals):
 def _traced(tree, leaves, path):
     """The flat-argument program of `_driver_reactions`: deserialized from `path` when it is
     there, else traced (and written to `path`, when given)."""
-    flat = jax.jit(lambda *xs: _driver_reactions(*jax.tree_util.tree_unflatten(tree, xs)))
+    def flat(*xs):
+        return _driver_reactions(*jax.tree_util.tree_unflatten(tree, xs))
+
     if path is None:
-        return flat
+        return jit(flat)
     try:
         data = path.read_bytes()
     except OSError:  # not kept yet
         data = None
     if data is not None:
         try:
-            return jax.jit(jax.export.deserialize(bytearray(data)).call)
+            return jit(jax.export.deserialize(bytearray(data)).call)
         except ImportError:  # serialization needs the flatbuffers package
-            return flat
+            return jit(flat)
         except Exception:  # a damaged or foreign file: trace the program again and replace it
             pass
-    exported = jax.export.export(flat)(*(jax.ShapeDtypeStruct(np.shape(x), np.result_type(x)) for x in leaves))
+    exported = jax.export.export(jax.jit(flat))(*(jax.ShapeDtypeStruct(np.shape(x), np.result_type(x)) for x in leaves))
     try:
         data = exported.serialize()
     except ImportError:
-        return flat
+        return jit(flat)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(path, data)  # a concurrent run reads the old file or the whole new one
-    return jax.jit(exported.call)
+    return jit(exported.call)
 
 
 def _compiled(args) -> tuple[jax.stages.Compiled, list, float]:
