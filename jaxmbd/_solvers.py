@@ -14,6 +14,7 @@ from typing import Any
 import diffrax
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import optimistix
 
 from ._checks import check_positive
@@ -25,12 +26,32 @@ PyTree = Any
 Rhs = Callable[[RealScalarLike, PyTree], tuple[PyTree, PyTree]]
 
 _S2 = math.sqrt(0.5)
-# Newton tolerance of implicit (stiff) solvers, relative to the step's rtol and atol.
-ROOT_TOLERANCE = 1e-3
 
 
 def _tree(f, *trees):
     return jax.tree.map(f, *trees)
+
+
+class RateTestNewton(optimistix.Newton):
+    """Newton's method stopped by the rate test of Hairer and Wanner (IV.8): done when the error
+    still left, |dy| rate / (1 - rate) (dy the last correction, rate its ratio to the one before,
+    in units of atol + rtol |y|), is below `kappa`; failed when rate > 2 (divergence) or after the
+    caller's step limit.
+
+    optimistix.Newton (0.1.0) stops every iteration that has not passed the test at its second
+    correction and calls it diverged, so an implicit step whose Newton iteration needs three
+    corrections is rejected; diffrax's VeryChord (0.7.2) does the same."""
+
+    def terminate(self, fn, y, args, options, state, tags):
+        del fn, y, args, options, tags
+        rate = state.diffsize / state.diffsize_prev
+        remaining = state.diffsize * rate / (1 - rate)
+        small = state.diffsize < 10.0 ** (2 - jnp.finfo(state.diffsize.dtype).precision)
+        converged = small | ((remaining > 0) & (remaining < self.kappa))
+        diverged = (state.step >= 2) & ~converged & (~jnp.isfinite(rate) | (rate > 2))
+        done = (state.step >= 2) & converged
+        result = optimistix.RESULTS.where(diverged, optimistix.RESULTS.nonlinear_divergence, state.result)
+        return done | diverged | (state.result != optimistix.RESULTS.successful), result
 
 
 class AbstractSolver(eqx.Module):
@@ -97,10 +118,10 @@ class Adaptive(AbstractSolver):
     that only adaptive stepping has live on the object that uses them.
 
     **Arguments:**
-    - `solver`: a `diffrax.AbstractSolver`. An implicit one runs full Newton with tolerances
-      1e-3 `rtol`, 1e-3 `atol` in place of its own root finder (diffrax's default chord
-      iteration, one Jacobian per step, rejects most steps on stiff springs, so that the step
-      size collapses).
+    - `solver`: a `diffrax.AbstractSolver`. An implicit one runs full Newton (`RateTestNewton`,
+      with the step's `rtol` and `atol`) in place of its own root finder, whose convergence
+      test rejects every step that needs a third Newton correction, so that on a stiff spring
+      the step size collapses and the run ends out of steps.
     - `rtol`, `atol`: tolerances of the step-size controller.
     - `max_steps`: the run fails with status `max_steps_reached` after this many steps.
 
@@ -123,7 +144,7 @@ class Adaptive(AbstractSolver):
         """The diffrax solver to run: `solver`, with the Newton root finder if implicit."""
         if not isinstance(self.solver, diffrax.AbstractImplicitSolver):
             return self.solver
-        newton = optimistix.Newton(rtol=ROOT_TOLERANCE * self.rtol, atol=ROOT_TOLERANCE * self.atol)
+        newton = RateTestNewton(rtol=self.rtol, atol=self.atol, cauchy_termination=False)
         return eqx.tree_at(lambda s: s.root_finder, self.solver, newton)
 
 
