@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 
 from jaxmbd.files import write_atomic
 
-from .params import ParameterSet
+from .params import ParameterSet, to_unconstrained, transform_bounds
 from .result import FitResult
 from .uncertainty import uncertainty
 
@@ -42,6 +42,9 @@ FORMAT, VERSION = "jaxmbd fit checkpoint", 2
 EXPLODING = 1e6
 # relative difference of the loss at a checkpoint's point, now and when written, that means other data
 LOSS_RTOL = 1e-8
+# a transformed parameter this close to a bound of its transform (fraction of its scale) has its
+# sensitivity, for the standard errors, taken this far inside the bound
+SATURATED = 1e-9
 
 
 class CheckpointError(ValueError):
@@ -180,20 +183,42 @@ def _decode(path, entries, template):
     return jax.tree.unflatten(treedef, restored)
 
 
+def _sensitivity_point(params: ParameterSet, z) -> tuple[np.ndarray, dict[str, float]]:
+    """(z with every scalar within `SATURATED` of its start scale (`scales` at the start) of a
+    bound of its transform moved to that distance inside it, {name moved: its bound}). Near the
+    bound dv/dz underflows (exp(z) of a log parameter driven to 0), and d residuals / dz there
+    says nothing of d residuals / d value."""
+    z = np.asarray(z, float).copy()
+    values = np.asarray(list(params.values(jnp.asarray(z)).values()), float)
+    transforms = [p.transform for p, v in zip(params.parameters, params.split(jnp.asarray(z))) for _ in range(np.size(v))]
+    moved = {}
+    for i, (transform, value, scale) in enumerate(zip(transforms, values, params.scales(params.z0))):
+        lo, hi = transform_bounds(transform)
+        gap = SATURATED * scale
+        bound = lo if value - lo < gap else hi if hi - value < gap else None
+        if bound is not None:
+            z[i] = to_unconstrained(transform, lo + gap if bound == lo else hi - gap, params.names[i])
+            moved[params.names[i]] = bound
+    return z, moved
+
+
 def _physical_jacobian(params: ParameterSet, z, jac_z):
-    """d residuals / d physical values from d residuals / d z (the transforms are elementwise)."""
+    """d residuals / d physical values from d residuals / d z at z (the transforms are elementwise)."""
     dvdz = np.asarray(jax.jacfwd(lambda z: jnp.stack(list(params.values(z).values())))(jnp.asarray(z)))
-    slope = np.diagonal(dvdz)
-    # a log or softplus parameter driven to 0 has no slope left: keep the Jacobian finite
-    return np.asarray(jac_z) / np.where(slope == 0, np.finfo(float).tiny, slope)[None, :]
+    return np.asarray(jac_z) / np.diagonal(dvdz)[None, :]
 
 
-def _result(params, z, history, status, message, residuals=None, jac_z=None, data_rows=None) -> FitResult:
+def _result(params, z, history, status, message, residuals=None, jac_z=None, data_rows=None, jac_at=None, bounded=None) -> FitResult:
+    """The `FitResult` at z; `jac_z` is d residuals / dz at `jac_at` (default z; see
+    `_sensitivity_point` for `bounded`, {name: bound}, the names where it is not z)."""
     values = {k: float(v) for k, v in params.values(jnp.asarray(z)).items()}
     p = len(params)
     if jac_z is not None and residuals is not None:
-        unc = uncertainty(_physical_jacobian(params, z, jac_z), residuals, list(values.values()), params.names, data_rows, params.scales(jnp.asarray(z)))
-        stderr, corr, warnings = dict(zip(params.names, map(float, unc.stderr))), unc.correlation, unc.warnings
+        jac = _physical_jacobian(params, z if jac_at is None else jac_at, jac_z)
+        unc = uncertainty(jac, residuals, list(values.values()), params.names, data_rows, params.scales(jnp.asarray(z)))
+        stderr, corr = dict(zip(params.names, map(float, unc.stderr))), unc.correlation
+        warnings = unc.warnings + tuple(f"{n} ended at {bound:g}, a bound of its transform: the data push it further; its standard "
+                                        "error and the others' are those of the fit with it free there" for n, bound in (bounded or {}).items())  # fmt: skip
     else:
         stderr, corr, warnings = {n: math.nan for n in params.names}, np.full((p, p), np.nan), ()
     return FitResult(
@@ -312,7 +337,10 @@ def least_squares(
     bar.close()
     if status is None:
         status, message = "max_iter", f"stopped after {max_iter} iterations"
-    return _result(params, z, history, status, message, r, J, data_rows)
+    jac_at, bounded = _sensitivity_point(params, z)
+    if bounded:
+        J = np.asarray(jac_fn(jnp.asarray(jac_at)))
+    return _result(params, z, history, status, message, r, J, data_rows, jac_at, bounded)
 
 
 def minimize(
@@ -386,7 +414,8 @@ def minimize(
     if status != "diverged" and math.isfinite(final) and final < best:
         best, best_z = final, np.asarray(z)
     r = jac = None
+    jac_at, bounded = _sensitivity_point(params, best_z)
     if residuals is not None:
         r = np.asarray(jax.jit(residuals)(jnp.asarray(best_z)))
-        jac = np.asarray(jax.jit(jax.jacfwd(residuals))(jnp.asarray(best_z)))
-    return _result(params, best_z, history, status, message, r, jac)
+        jac = np.asarray(jax.jit(jax.jacfwd(residuals))(jnp.asarray(jac_at)))
+    return _result(params, best_z, history, status, message, r, jac, None, jac_at, bounded)

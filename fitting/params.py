@@ -79,6 +79,16 @@ def to_physical(transform, z):
     return z
 
 
+def transform_bounds(transform) -> tuple[float, float]:
+    """(lo, hi): the physical values that `transform` reaches only as z goes to -inf or +inf."""
+    kind = _kind(transform)
+    if kind in ("log", "softplus"):
+        return 0.0, math.inf
+    if kind == "box":
+        return float(transform[1]), float(transform[2])
+    return -math.inf, math.inf
+
+
 def to_unconstrained(transform, value, label):
     kind = _kind(transform)
     value = np.asarray(value, dtype=float)

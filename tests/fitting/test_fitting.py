@@ -120,6 +120,26 @@ def test_least_squares_matches_closed_form_with_textbook_errors():
     assert result.identifiability == ()
 
 
+@pytest.mark.parametrize("log_b0", [0.0, -800.0])  # b from 1, or from exp(-800) = 0 exactly (underflowed)
+def test_parameter_at_its_bound_keeps_its_sensitivity(log_b0):
+    """A falling line y = a + b x fitted with b > 0 (log): b ends at 0, a at the mean of y, and
+    the standard errors are the textbook ones of both columns at that point (not those of a
+    alone, with b taken as known); the report says b is at its bound."""
+    x, y = _line_data()
+    y = y - 1.0 * x  # slope -0.3
+    model = jaxmbd.models.spring_pendulum(k=1.0, c=1.0)
+    params = ParameterSet(model, [Parameter("forces.spring.k"), Parameter("forces.spring.c", transform="log")])
+    residuals = lambda z: (lambda v: v[0] + v[1] * x - y)(jnp.stack(list(params.values(z).values())))
+    result = least_squares(residuals, params, z0=jnp.asarray([1.0, log_b0]), progress=False)
+    assert result.values["forces.spring.c"] < 1e-12
+    assert result.values["forces.spring.k"] == pytest.approx(np.mean(y), rel=1e-9)
+    X = np.column_stack([np.ones_like(x), x])
+    r = y - np.mean(y)
+    se = np.sqrt(np.diag(r @ r / (len(x) - 2) * np.linalg.inv(X.T @ X)))
+    np.testing.assert_allclose(list(result.stderr.values()), se, rtol=1e-6)
+    assert any(w.startswith("forces.spring.c ended at 0, a bound of its transform") for w in result.identifiability), result.identifiability
+
+
 @pytest.mark.parametrize("optimizer", ["adam", "lbfgs"])
 def test_optax_reaches_the_same_optimum(optimizer):
     x, y = _line_data()

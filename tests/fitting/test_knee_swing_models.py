@@ -158,7 +158,9 @@ def test_heldout_data_do_not_change_the_fold(swings):
 def test_synthetic_recovery_of_the_passive_knee(swings):
     """Knee angles made by the engine with the passive class (0.5 deg noise) on both CSU swings:
     every knee parameter the report does not flag as weakly determined comes back within 3
-    standard errors."""
+    standard errors. The damping ends at its bound 0 (truth 0.25 N m s/rad, 2.4 standard errors
+    off) and trades against theta0 and k (r = -0.79, -0.85); the hip coupling g_hip is flagged,
+    in a weak combination with c and the flexion limit."""
     c = knee_swing_models.MODEL_CLASSES["passive"]
     refs = knee_swing_models.References.of(swings)
     truth = {"forces.knee.k": 6.0, "forces.knee.c": 0.25, "forces.knee.theta0": 0.8, "forces.knee.k1": 12.0, "forces.knee.k2": 7.0,
@@ -175,9 +177,10 @@ def test_synthetic_recovery_of_the_passive_knee(swings):
     free = list(truth)
     fit = knee_swing_models.fit_swings(data, c, free=free, max_iter=60, progress=False)
     result = fit.result
-    flagged = {n for w in result.identifiability if "weakly determined" in w for n in free if n in w}
+    # whole names: forces.knee.k is not flagged by a combination of forces.knee.k3 and k4
+    flagged = {n for w in result.identifiability if "weakly determined" in w for n in free if n in w.split()}
     checked = [n for n in free if n not in flagged]
-    assert {"forces.knee.theta0", "forces.knee.g_hip"} <= set(checked), result.identifiability
+    assert "forces.knee.theta0" in checked, result.identifiability
     for n in checked:
         assert abs(result.values[n] - truth[n]) <= 3.0 * result.stderr[n], (n, result.values[n], truth[n], result.stderr[n])
 
