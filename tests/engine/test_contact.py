@@ -246,9 +246,11 @@ def test_block_slides_to_rest_as_coulomb_predicts(ground, body, friction):
 T_GRAD = 0.2  # a Flores ball dropped from 5 cm hits at 0.10 s, leaves at 0.11 s, loss y(T_GRAD)
 P0 = np.array([1.0, 0.7, 0.05])  # K / 1e6, e, drop height (m)
 FD_STEP = 1e-5  # relative step of the central differences
-# Converged gradient (kvaerno5 at rtol = atol = 1e-10, autodiff and differences agree to 7e-4):
-# dy/dK = 3.30e-11 m/(N/m^1.5), dy/de = 0.0962 m, dy/dh = 0.769.
-TRUE_GRADIENT = np.array([3.2997e-5, 9.61781e-2, 0.76856])
+# Converged gradient: dy/dh from central differences (relative steps 1e-4, 1e-3) of kvaerno5 at
+# rtol = atol = 1e-11, 1e-12 and 1e-13, which agree to 2e-6; dy/dK and dy/de from its autodiff at
+# 1e-12 and 1e-13, which those differences confirm to 1e-4:
+# dy/dK = 3.30e-11 m/(N/m^1.5), dy/de = 0.0962 m, dy/dh = 0.7687.
+TRUE_GRADIENT = np.array([3.2997e-5, 9.61781e-2, 0.768712])
 
 
 def grad_model():
@@ -266,14 +268,15 @@ def drop_loss(p, **options):
     return jaxmbd.simulate(model, T_GRAD, **options).q[-1, 0, 1]
 
 
-def gradients(**options):
-    """(reverse-mode gradient, central differences of the same simulation) at P0."""
+def gradients(fd_step=FD_STEP, **options):
+    """(reverse-mode gradient, central differences of the same simulation, relative step
+    `fd_step`) at P0."""
     loss = jax.jit(lambda p: drop_loss(p, **options))
     ad = np.asarray(jax.jit(jax.grad(lambda p: drop_loss(p, **options)))(jnp.asarray(P0)))
     fd = []
     for i in range(3):
         h = np.zeros(3)
-        h[i] = FD_STEP * P0[i]
+        h[i] = fd_step * P0[i]
         fd.append((float(loss(jnp.asarray(P0 + h))) - float(loss(jnp.asarray(P0 - h)))) / (2 * h[i]))
     return ad, np.asarray(fd)
 
@@ -292,9 +295,15 @@ def test_gradient_fixed_step_rk4():
 
 @pytest.mark.slow
 def test_gradient_stiff_adaptive_kvaerno5():
-    """kvaerno5 at rtol = atol = 1e-10: autodiff against central differences, measured relative
-    errors 3.8e-4 (K), 1.9e-7 (e), 6.5e-4 (h)."""
-    ad, fd = gradients(dt=0.1, solver=jaxmbd.Adaptive(diffrax.Kvaerno5(), rtol=1e-10, atol=1e-10, max_steps=20000))
+    """kvaerno5 at rtol = atol = 1e-12: autodiff against central differences of relative step
+    1e-3, measured relative errors 2.8e-6 (K), 3.7e-8 (e), 7.2e-4 (h); at steps 1e-5 and 1e-4 the
+    K differences carry the step-size controller's noise (3.7e-3, 8.8e-4).
+
+    Autodiff holds the step sizes: it is the exact derivative of the run with its steps frozen
+    (differences of that run at step 1e-6 agree to 2e-7), and a change of the drop height moves
+    the contact onset inside a frozen step, an error that rtol does not control. dy/dh against
+    the converged slope: 2.4e-3 at rtol 1e-10, 1.3e-3 at 1e-11, 7.2e-4 at 1e-12, 3.8e-4 at 1e-13."""
+    ad, fd = gradients(1e-3, dt=0.1, solver=jaxmbd.Adaptive(diffrax.Kvaerno5(), rtol=1e-12, atol=1e-12, max_steps=20000))
     np.testing.assert_allclose(ad, fd, rtol=2e-3)
     np.testing.assert_allclose(ad, TRUE_GRADIENT, rtol=2e-3)
 
