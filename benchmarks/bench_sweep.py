@@ -99,8 +99,9 @@ def four_bar_scan(bar):
     for b in FOUR_BAR_BATCHES:
         values = design.lhs(b, seed=3)
         f = jaxmbd.jit(jax.vmap(torque))  # jax.jit with jaxmbd.compiler_options()
-        compile_s, run_s = best_time(f, jnp.asarray(values), repeats=REPEATS)
-        plain_compile_s, plain_run_s = best_time(jax.jit(jax.vmap(torque)), jnp.asarray(values), repeats=REPEATS)
+        repeats = 1 if b >= 4096 else REPEATS  # a 4096-design run takes tens of seconds
+        compile_s, run_s = best_time(f, jnp.asarray(values), repeats=repeats)
+        plain_compile_s, plain_run_s = best_time(jax.jit(jax.vmap(torque)), jnp.asarray(values), repeats=repeats)
         torques, status = jax.device_get(f(jnp.asarray(values)))
         start = time.perf_counter()
         reference = four_bar_torques(values, np.asarray(model.q0), FOUR_BAR_DT, nsteps)
