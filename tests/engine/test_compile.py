@@ -9,12 +9,13 @@ import jaxmbd
 from jaxmbd._compile import CPU_OPTIONS
 
 FOUR_BAR = jaxmbd.models.four_bar()
+SOLUTION = jaxmbd.kinematics(FOUR_BAR, 0.2, 1e-2)
 
 
-def _torque(g):
-    """Motor torque (ns,) N m of the zoo four-bar's kinematic analysis under gravity g m/s^2."""
-    model = FOUR_BAR.replace(gravity=jnp.stack([0.0, -g]))
-    return jaxmbd.kinematics(model, 0.2, 1e-2, throw=False).driver_reactions[:, 0]
+def _margins(scale):
+    """Smallest singular values (ns,) of Phi_q along the four-bar's motion, times `scale`: a
+    jaxmbd.jit program of the engine (smallest_singular_values) inside the caller's trace."""
+    return scale * jaxmbd.smallest_singular_values(FOUR_BAR, SOLUTION.t, SOLUTION.q)
 
 
 def test_compiler_options_are_accepted_by_this_backend():
@@ -24,15 +25,15 @@ def test_compiler_options_are_accepted_by_this_backend():
 
 
 def test_top_level_nested_and_plain_jit_agree():
-    g = jnp.linspace(9.0, 10.0, 4)
-    plain = np.asarray(jax.jit(jax.vmap(_torque))(g))
-    tuned = np.asarray(jaxmbd.jit(jax.vmap(_torque))(g))
-    nested = np.asarray(jax.jit(lambda x: 2.0 * jaxmbd.jit(jax.vmap(_torque))(x))(g))  # options cannot apply inside
-    np.testing.assert_allclose(tuned, plain, rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(nested, 2.0 * plain, rtol=1e-12, atol=1e-12)
-    assert np.ptp(plain[:, 0]) > 0.0, "the torque depends on gravity (the batch is not one design repeated)"
+    scales = jnp.linspace(1.0, 2.0, 3)
+    top_level = np.asarray(jaxmbd.smallest_singular_values(FOUR_BAR, SOLUTION.t, SOLUTION.q))  # with the options
+    plain = np.asarray(jax.jit(jax.vmap(_margins))(scales))  # options cannot apply to the nested program
+    tuned = np.asarray(jaxmbd.jit(jax.vmap(_margins))(scales))
+    np.testing.assert_allclose(tuned, plain, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(plain, scales[:, None] * top_level[None], rtol=1e-12, atol=1e-15)
+    assert np.all(top_level > 0.05), "a four-bar far from locking"
 
 
 def test_wraps_the_function():
     assert jaxmbd.smallest_singular_values.__doc__.startswith("Smallest singular value")
-    assert jaxmbd.jit(_torque).__name__ == "_torque"
+    assert jaxmbd.jit(_margins).__name__ == "_margins"
