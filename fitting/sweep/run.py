@@ -8,6 +8,7 @@ several `jax.distributed` processes, process p runs the designs with index % npr
 writes sweep-<p>.csv (`merge_tables` joins them).
 """
 
+import collections
 import json
 import math
 import pathlib
@@ -42,17 +43,21 @@ def evaluator(model, design: Design, analysis: Analysis, metrics: Metrics):
     return jaxmbd.jit(jax.vmap(one))
 
 
-_LAST = {}  # the last evaluator, so that a resumed or repeated sweep in one process compiles once
+EVALUATORS_KEPT = 8  # compiled evaluators kept, so that a resumed or repeated sweep in one process compiles once
+_EVALUATORS: collections.OrderedDict = collections.OrderedDict()  # least recently used first
 
 
 def _cached_evaluator(model, design, analysis, metrics):
     leaves, treedef = jax.tree_util.tree_flatten(model)
     paths = tuple(v.path for v in design.variables)  # names, ranges and levels do not change the function
     key = (paths, analysis, metrics, treedef, tuple((np.shape(x), np.asarray(x).tobytes()) for x in leaves))
-    if key not in _LAST:
-        _LAST.clear()
-        _LAST[key] = evaluator(model, design, analysis, metrics)
-    return _LAST[key]
+    if key in _EVALUATORS:
+        _EVALUATORS.move_to_end(key)
+    else:
+        _EVALUATORS[key] = evaluator(model, design, analysis, metrics)
+        while len(_EVALUATORS) > EVALUATORS_KEPT:
+            _EVALUATORS.popitem(last=False)
+    return _EVALUATORS[key]
 
 
 def sweep(model, design: Design, values, analysis: Analysis, metrics: Metrics = Metrics(), *, out,

@@ -242,3 +242,17 @@ def test_design_optimisation_refuses_a_range_reaching_below_the_physical_one():
     with pytest.raises(jaxmbd.ModelError, match="range min"):
         optimize_designs(jaxmbd.models.four_bar(), design, KIN, "motor_reaction_peak", [[1.0]])
 
+
+
+def test_alternating_sweeps_keep_their_compiled_evaluators():
+    """Two configurations run in turn in one process compile once each (the evaluator cache
+    keeps several, least recently used dropped first)."""
+    from jaxmbd.fitting.sweep import run
+
+    one = run._cached_evaluator(MODEL, _design(), KIN, Metrics())
+    other = run._cached_evaluator(MODEL, _design(), Analysis("kinematics", t1=0.5, dt=0.01), Metrics())
+    assert run._cached_evaluator(MODEL, _design(), KIN, Metrics()) is one
+    assert other is not one
+    for k in range(run.EVALUATORS_KEPT):
+        run._cached_evaluator(MODEL, _design(), Analysis("kinematics", t1=0.1 * (k + 1), dt=0.01), Metrics())
+    assert run._cached_evaluator(MODEL, _design(), KIN, Metrics()) is not one, "the oldest entry is dropped"
