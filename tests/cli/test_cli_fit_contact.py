@@ -11,6 +11,7 @@ from jaxmbd import cli
 from jaxmbd.fitting import optimize
 from jaxmbd.fitting.problems import foot_contact
 
+from helpers.interrupt import run_interrupted
 from helpers.paths import SUBJECT01, needs_shared
 
 FIGURES = [f"{tag}_{name}" for tag in ("train", "heldout")
@@ -58,19 +59,9 @@ def test_contact_resume_continues_to_the_same_numbers(tmp_path, monkeypatch):
     iterations, then 3 of start 1's) and resumed gives the report of the uninterrupted fit."""
     argv = ["fit", "--problem", "contact", "--max-iter", "5", "--no-progress", "--out"]
     assert cli.main([*argv, str(tmp_path / "full")]) == 0
-    real, calls = optimize.write_atomic, []
-
-    def write(path, data):
-        real(path, data)
-        calls.append(path)
-        if len(calls) == 8:
-            raise KeyboardInterrupt
-
-    with monkeypatch.context() as m:
-        m.setattr(optimize, "write_atomic", write)
-        assert cli.main([*argv, str(tmp_path / "cut")]) == 130
+    assert run_interrupted([*argv, str(tmp_path / "cut")], monkeypatch, after_writes=8) == 130
     assert json.loads((tmp_path / "cut" / "start-1" / "checkpoint.json").read_text())["payload"]["iteration"] == 3
-    checkpoints = []
+    real, checkpoints = optimize.write_atomic, []
 
     def counted(path, data):
         real(path, data)

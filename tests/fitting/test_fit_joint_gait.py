@@ -16,6 +16,8 @@ from jaxmbd.fitting import Parameter, ParameterSet, least_squares
 from jaxmbd.fitting.params import concatenated
 from jaxmbd.fitting.problems import joint_gait
 
+from helpers.interrupt import run_interrupted
+
 
 def _two_sets():
     pendulum = jaxmbd.models.spring_pendulum(k=2.0, c=0.5)
@@ -155,21 +157,10 @@ def test_cli_joint_resume_after_an_interrupt_in_the_first_start(tmp_path, monkey
     checkpoint, resumes the first and runs the second from its start: the report of the
     uninterrupted fit."""
     from jaxmbd import cli
-    from jaxmbd.fitting import optimize
 
     argv = ["fit", "--problem", "joint", "--max-iter", "3", "--no-progress", "--out"]
     assert cli.main([*argv, str(tmp_path / "full")]) == 0
-    real, calls = optimize.write_atomic, []
-
-    def write(path, data):
-        real(path, data)
-        calls.append(path)
-        if len(calls) == 2:
-            raise KeyboardInterrupt
-
-    with monkeypatch.context() as m:
-        m.setattr(optimize, "write_atomic", write)
-        assert cli.main([*argv, str(tmp_path / "cut")]) == 130
+    assert run_interrupted([*argv, str(tmp_path / "cut")], monkeypatch, after_writes=2) == 130
     assert not (tmp_path / "cut" / "start-1").exists()
     assert cli.main(["fit", "--resume", str(tmp_path / "cut"), "--no-progress"]) == 0
     full, resumed = (json.loads((tmp_path / t / "fit_report.json").read_text()) for t in ("full", "cut"))
