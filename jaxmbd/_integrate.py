@@ -10,7 +10,6 @@ integrate it (`memory_rate`).
 import dataclasses
 import functools
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -120,6 +119,8 @@ def _diffrax(model, y0: State, t0, t1, ts, solver: Adaptive, dt, max_violation, 
     checked at the saved times for a singular Jacobian and lost constraints, with states held
     after a failure as on the fixed-step path. A solver failure is dated at the first saved time
     not reached."""
+    import diffrax  # here, not at the top: importing jaxmbd need not import diffrax
+
     term = diffrax.ODETerm(lambda t, y, args: _rhs(model, t, y, contact_memory)[0])
     sol = diffrax.diffeqsolve(
         term,

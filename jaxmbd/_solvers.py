@@ -7,15 +7,14 @@ solver value (they are static under `jax.jit`), and two equal solvers share the 
 """
 
 import abc
+import functools
 import math
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Callable, Iterator, Mapping
+from typing import TYPE_CHECKING, Any
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optimistix
 
 from ._checks import check_positive
 from ._custom_types import RealScalarLike
@@ -27,31 +26,42 @@ Rhs = Callable[[RealScalarLike, PyTree], tuple[PyTree, PyTree]]
 
 _S2 = math.sqrt(0.5)
 
+if TYPE_CHECKING:
+    import diffrax
+
 
 def _tree(f, *trees):
     return jax.tree.map(f, *trees)
 
 
-class RateTestNewton(optimistix.Newton):
-    """Newton's method stopped by the rate test of Hairer and Wanner (IV.8): done when the error
-    still left, |dy| rate / (1 - rate) (dy the last correction, rate its ratio to the one before,
-    in units of atol + rtol |y|), is below `kappa`; failed when rate > 2 (divergence) or after the
-    caller's step limit.
+@functools.cache
+def rate_test_newton() -> type:
+    """The `optimistix.Newton` subclass that `Adaptive` gives implicit diffrax solvers (built on
+    first use, so that importing jaxmbd does not import diffrax and optimistix)."""
+    import optimistix
 
-    optimistix.Newton (0.1.0) stops every iteration that has not passed the test at its second
-    correction and calls it diverged, so an implicit step whose Newton iteration needs three
-    corrections is rejected; diffrax's VeryChord (0.7.2) does the same."""
+    class RateTestNewton(optimistix.Newton):
+        """Newton's method stopped by the rate test of Hairer and Wanner (IV.8): done when the error
+        still left, |dy| rate / (1 - rate) (dy the last correction, rate its ratio to the one before,
+        in units of atol + rtol |y|), is below `kappa`; failed when rate > 2 (divergence) or after the
+        caller's step limit.
 
-    def terminate(self, fn, y, args, options, state, tags):
-        del fn, y, args, options, tags
-        rate = state.diffsize / state.diffsize_prev
-        remaining = state.diffsize * rate / (1 - rate)
-        small = state.diffsize < 10.0 ** (2 - jnp.finfo(state.diffsize.dtype).precision)
-        converged = small | ((remaining > 0) & (remaining < self.kappa))
-        diverged = (state.step >= 2) & ~converged & (~jnp.isfinite(rate) | (rate > 2))
-        done = (state.step >= 2) & converged
-        result = optimistix.RESULTS.where(diverged, optimistix.RESULTS.nonlinear_divergence, state.result)
-        return done | diverged | (state.result != optimistix.RESULTS.successful), result
+        optimistix.Newton (0.1.0) stops every iteration that has not passed the test at its second
+        correction and calls it diverged, so an implicit step whose Newton iteration needs three
+        corrections is rejected; diffrax's VeryChord (0.7.2) does the same."""
+
+        def terminate(self, fn, y, args, options, state, tags):
+            del fn, y, args, options, tags
+            rate = state.diffsize / state.diffsize_prev
+            remaining = state.diffsize * rate / (1 - rate)
+            small = state.diffsize < 10.0 ** (2 - jnp.finfo(state.diffsize.dtype).precision)
+            converged = small | ((remaining > 0) & (remaining < self.kappa))
+            diverged = (state.step >= 2) & ~converged & (~jnp.isfinite(rate) | (rate > 2))
+            done = (state.step >= 2) & converged
+            result = optimistix.RESULTS.where(diverged, optimistix.RESULTS.nonlinear_divergence, state.result)
+            return done | diverged | (state.result != optimistix.RESULTS.successful), result
+
+    return RateTestNewton
 
 
 class AbstractSolver(eqx.Module):
@@ -128,36 +138,65 @@ class Adaptive(AbstractSolver):
     `dt` of `simulate` is the first step and, with `save_every`, sets the saved times.
     """
 
-    solver: diffrax.AbstractSolver
+    solver: "diffrax.AbstractSolver"
     rtol: float = 1e-8
     atol: float = 1e-8
     max_steps: int = 100_000
 
     def __check_init__(self):
+        import diffrax
+
         if not isinstance(self.solver, diffrax.AbstractSolver):
             raise ValueError(f"Adaptive: solver must be a diffrax solver such as diffrax.Tsit5(), got {self.solver!r}")
         check_positive("Adaptive", rtol=self.rtol, atol=self.atol, max_steps=self.max_steps)
         if not isinstance(self.max_steps, int):
             raise ValueError(f"Adaptive: max_steps must be a positive integer, got {self.max_steps!r}")
 
-    def diffrax_solver(self) -> diffrax.AbstractSolver:
+    def diffrax_solver(self) -> "diffrax.AbstractSolver":
         """The diffrax solver to run: `solver`, with the Newton root finder if implicit."""
+        import diffrax
+
         if not isinstance(self.solver, diffrax.AbstractImplicitSolver):
             return self.solver
-        newton = RateTestNewton(rtol=self.rtol, atol=self.atol, cauchy_termination=False)
+        newton = rate_test_newton()(rtol=self.rtol, atol=self.atol, cauchy_termination=False)
         return eqx.tree_at(lambda s: s.root_finder, self.solver, newton)
 
 
+class _SolverTable(Mapping[str, AbstractSolver]):
+    """Name -> solver, building the diffrax ones on first access (importing diffrax costs
+    about half a second, which a command or a fit that never steps adaptively need not pay)."""
+
+    _FIXED = {"rk4": RK4, "gill": Gill}
+    _ADAPTIVE = ("tsit5", "dopri5", "dopri8", "kvaerno5")
+
+    def __getitem__(self, name: str) -> AbstractSolver:
+        if name in self._FIXED:
+            return self._FIXED[name]()
+        if name in self._ADAPTIVE:
+            return _adaptive(name)
+        raise KeyError(name)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter((*self._FIXED, *self._ADAPTIVE))
+
+    def __len__(self) -> int:
+        return len(self._FIXED) + len(self._ADAPTIVE)
+
+    def __repr__(self) -> str:
+        return f"SOLVERS({', '.join(self)})"
+
+
+@functools.cache
+def _adaptive(name: str) -> "Adaptive":
+    import diffrax
+
+    return Adaptive({"tsit5": diffrax.Tsit5, "dopri5": diffrax.Dopri5, "dopri8": diffrax.Dopri8, "kvaerno5": diffrax.Kvaerno5}[name]())
+
+
 #: Name -> solver with its default options, for the command line (`--integrator`), the sweep
-#: configurations (`integrator = "rk4"`) and the fits.
-SOLVERS = {
-    "rk4": RK4(),
-    "gill": Gill(),
-    "tsit5": Adaptive(diffrax.Tsit5()),
-    "dopri5": Adaptive(diffrax.Dopri5()),
-    "dopri8": Adaptive(diffrax.Dopri8()),
-    "kvaerno5": Adaptive(diffrax.Kvaerno5()),
-}
+#: configurations (`integrator = "rk4"`) and the fits. A read-only mapping; equal names give
+#: equal solvers.
+SOLVERS: Mapping[str, AbstractSolver] = _SolverTable()
 
 
 def solver_named(name: str) -> AbstractSolver:
