@@ -25,11 +25,14 @@ from ._constraints import Revolute as Revolute
 from ._constraints import Rigid as Rigid
 from ._constraints import Translational as Translational
 from ._contact import AbstractContact as AbstractContact
+from ._contact import bristle_force as bristle_force
+from ._contact import bristle_step as bristle_step
 from ._contact import CircleContact as CircleContact
 from ._contact import GroundContact as GroundContact
 from ._contact import contact_forces as contact_forces
 from ._contact import friction_force as friction_force
 from ._contact import ground_reaction as ground_reaction
+from ._contact import max_deflection as max_deflection
 from ._contact import normal_force as normal_force
 from ._diagnostics import energy as energy
 from ._diagnostics import jacobian_singular_values as jacobian_singular_values

@@ -266,7 +266,8 @@ class ModelBuilder:
         return self
 
     # contacts --------------------------------------------------------------------------------
-    def _contact_parameters(self, where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity):
+    def _contact_parameters(self, where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity,
+                            tangential_stiffness):  # fmt: skip
         """Validated leaves of a contact's force laws (see `jaxmbd._contact.normal_force`)."""
         if law not in NORMAL_LAWS:
             raise ModelError(f"{where}: unknown law {law!r}; choose one of {NORMAL_LAWS}")
@@ -276,10 +277,11 @@ class ModelBuilder:
             damping = _DEFAULT_DAMPING[law]
         values = dict(
             stiffness=stiffness, exponent=exponent, damping=damping, mu=mu, smoothing=smoothing,
-            approach_velocity=approach_velocity,
+            approach_velocity=approach_velocity, tangential_stiffness=tangential_stiffness,
         )
         values = {k: float(_vector(v, (), f"{where}: {k}")) for k, v in values.items()}
         check_quantity("contact_stiffness", values["stiffness"], where, "stiffness")
+        check_quantity("tangential_stiffness", values["tangential_stiffness"], where)
         for key in ("exponent", "smoothing", "approach_velocity", "mu"):
             check_quantity(key, values[key], where)
         if law in NEEDS_APPROACH and not 0 < values["damping"] <= 1:
@@ -295,19 +297,22 @@ class ModelBuilder:
     def ground_contact(
         self, body: str, point: npt.ArrayLike, radius: float, stiffness: float, exponent: float = 1.5, law: str = "hunt-crossley",
         damping: float | None = None, mu: float = 0.0, smoothing: float = 0.01, friction: str = "tanh", ground_height: float = 0.0,
-        ground_angle: float = 0.0, approach_velocity: float = 1.0, name: str | None = None,
+        ground_angle: float = 0.0, approach_velocity: float = 1.0, name: str | None = None, tangential_stiffness: float = 1e4,
     ) -> "ModelBuilder":
         """A circle of `radius` m at body-fixed `point` (2,) m of `body` against the ground line
         through (0, `ground_height`) m at `ground_angle` rad. Normal `law` with `stiffness` K
         (N/m^n), `exponent` n and `damping` (chi s/m for "hunt-crossley", the restitution e for
         LN and Flores; default 0.3 s/m, e = 0.8); friction `mu`, `smoothing` v_s m/s, `friction`
-        "tanh" or "viscous"; `approach_velocity` m/s for a contact closed at t0."""
+        "tanh", "viscous" or "bristle" (a Dahl bristle of stiffness `tangential_stiffness` k_t
+        N/m, unstretched at t0; `smoothing` unused); `approach_velocity` m/s for a contact
+        closed at t0."""
         name = self._name(name, "contact")
         where = f"contact {name!r}"
         bj = self._index(body, where)
         if bj == 0:
             raise ModelError(f"{where}: the ground cannot touch itself")
-        leaves = self._contact_parameters(where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity)
+        leaves = self._contact_parameters(where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity,
+                                          tangential_stiffness)  # fmt: skip
         self._forces.append(GroundContact(
             name, 0, bj, **leaves, law=law, friction=friction,
             point=jnp.asarray(_vector(point, (2,), f"{where}: point")), radius=self._radius(radius, where),
@@ -318,7 +323,7 @@ class ModelBuilder:
     def circle_contact(
         self, bodies: Bodies, points: Points, radii: npt.ArrayLike, stiffness: float, exponent: float = 1.5,
         law: str = "hunt-crossley", damping: float | None = None, mu: float = 0.0, smoothing: float = 0.01, friction: str = "tanh",
-        approach_velocity: float = 1.0, name: str | None = None,
+        approach_velocity: float = 1.0, name: str | None = None, tangential_stiffness: float = 1e4,
     ) -> "ModelBuilder":
         """Circle radii[0] m at points[0] of bodies[0] against circle radii[1] at points[1] of
         bodies[1] (both convex); force-law arguments as `ground_contact`."""
@@ -327,7 +332,8 @@ class ModelBuilder:
         bi, bj = self._pair(bodies, where)
         p = self._points(points, where)
         radii = _vector(radii, (2,), f"{where}: radii")
-        leaves = self._contact_parameters(where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity)
+        leaves = self._contact_parameters(where, stiffness, exponent, law, damping, mu, smoothing, friction, approach_velocity,
+                                          tangential_stiffness)  # fmt: skip
         self._forces.append(CircleContact(
             name, bi, bj, **leaves, law=law, friction=friction, point_i=jnp.asarray(p[0]), point_j=jnp.asarray(p[1]),
             radius_i=self._radius(radii[0], where), radius_j=self._radius(radii[1], where),

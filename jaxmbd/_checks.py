@@ -73,7 +73,8 @@ HISTORY_MEMORY_FRACTION = 0.5
 
 def check_model_values(model: Model, analysis: str):
     """Raise `ModelError` naming the field of the first non-finite model value, a non-positive
-    mass or inertia, or a negative Baumgarte parameter. Skipped when the model is traced."""
+    mass or inertia, a bristle contact's non-positive `tangential_stiffness`, or a negative
+    Baumgarte parameter. Skipped when the model is traced."""
     if not _concrete(model):
         return
     for path, leaf in jax.tree_util.tree_flatten_with_path(model)[0]:
@@ -86,6 +87,12 @@ def check_model_values(model: Model, analysis: str):
         if bad.size:
             i = int(bad[0])
             check_quantity(field, value[i], f"{analysis}: body {model.body_names[i]!r}")
+    for force in model.forces:
+        if getattr(force, "has_deflection", False):
+            value = np.ravel(np.asarray(force.tangential_stiffness))
+            bad = np.flatnonzero(~PHYSICAL_BOUNDS["tangential_stiffness"].admits(value))
+            if bad.size:
+                check_quantity("tangential_stiffness", value[bad[0]], f"{analysis}: contact {force.name!r}")
     for field in ("alpha", "beta"):
         value = float(np.asarray(getattr(model, field)))
         if value < 0:

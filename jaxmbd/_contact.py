@@ -3,8 +3,8 @@
 Sign conventions (SI units): the penetration depth d > 0 (m) when the bodies overlap; its rate
 ddot (m/s) is > 0 while they approach (compression) and < 0 while they separate (restitution).
 The normal force N >= 0 (N) pushes the bodies apart; there is never a sticking pull. Friction
-opposes the slip velocity v (m/s) of the body's contact point relative to the other surface.
-See docs/contact.md.
+opposes the slip velocity v (m/s) of the body's contact point relative to the other surface;
+the bristle law's deflection z (m) has the sign of the slip that stretched it. See docs/contact.md.
 """
 
 import functools
@@ -28,7 +28,7 @@ Scalars = jax.Array | float
 
 NORMAL_LAWS = ("hertz", "hunt-crossley", "lankarani-nikravesh", "flores")
 NEEDS_APPROACH = ("lankarani-nikravesh", "flores")
-FRICTION_MODELS = ("tanh", "viscous")
+FRICTION_MODELS = ("tanh", "viscous", "bristle")
 # Floor (m/s) on the approach velocity ddot0 that LN and Flores divide by: a contact that starts
 # from rest (ddot0 -> 0) would otherwise get an unbounded damping coefficient.
 MIN_APPROACH_VELOCITY = 1e-3
@@ -86,7 +86,40 @@ def friction_force(slip_velocity: Scalars, normal: Scalars, mu: Scalars, smoothi
         return -mu * normal * jnp.tanh(slip_velocity / smoothing)
     if model == "viscous":
         return -mu * normal * slip_velocity / jnp.maximum(jnp.abs(slip_velocity), smoothing)
+    if model == "bristle":
+        raise ValueError("the 'bristle' friction law has a deflection state: use bristle_force and bristle_step")
     raise ValueError(f"unknown friction model {model!r}; choose one of {FRICTION_MODELS}")
+
+
+def max_deflection(normal: Scalars, mu: Scalars, tangential_stiffness: Scalars) -> jax.Array:
+    """The bristle's sliding deflection z_max = mu N / k_t (m) for a normal force N (N), friction
+    coefficient mu (-) and bristle stiffness k_t (N/m); 0 out of contact (N = 0)."""
+    return mu * normal / tangential_stiffness
+
+
+def bristle_force(deflection: Scalars, normal: Scalars, mu: Scalars, tangential_stiffness: Scalars) -> jax.Array:
+    """Dahl bristle friction (N): F_t = -k_t clip(z, -z_max, z_max) of the deflection z (m),
+    z_max = `max_deflection(normal, mu, tangential_stiffness)`; |F_t| <= mu N."""
+    z_max = max_deflection(normal, mu, tangential_stiffness)
+    return -tangential_stiffness * jnp.clip(deflection, -z_max, z_max)
+
+
+def bristle_step(deflection: Scalars, slip_displacement: Scalars, max_deflection: Scalars) -> jax.Array:
+    """Bristle deflection (m) after the contact point slips by `slip_displacement` dx (m) at a
+    constant `max_deflection` z_max (m): the exact solution of the Dahl law dz/dx = 1 - sgn(dx)
+    z / z_max (dz/dt = v (1 - sgn(v) z / z_max) for any v of one sign),
+    z = sgn(dx) z_max + (z0 - sgn(dx) z_max) exp(-|dx| / z_max) from z0 = clip(`deflection`,
+    -z_max, z_max); 0 where z_max <= 0 (open contact). The derivative in dx at dx = 0 is the
+    right one (1 - z0 / z_max). Arguments broadcast.
+    """
+    loaded = max_deflection > 0
+    z_max = jnp.where(loaded, max_deflection, 1.0)
+    z0 = jnp.clip(deflection, -z_max, z_max)
+    forward = slip_displacement >= 0
+    distance = jnp.where(forward, slip_displacement, -slip_displacement)  # |dx|, slope 1 at 0
+    decay = jnp.exp(-distance / z_max)
+    z = z0 * decay - jnp.where(forward, 1.0, -1.0) * z_max * jnp.expm1(-distance / z_max)
+    return jnp.where(loaded, z, 0.0)
 
 
 # force elements --------------------------------------------------------------------------------
@@ -116,6 +149,10 @@ class AbstractContact(AbstractForce):
     point as N normal + F_t tangent, the opposite on body i. `approach_velocity` ddot0 (m/s) is
     used by LN and Flores: `simulate` replaces it by the rate at impact (its state memory); it is
     the value for a contact already closed at t0 and in direct calls (`accelerations`).
+    With `friction` "bristle", F_t = `bristle_force(deflection, N, mu, tangential_stiffness)`:
+    `simulate` integrates the `deflection` z (m, its state `State.deflection`); the element's
+    value is the one at t0 and in direct calls. `tangential_stiffness` k_t (N/m) and
+    `deflection` are used by the bristle law only, `smoothing` by the others only.
     """
 
     body_i: int = eqx.field(static=True)
@@ -128,10 +165,16 @@ class AbstractContact(AbstractForce):
     approach_velocity: jax.Array
     law: str = eqx.field(static=True)
     friction: str = eqx.field(static=True)
+    tangential_stiffness: jax.Array = eqx.field(default_factory=lambda: jnp.asarray(1e4), kw_only=True)
+    deflection: jax.Array = eqx.field(default_factory=lambda: jnp.asarray(0.0), kw_only=True)
 
     @property
     def needs_memory(self) -> bool:
         return self.law in NEEDS_APPROACH
+
+    @property
+    def has_deflection(self) -> bool:
+        return self.friction == "bristle"
 
     def kinematics(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> ContactKinematics:
         raise NotImplementedError
@@ -140,7 +183,14 @@ class AbstractContact(AbstractForce):
         """(ContactKinematics, N normal force N, F_t tangential force N) at augmented q, qd."""
         k = self.kinematics(q, qd)
         n = normal_force(self.law, k.depth, k.rate, self.stiffness, self.exponent, self.damping, self.approach_velocity)
+        if self.has_deflection:
+            return k, n, bristle_force(self.deflection, n, self.mu, self.tangential_stiffness)
         return k, n, friction_force(k.slip, n, self.mu, self.smoothing, self.friction)
+
+    def normal(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> tuple[ContactKinematics, Float[Array, ""]]:
+        """(ContactKinematics, N normal force N) at augmented q, qd."""
+        k = self.kinematics(q, qd)
+        return k, normal_force(self.law, k.depth, k.rate, self.stiffness, self.exponent, self.damping, self.approach_velocity)
 
     def force_on_body(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> tuple[Float[Array, "2"], Float[Array, "2"]]:
         """Force (2,) N on the contacting body j, global frame, and the contact point (2,) m."""
@@ -278,6 +328,58 @@ def memory_rate(model, q, qd, qdd, memory, relaxation, ramp):
     return (1.0 - closed) * (rate_dot + (rate - memory) / relaxation)
 
 
+# bristle deflection (state of the integrator, see docs/contact.md) -----------------------------
+def deflection_indices(model) -> tuple[int, ...]:
+    """Indices in `model.forces` of the bristle-friction contacts (static)."""
+    return tuple(i for i, f in enumerate(model.forces) if isinstance(f, AbstractContact) and f.has_deflection)
+
+
+def with_deflection(model, deflection):
+    """The model with each bristle contact's `deflection` set from `deflection` (ndeflection,) m."""
+    idx = deflection_indices(model)
+    if not idx:
+        return model
+    return eqx.tree_at(lambda m: [m.forces[i].deflection for i in idx], model, [deflection[k] for k in range(len(idx))])
+
+
+def _slips_limits(model, q, qd):
+    """Slip velocities (m/s) and z_max (m) of the bristle contacts, (ndeflection,) each, for q, qd
+    (nbody, 3) (the model's approach velocities set)."""
+    qa, qda = augment(q), augment(qd)
+    out = [model.forces[i].normal(qa, qda) for i in deflection_indices(model)]
+    limits = [max_deflection(n, model.forces[i].mu, model.forces[i].tangential_stiffness) for i, (_, n) in zip(deflection_indices(model), out)]
+    return jnp.stack([k.slip for k, _ in out]), jnp.stack(limits)
+
+
+def initial_deflection(model):
+    """Deflection at t0 (ndeflection,) m: each bristle contact's `deflection`."""
+    return jnp.stack([model.forces[i].deflection for i in deflection_indices(model)])
+
+
+def stage_deflection(model, q, qd, deflection, elapsed):
+    """Deflection (ndeflection,) m at a stage of a fixed step, `elapsed` s after the step's start
+    where it was `deflection`: `bristle_step` over the slip `elapsed` v at the stage's v and z_max."""
+    slip, limit = _slips_limits(model, q, qd)
+    return bristle_step(deflection, elapsed * slip, limit)
+
+
+def step_deflection(model, q0, qd0, q1, qd1, deflection, h):
+    """Deflection (ndeflection,) m after a fixed step of `h` s from (q0, qd0) to (q1, qd1):
+    `bristle_step` over the trapezoidal slip h (v0 + v1) / 2 at the step end's z_max."""
+    v0, _ = _slips_limits(model, q0, qd0)
+    v1, limit = _slips_limits(model, q1, qd1)
+    return bristle_step(deflection, 0.5 * h * (v0 + v1), limit)
+
+
+def deflection_rate(model, q, qd, deflection, relaxation):
+    """d deflection / dt (ndeflection,) m/s: the Dahl law v (1 - sgn(v) z / z_max) = v - |v| z / z_max
+    while closed; -z / `relaxation` (s) while open (z_max = 0), so that a contact closes from z = 0."""
+    slip, limit = _slips_limits(model, q, qd)
+    loaded = limit > 0
+    closed = slip - jnp.abs(slip) * deflection / jnp.where(loaded, limit, 1.0)
+    return jnp.where(loaded, closed, -deflection / relaxation)
+
+
 # post-processing -------------------------------------------------------------------------------
 def _contacts(model):
     return [f for f in model.forces if isinstance(f, AbstractContact)]
@@ -286,16 +388,19 @@ def _contacts(model):
 def contact_forces(model: Model, solution: Solution) -> dict[str, tuple[jax.Array, jax.Array]]:
     """Per contact name: (force (ns, 2) N on the contacting body, contact point (ns, 2) m), both
     in the global frame, at the saved times of an (unbatched) `Solution` from `simulate`."""
-    memory = solution.contact_memory
+    memory, deflection = solution.contact_memory, solution.contact_deflection
     if memory_indices(model) and memory is None:
         raise ValueError("this model has LN/Flores contacts: pass the Solution that simulate returned")
+    if deflection_indices(model) and deflection is None:
+        raise ValueError("this model has bristle-friction contacts: pass the Solution that simulate returned")
 
-    def at(q, qd, m):
+    def at(q, qd, m, z):
         mod = model if m is None else with_memory(model, m)
+        mod = mod if z is None else with_deflection(mod, z)
         qa, qda = augment(q), augment(qd)
         return [f.force_on_body(qa, qda) for f in _contacts(mod)]
 
-    out = jax.vmap(at)(solution.q, solution.qd, memory)
+    out = jax.vmap(at)(solution.q, solution.qd, memory, deflection)
     return {f.name: pair for f, pair in zip(_contacts(model), out)}
 
 

@@ -4,7 +4,10 @@ diffrax's adaptive and stiff solvers over the stabilised index-1 ODE.
 The integrated state is a `State`. Models with Lankarani-Nikravesh or Flores contacts carry one
 memory per such contact in `State.memory`: the approach velocity, held while the contact is
 closed (docs/contact.md). Fixed steps set it at each step's end (`step_memory`); diffrax solvers
-integrate it (`memory_rate`).
+integrate it (`memory_rate`). Models with bristle-friction contacts carry each one's deflection in
+`State.deflection`: fixed steps evaluate it at each stage by the exact Dahl solution from the
+step's start (`stage_deflection`) and set it at the step's end (`step_deflection`); diffrax
+solvers integrate the Dahl law (`deflection_rate`).
 """
 
 import dataclasses
@@ -17,7 +20,19 @@ import jax.numpy as jnp
 
 from ._checks import check_constraint_rank, check_history_size, check_model_values, check_time_grid
 from ._compile import jit
-from ._contact import initial_memory, memory_indices, memory_rate, step_memory, with_memory
+from ._contact import (
+    deflection_indices,
+    deflection_rate,
+    initial_deflection,
+    initial_memory,
+    memory_indices,
+    memory_rate,
+    stage_deflection,
+    step_deflection,
+    step_memory,
+    with_deflection,
+    with_memory,
+)
 from ._diagnostics import energy
 from ._dynamics import accelerations, mass_terms
 from ._linalg import SINGULAR_PIVOT, min_norm_correction
@@ -30,11 +45,20 @@ from ._state import State
 from ._system import constraint_system
 
 
-def _rhs(model, t, y: State, contact_memory: ContactMemory, constants=None):
+def _rhs(model, t, y: State, contact_memory: ContactMemory, constants=None, step_start=None):
     """dy/dt (a `State` of rates) and the step diagnostics (Schur pivot ratio, its row, max
-    |Phi|, its row)."""
+    |Phi|, its row). `step_start` (s): for a stage of a fixed step from that time, where
+    `y.deflection` is the step start's and held through the stages (rate 0); None for an ODE."""
     if y.memory is not None:
         model = with_memory(model, y.memory)
+    ddeflection = None
+    if y.deflection is not None:
+        if step_start is None:
+            ddeflection = deflection_rate(model, y.q, y.qd, y.deflection, contact_memory.relaxation)
+            model = with_deflection(model, y.deflection)
+        else:
+            ddeflection = jnp.zeros_like(y.deflection)
+            model = with_deflection(model, stage_deflection(model, y.q, y.qd, y.deflection, t - step_start))
     acc = accelerations(model, y.q, y.qd, t, constants)
     violation = jnp.abs(acc.system.phi)
     worst = jnp.argmax(violation) if violation.size else jnp.asarray(-1)
@@ -42,7 +66,7 @@ def _rhs(model, t, y: State, contact_memory: ContactMemory, constants=None):
     dmemory = None
     if y.memory is not None:
         dmemory = memory_rate(model, y.q, y.qd, acc.qdd, y.memory, contact_memory.relaxation, contact_memory.ramp)
-    return State(y.qd, acc.qdd, acc.power, dmemory), (acc.pivot, acc.pivot_row, largest, worst)
+    return State(y.qd, acc.qdd, acc.power, dmemory, ddeflection), (acc.pivot, acc.pivot_row, largest, worst)
 
 
 def _finite(y: State):
@@ -71,14 +95,19 @@ def _fixed_step(model, y0: State, t0, dt, nsteps, save_every, solver: AbstractFi
     unroll = solver.unroll
 
     def advance(model, constants, t, y):
-        rhs = lambda t, y: _rhs(model, t, y, contact_memory, constants)
+        rhs = lambda s, y_stage: _rhs(model, s, y_stage, contact_memory, constants, t)
         y_new, pivot = solver.step(rhs, t, y, dt)
         if solver.project:
             q, qd = project(model, y_new.q, y_new.qd, t + dt)
-            y_new = State(q, qd, y_new.work, y_new.memory)
+            y_new = dataclasses.replace(y_new, q=q, qd=qd)
+        if y.deflection is not None:
+            # z_max at both ends with the approach velocities of the step's start (as its stages).
+            held = model if y.memory is None else with_memory(model, y.memory)
+            deflection = step_deflection(held, y.q, y.qd, y_new.q, y_new.qd, y.deflection, dt)
+            y_new = dataclasses.replace(y_new, deflection=deflection)
         if y.memory is not None:
             memory = step_memory(model, y.q, y.qd, y_new.q, y_new.qd, y.memory, dt)
-            y_new = State(y_new.q, y_new.qd, y_new.work, memory)
+            y_new = dataclasses.replace(y_new, memory=memory)
         return y_new, pivot
 
     if solver.checkpoint:
@@ -193,19 +222,21 @@ def check_energy(model: Model, solution: Solution, tolerance):
     return eqx.tree_at(lambda s: (s.status, s.t_fail, s.fail_row), solution, (status, t_fail, row))
 
 
-def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row, memory=None) -> Solution:
+def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row, memory=None, deflection=None) -> Solution:
     """Accelerations, multipliers, reactions and violations at saved states (ns, nbody, 3);
     `memory` (ns, nmemory) m/s the contact memory, for models with LN or Flores contacts
-    (`Solution.contact_memory`)."""
+    (`Solution.contact_memory`), `deflection` (ns, ndeflection) m that of bristle contacts
+    (`Solution.contact_deflection`)."""
 
-    def at(t, q, qd, m):
+    def at(t, q, qd, m, z):
         mod = model if m is None else with_memory(model, m)
+        mod = mod if z is None else with_deflection(mod, z)
         acc = accelerations(mod, q, qd, t)
         return acc.qdd, acc.lam, instant_outputs(mod, acc.system, q, qd, t, acc.lam)
 
-    qdd, lam, outputs = jax.vmap(at)(ts, qs, qds, memory)
+    qdd, lam, outputs = jax.vmap(at)(ts, qs, qds, memory, deflection)
     solution = make_solution(model, ts, qs, qds, qdd, lam, outputs, works, status, t_fail, fail_row)
-    return solution if memory is None else dataclasses.replace(solution, contact_memory=memory)
+    return dataclasses.replace(solution, contact_memory=memory, contact_deflection=deflection)
 
 
 def simulate(
@@ -272,7 +303,8 @@ def simulate(
 
 def initial_state(model: Model, state0: State | None) -> State:
     """`state0` with float arrays (default `State(model.q0, model.qd0)`); `ValueError` unless
-    its q and qd are (nbody, 3) and its memory, if given, (nmemory,)."""
+    its q and qd are (nbody, 3) and its memory and deflection, if given, (nmemory,) and
+    (ndeflection,)."""
     if state0 is None:
         return State(model.q0, model.qd0, jnp.zeros((), model.q0.dtype))
     if not isinstance(state0, State):
@@ -286,7 +318,14 @@ def initial_state(model: Model, state0: State | None) -> State:
         if memory.shape != (nmemory,):
             raise ValueError(f"simulate: state0.memory must be None or (nmemory,) = ({nmemory},) for this model's LN "
                              f"and Flores contacts, got {memory.shape}")  # fmt: skip
-    return State(q, qd, jnp.asarray(state0.work, dtype=float), memory if nmemory else None)
+    deflection, ndeflection = state0.deflection, len(deflection_indices(model))
+    if deflection is not None:
+        deflection = jnp.asarray(deflection, dtype=float)
+        if deflection.shape != (ndeflection,):
+            raise ValueError(f"simulate: state0.deflection must be None or (ndeflection,) = ({ndeflection},) for this model's "
+                             f"bristle-friction contacts, got {deflection.shape}")  # fmt: skip
+    work = jnp.asarray(state0.work, dtype=float)
+    return State(q, qd, work, memory if nmemory else None, deflection if ndeflection else None)
 
 
 @functools.partial(jit, static_argnames=("t0", "t1", "dt", "nsteps", "solver", "save_every", "checks", "contact_memory"))
@@ -294,12 +333,14 @@ def _simulate(model, state0, *, t0, t1, dt, nsteps, solver, save_every, checks, 
     model = model.prepared()
     y0 = state0
     if memory_indices(model) and y0.memory is None:
-        y0 = State(y0.q, y0.qd, y0.work, initial_memory(model, y0.q, y0.qd))
+        y0 = dataclasses.replace(y0, memory=initial_memory(model, y0.q, y0.qd))
+    if deflection_indices(model) and y0.deflection is None:
+        y0 = dataclasses.replace(y0, deflection=initial_deflection(model))
     nsaves = nsteps // save_every
     ts = t0 + dt * save_every * jnp.arange(nsaves + 1)
     if isinstance(solver, AbstractFixedStep):
         ys, status, t_fail, row = _fixed_step(model, y0, t0, dt, nsteps, save_every, solver, checks.max_violation, contact_memory)
     else:
         ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, solver, dt, checks.max_violation, contact_memory)
-    solution = evaluate_dynamics(model, ts, ys.q, ys.qd, ys.work, status, t_fail, row, ys.memory)
+    solution = evaluate_dynamics(model, ts, ys.q, ys.qd, ys.work, status, t_fail, row, ys.memory, ys.deflection)
     return solution if checks.energy_tolerance is None else check_energy(model, solution, checks.energy_tolerance)

@@ -82,6 +82,8 @@ class Solution(eqx.Module):
       forces of drivers and stabilisation) since t0; dynamics only (zeros for kinematics).
     - `contact_memory` (ns, nmemory) m/s: the approach velocity each Lankarani-Nikravesh or
       Flores contact used at each saved time (dynamics of models with such contacts; else None).
+    - `contact_deflection` (ns, ndeflection) m: the deflection of each bristle-friction contact
+      at each saved time (dynamics of models with such contacts; else None).
     - `state`: the saved states as one `State` of (ns, ...) histories; `final_state` the last
       one, to continue the run from (`simulate(..., state0=solution.final_state)`).
     - `jacobian_sigma_min` (ns,): an upper estimate of the smallest singular value of the square
@@ -114,12 +116,13 @@ class Solution(eqx.Module):
     reaction_names: tuple[str, ...] = eqx.field(static=True)
     driver_names: tuple[str, ...] = eqx.field(static=True)
     contact_memory: jax.Array | None = None
+    contact_deflection: jax.Array | None = None
     jacobian_sigma_min: jax.Array | None = None
 
     @property
     def state(self) -> State:
-        """The saved states (q, qd, work, contact memory), each with the leading (ns,) axis."""
-        return State(self.q, self.qd, self.work, self.contact_memory)
+        """The saved states (q, qd, work, contact memory and deflection), each with the leading (ns,) axis."""
+        return State(self.q, self.qd, self.work, self.contact_memory, self.contact_deflection)
 
     @property
     def final_state(self) -> State:

@@ -14,10 +14,13 @@ class State(eqx.Module):
     - `work`: () J, work of the non-conservative forces since the run's start.
     - `memory`: (nmemory,) m/s, the approach velocity that each Lankarani-Nikravesh or Flores
       contact holds while closed (docs/contact.md); None for a model without such contacts.
+    - `deflection`: (ndeflection,) m, the bristle deflection z of each contact with
+      `friction="bristle"` (docs/contact.md); None for a model without such contacts.
 
     As the initial state of `simulate` (`state0`), `memory` None on a model with memory
     contacts starts each from the contact's state (`approach_velocity` if already closed, else
-    the current penetration rate), and `work` (default 0) is the value the work history starts
+    the current penetration rate), `deflection` None each bristle from its contact's
+    `deflection`, and `work` (default 0) is the value the work history starts
     from, so that `simulate(..., state0=solution.final_state)` continues a run.
     """
 
@@ -25,6 +28,7 @@ class State(eqx.Module):
     qd: jax.Array
     work: jax.Array | float = 0.0
     memory: jax.Array | None = None
+    deflection: jax.Array | None = None
 
     def __check_init__(self):
         q, qd = jnp.shape(self.q), jnp.shape(self.qd)

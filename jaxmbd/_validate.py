@@ -45,7 +45,7 @@ _POSITIVE, _NONNEGATIVE = Bound(0.0, True), Bound(0.0, False)
 #: check them, a sweep does): `spring_stiffness` N/m or N m/rad, `spring_damping` N s/m or
 #: N m s/rad, `free_length` m. Contacts: `contact_stiffness` N/m^n, `exponent` n, `smoothing` m/s,
 #: `approach_velocity` m/s, `contact_damping` (chi s/m or a restitution; the builder also keeps a
-#: restitution in (0, 1]), friction `mu`, `radius` m.
+#: restitution in (0, 1]), friction `mu`, bristle `tangential_stiffness` N/m, `radius` m.
 PHYSICAL_BOUNDS = {
     "mass": _POSITIVE,
     "inertia": _POSITIVE,
@@ -59,6 +59,7 @@ PHYSICAL_BOUNDS = {
     "approach_velocity": _POSITIVE,
     "contact_damping": _NONNEGATIVE,
     "mu": _NONNEGATIVE,
+    "tangential_stiffness": _POSITIVE,
     "radius": _NONNEGATIVE,
 }
 

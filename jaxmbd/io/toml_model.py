@@ -69,7 +69,7 @@ FORCES = {
 # [[contact]] tables (docs/contact.md); the builder checks the values.
 _CONTACT_LAWS = {
     "stiffness": NUMBER, "exponent": NUMBER, "law": LAW, "damping": NUMBER, "mu": NUMBER, "smoothing": NUMBER,
-    "friction": FRICTION, "approach_velocity": NUMBER,
+    "friction": FRICTION, "approach_velocity": NUMBER, "tangential_stiffness": NUMBER,
 }
 CONTACTS = {
     "ground": (
