@@ -26,6 +26,7 @@ from ._constraints import Rigid as Rigid
 from ._constraints import Translational as Translational
 from ._contact import AbstractContact as AbstractContact
 from ._contact import bristle_force as bristle_force
+from ._contact import bristle_history as bristle_history
 from ._contact import bristle_step as bristle_step
 from ._contact import CircleContact as CircleContact
 from ._contact import GroundContact as GroundContact

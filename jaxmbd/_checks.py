@@ -10,6 +10,7 @@ import jax.core
 import numpy as np
 
 from ._compile import jit
+from ._contact import AbstractContact
 from ._custom_types import ArrayLike, Float
 from ._errors import ModelError
 from ._model import Model
@@ -88,7 +89,7 @@ def check_model_values(model: Model, analysis: str):
             i = int(bad[0])
             check_quantity(field, value[i], f"{analysis}: body {model.body_names[i]!r}")
     for force in model.forces:
-        if getattr(force, "has_deflection", False):
+        if isinstance(force, AbstractContact) and force.has_deflection:
             value = np.ravel(np.asarray(force.tangential_stiffness))
             bad = np.flatnonzero(~PHYSICAL_BOUNDS["tangential_stiffness"].admits(value))
             if bad.size:

@@ -94,7 +94,7 @@ def friction_force(slip_velocity: Scalars, normal: Scalars, mu: Scalars, smoothi
 def max_deflection(normal: Scalars, mu: Scalars, tangential_stiffness: Scalars) -> jax.Array:
     """The bristle's sliding deflection z_max = mu N / k_t (m) for a normal force N (N), friction
     coefficient mu (-) and bristle stiffness k_t (N/m); 0 out of contact (N = 0)."""
-    return mu * normal / tangential_stiffness
+    return jnp.asarray(mu * normal / tangential_stiffness)
 
 
 def bristle_force(deflection: Scalars, normal: Scalars, mu: Scalars, tangential_stiffness: Scalars) -> jax.Array:
@@ -120,6 +120,23 @@ def bristle_step(deflection: Scalars, slip_displacement: Scalars, max_deflection
     decay = jnp.exp(-distance / z_max)
     z = z0 * decay - jnp.where(forward, 1.0, -1.0) * z_max * jnp.expm1(-distance / z_max)
     return jnp.where(loaded, z, 0.0)
+
+
+def bristle_history(time: jax.Array, slip_velocity: jax.Array, max_deflection: jax.Array, deflection: Scalars = 0.0) -> jax.Array:
+    """Bristle deflection (n,) m along a prescribed motion sampled at `time` (n,) s, from its
+    slip velocity (n,) m/s and z_max (n,) m there, starting from `deflection` m at time[0]: per
+    interval `bristle_step` over the trapezoidal slip (t1 - t0) (v0 + v1) / 2 at the interval
+    end's z_max, the update `simulate`'s fixed steps make at each step's end."""
+    steps = 0.5 * jnp.diff(time) * (slip_velocity[1:] + slip_velocity[:-1])
+
+    def one(z, step):
+        dx, limit = step
+        z = bristle_step(z, dx, limit)
+        return z, z
+
+    z0 = bristle_step(jnp.asarray(deflection, dtype=jnp.result_type(float)), 0.0, max_deflection[0])
+    _, rest = jax.lax.scan(one, z0, (steps, max_deflection[1:]))
+    return jnp.concatenate([z0[None], rest])
 
 
 # force elements --------------------------------------------------------------------------------
@@ -365,7 +382,8 @@ def stage_deflection(model, q, qd, deflection, elapsed):
 
 def step_deflection(model, q0, qd0, q1, qd1, deflection, h):
     """Deflection (ndeflection,) m after a fixed step of `h` s from (q0, qd0) to (q1, qd1):
-    `bristle_step` over the trapezoidal slip h (v0 + v1) / 2 at the step end's z_max."""
+    `bristle_step` over the trapezoidal slip h (v0 + v1) / 2 at the step end's z_max (as
+    `bristle_history`)."""
     v0, _ = _slips_limits(model, q0, qd0)
     v1, limit = _slips_limits(model, q1, qd1)
     return bristle_step(deflection, 0.5 * h * (v0 + v1), limit)
