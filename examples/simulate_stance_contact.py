@@ -48,14 +48,15 @@ def stance_model(segments, knots, coords, contacts, *, free_tilt=False, mu=None,
     """gait7's bodies and revolutes, the joint angles (and unless `free_tilt` the pelvis tilt)
     driven by splines through `coords` (n, 9) at `knots` (n,) s, and a copy of each foot
     `contacts` element (from the fitted one-body foot model) on both feet (`mu`, `smoothing`
-    override the fitted friction)."""
+    override the fitted friction; `smoothing` is unused by bristle contacts)."""
     free = ("pelvis_tx", "pelvis_ty") + (("pelvis_tilt",) if free_tilt else ())
     motion = {name: Spline(knots, coords[:, k]) for k, name in enumerate(COORDINATES) if name not in free}
     feet = {
         side: [
             dict(point=c.point, radius=c.radius, stiffness=c.stiffness, exponent=c.exponent, law=c.law,
                  damping=c.damping, mu=c.mu if mu is None else mu, smoothing=c.smoothing if smoothing is None else smoothing,
-                 friction=c.friction, ground_height=c.ground_height, name=f"{c.name}_{side}")
+                 friction=c.friction, tangential_stiffness=c.tangential_stiffness, ground_height=c.ground_height,
+                 name=f"{c.name}_{side}")
             for c in contacts
         ]
         for side in SIDES

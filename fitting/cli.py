@@ -406,7 +406,7 @@ def _contact(args, out):
     first = foot_contact.contacts(fit.model)[0]
     return {
         "problem": "contact",
-        "model_class": f"{first.law} normal force and smooth Coulomb friction ({first.friction}) on {len(foot_contact.contacts(fit.model))} "
+        "model_class": f"{first.law} normal force and {foot_contact.friction_text(first)} on {len(foot_contact.contacts(fit.model))} "
         f"contact spheres ({', '.join(c.name for c in foot_contact.contacts(fit.model))}; radius {first.radius:g} m) of a one-body "
         "foot whose motion is prescribed",
         "signals": "measured: vertical and anterior-posterior ground reaction (N) and centre of pressure (m) of each stance, the "

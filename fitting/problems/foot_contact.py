@@ -5,12 +5,14 @@ markers, `opensim_stances` from any OpenSim trial's IK through its model's kinem
 frame of the treadmill belt, where the ground is still.
 Contact spheres are the engine's `GroundContact` elements on a one-body foot model
 (`foot_model`): circles fixed in the foot (points from its centre of mass, m), whose normal
-force (Flores by default, `LAW`) and smooth Coulomb friction are evaluated on the prescribed
-states; the foot's GRF is their sum and the centre of pressure the vertical-force weighted x of
-their contact points.
+force (Flores by default, `LAW`) and friction (`FRICTION`: a Dahl bristle, whose deflection is
+evaluated along the sample grid by `jaxmbd.bristle_history`, or smooth Coulomb) are evaluated on
+the prescribed states; the foot's GRF is their sum and the centre of pressure the
+vertical-force weighted x of their contact points.
 
-`fit_grf` adjusts the spheres' positions and stiffnesses, the exponent, damping, friction,
-smoothing velocity and ground height (inside physical boxes) by Levenberg-Marquardt so that one
+`fit_grf` adjusts the spheres' positions and stiffnesses, the exponent, damping, friction
+coefficient, bristle stiffness (or the smoothing velocity of Coulomb friction) and ground
+height (inside physical boxes) by Levenberg-Marquardt so that one
 stance's predicted vertical and anterior-posterior GRF track the measured ones, and reports
 Pearson r and RMS (% body weight) on that stance and on a held-out stance (the other foot's with
 OpenSim data), never seen by the fit. Inverse kinematics places the two feet at heights that differ by millimetres, which a
@@ -53,15 +55,19 @@ from .foot_contact_data import opensim_stances as opensim_stances
 # only (lowest training cost of hunt-crossley / lankarani-nikravesh / flores at 6 and 12 Hz; see
 # docs/contact-fitting.md). 12 Hz keeps the heel-strike rise that 6 Hz smooths away.
 LAW = "flores"
+# Friction law of the default fit, chosen by the same rule (lower training cost on both trials):
+# "bristle" (one bristle stiffness k_t shared by the contacts) or "tanh" (smooth Coulomb).
+FRICTION = "bristle"
 # Start layout in the foot segment frame (m, origin at the ankle, OpenSim talus axes): heel under
 # the calcaneus, forefoot under the metatarsal heads, toe under the toe tips, `RADIUS` m each;
 # each sphere's height is then set so that it sinks START["depth"] at its lowest in the training
 # stance. A stance's own `layout` (the CSU markers') replaces it.
 SPHERES = {"heel": (-0.045, -0.06), "forefoot": (0.13, -0.06), "toe": (0.20, -0.05)}
 # Start values: stiffness N/m^n, exponent n, Hunt-Crossley damping chi s/m (restitution for LN
-# and Flores), friction coefficient, smoothing velocity m/s, ground height m (the force plate's
-# py), depth m.
-START = {"stiffness": 2e5, "exponent": 1.5, "damping": 1.0, "restitution": 0.5, "mu": 0.5, "smoothing": 0.05, "ground_height": -0.0075, "depth": 0.01}
+# and Flores), friction coefficient, smoothing velocity m/s, bristle stiffness N/m, ground height
+# m (the force plate's py), depth m.
+START = {"stiffness": 2e5, "exponent": 1.5, "damping": 1.0, "restitution": 0.5, "mu": 0.5, "smoothing": 0.05,
+         "tangential_stiffness": 2e3, "ground_height": -0.0075, "depth": 0.01}  # fmt: skip
 # Multi-start of `fit_grf` (overrides of START; the lowest training cost is kept): the default
 # start and a softer, deeper one.
 STARTS = ({}, {"stiffness": 2e4, "exponent": 1.2, "depth": 0.02})
@@ -76,8 +82,10 @@ SMOOTHING_BOX = (0.005, 0.5)
 SINK_BOX = (-0.03, 0.01)
 POSITION_SD = 0.03
 POSITION_BOX = None
-# Shared force-law leaves of all contacts, fitted as one parameter each.
+# Shared force-law leaves of all contacts, fitted as one parameter each (the bristle law's
+# tangential_stiffness in place of smoothing, which it does not use).
 SHARED = ("exponent", "damping", "mu", "smoothing", "ground_height")
+SHARED_BRISTLE = ("exponent", "damping", "mu", "tangential_stiffness", "ground_height")
 
 
 def load_trial(folder: str | os.PathLike[str], *, cutoff: float = CUTOFF) -> dict[str, list[Stance]]:
@@ -113,7 +121,7 @@ def foot_model(
     *,
     radius: float = RADIUS,
     law: str = LAW,
-    friction: str = "tanh",
+    friction: str = FRICTION,
     start: Mapping[str, float] | None = None,
 ) -> tuple[Model, dict[str, float]]:
     """The stance's foot as one free body with a `GroundContact` per sphere {name: (x, y) m in the segment frame}
@@ -133,8 +141,16 @@ def foot_model(
         mb.ground_contact(
             "foot", (point[0], touch[name] - start["depth"]), radius, start["stiffness"], start["exponent"], law, damping,
             start["mu"], start["smoothing"], friction, start["ground_height"], name=name,
+            tangential_stiffness=start["tangential_stiffness"],
         )  # fmt: skip
     return mb.build(), touch
+
+
+def friction_text(contact: GroundContact) -> str:
+    """The friction law of `contact` in words, for reports."""
+    if contact.has_deflection:
+        return "Dahl bristle friction (tangential spring k_t up to mu N, its deflection integrated along the motion)"
+    return f"smooth Coulomb friction ({contact.friction})"
 
 
 def approach_velocity(depth: Float[Array, " n"], rate: Float[Array, " n"]) -> Float[Array, ""]:
@@ -150,13 +166,21 @@ def approach_velocity(depth: Float[Array, " n"], rate: Float[Array, " n"]) -> Fl
 def predict(model: Model, stance: Stance) -> dict[str, Array | np.ndarray]:
     """Predicted GRF along the stance: dict `fy`, `fx` (n,) N, `cop` (n,) m lab frame (meaningful
     where fy > 0) and `normal` (n, ncontact) N. LN and Flores contacts get the approach velocity
-    of their first touch in the prescribed motion."""
+    of their first touch in the prescribed motion; bristle contacts their deflection along it
+    (`jaxmbd.bristle_history` from 0 at the first sample)."""
     q, qd = jnp.asarray(stance.q), jnp.asarray(stance.qd)
     forces, points = [], []
     for f, k in zip(contacts(model), contact_states(model, stance)):
         if f.needs_memory:
             f = eqx.tree_at(lambda e: e.approach_velocity, f, approach_velocity(k.depth, k.rate))
-        force, point = _along(f.force_on_body, q, qd)
+        if f.has_deflection:
+            _, normal = _along(f.normal, q, qd)
+            limit = jaxmbd.max_deflection(normal, f.mu, f.tangential_stiffness)
+            z = jaxmbd.bristle_history(jnp.asarray(stance.time), k.slip, limit)
+            force, point = jax.vmap(lambda a, b, zi, f=f: eqx.tree_at(lambda e: e.deflection, f, zi).force_on_body(
+                _augmented(a), _augmented(b)))(q, qd, z)  # fmt: skip
+        else:
+            force, point = _along(f.force_on_body, q, qd)
         forces.append(force)
         points.append(point)
     force, point = jnp.stack(forces, 1), jnp.stack(points, 1)
@@ -178,8 +202,8 @@ def default_parameters(
 ) -> list[Parameter]:
     """The free parameters: per contact the point's x (m, prior sd `POSITION_SD` about the
     start), y (m, box `SINK_BOX` about its touching height) and stiffness (log); shared by all
-    contacts the exponent, damping (log; restitution in a (0, 1) box), mu, smoothing and ground
-    height (boxes). `free` keeps only the named ones (labels `heel.x`, `contact.mu`, ...)."""
+    contacts the exponent, damping (log; restitution in a (0, 1) box), mu, smoothing (bristle
+    contacts: the bristle stiffness, log) and ground height (boxes). `free` keeps only the named ones (labels `heel.x`, `contact.mu`, ...)."""
     params = []
     for f in contacts(model):
         n, x = f.name, float(f.point[0])
@@ -193,11 +217,12 @@ def default_parameters(
             params.append(Parameter(f"forces.{n}.stiffness", "log", unit="N/m^n", name=f"{n}.stiffness"))
     first = contacts(model)[0]
     lnf = first.needs_memory
-    boxes = {"exponent": ("box", *EXPONENT_BOX), "damping": ("box", 0.0, 1.0) if lnf else "log", "mu": ("box", *MU_BOX), "smoothing": ("box", *SMOOTHING_BOX), "ground_height": ("box", *GROUND_BOX)}
-    units = {"exponent": "", "damping": "" if lnf else "s/m", "mu": "", "smoothing": "m/s", "ground_height": "m"}
+    boxes = {"exponent": ("box", *EXPONENT_BOX), "damping": ("box", 0.0, 1.0) if lnf else "log", "mu": ("box", *MU_BOX),
+             "smoothing": ("box", *SMOOTHING_BOX), "tangential_stiffness": "log", "ground_height": ("box", *GROUND_BOX)}  # fmt: skip
+    units = {"exponent": "", "damping": "" if lnf else "s/m", "mu": "", "smoothing": "m/s", "tangential_stiffness": "N/m", "ground_height": "m"}
     if shared_stiffness:
         params.append(Parameter("contact.stiffness", "log", float(first.stiffness), "N/m^n", setter=_shared("stiffness")))
-    for field in SHARED:
+    for field in SHARED_BRISTLE if first.has_deflection else SHARED:
         params.append(Parameter(f"contact.{field}", boxes[field], float(getattr(first, field)), units[field], setter=_shared(field)))
     labels = [p.label for p in params]
     free = labels if free is None else free
@@ -289,7 +314,7 @@ def fit_grf(
     spheres: Spheres | None = None,
     radius: float | None = None,
     law: str = LAW,
-    friction: str = "tanh",
+    friction: str = FRICTION,
     start: dict[str, float] | Sequence[Mapping[str, float]] | None = None,
     free: Sequence[str] | None = None,
     ap_weight: float = 1.0,

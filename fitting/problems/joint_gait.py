@@ -249,10 +249,10 @@ def description(fit: JointFit) -> dict[str, Any]:
     """The report's account of the fit: `model_class`, `signals`, `weights` and `coupling` (text)."""
     swing = fit.swing.model_class
     names = [c.name for c in foot_contact.contacts(fit.foot)]
-    law = foot_contact.contacts(fit.foot)[0].law
+    first = foot_contact.contacts(fit.foot)[0]
     return {
         "model_class": f"swing: {swing.name} ({swing.describe()}), thigh motion prescribed; stance: {len(names)} contact spheres "
-        f"({', '.join(names)}) on the measured foot motion, {law} normal force, smooth Coulomb friction",
+        f"({', '.join(names)}) on the measured foot motion, {first.law} normal force, {foot_contact.friction_text(first)}",
         "signals": "targets: measured knee flexion (rad) of the training stride's swing and the vertical and anterior-posterior "
         "ground reaction (N) of its stance; inputs: the measured hip centre, thigh and ankle angles in swing and the measured foot "
         "pose and velocity in stance (belt frame)",
