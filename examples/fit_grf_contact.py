@@ -3,7 +3,7 @@
     python examples/fit_grf_contact.py [--data ../shared/datasets/opensim-subject01] [--out out/fit_grf_contact]
 
 The foot motion of OpenSim's subject01 walk is prescribed from its IK (jaxmbd.fitting.problems.foot_contact);
-heel, forefoot and toe spheres (jaxmbd GroundContact, Flores normal force, tanh friction; IK
+heel, forefoot and toe spheres (jaxmbd GroundContact, Flores normal force, bristle friction; IK
 filtered at 12 Hz; two starts, the lower training cost kept) are fitted to the right stance's
 vertical and anterior-posterior GRF and evaluated on the left stance. Writes
 grf_train.png, grf_heldout.png (measured against predicted vertical and AP GRF and centre of
