@@ -136,11 +136,13 @@ def fit(trial):
 @needs_data
 @pytest.mark.slow
 def test_heldout_stance_fit(fit):
-    """Measured numbers in docs/contact-fitting.md (Flores, IK at 12 Hz, two starts): train r
-    0.978, 7.7 % BW; held-out r 0.933, 15.3 % BW (the goal r >= 0.95, <= 10 % BW is not reached)."""
+    """Measured numbers in docs/contact-fitting.md (Flores, bristle friction, IK at 12 Hz, two
+    starts): train r 0.975, 8.0 % BW, AP r 0.79; held-out r 0.915, 17.7 % BW, AP r 0.77 (the
+    goal r >= 0.95, <= 10 % BW is not reached; tanh friction gave AP r 0.22 and 0.60)."""
     train, held = fit.report["train"], fit.report["heldout"]
     assert train["vertical"]["r"] > 0.97 and train["vertical"]["rms_bw_pct"] < 8.5
-    assert held["vertical"]["r"] > 0.925 and held["vertical"]["rms_bw_pct"] < 16.0
+    assert held["vertical"]["r"] > 0.905 and held["vertical"]["rms_bw_pct"] < 18.5
+    assert train["ap"]["r"] > 0.75 and held["ap"]["r"] > 0.7
     assert held["ap"]["rms_bw_pct"] < 10.0 and held["cop_rms_m"] < 0.09
 
 
