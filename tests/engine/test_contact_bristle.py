@@ -92,7 +92,7 @@ def test_adaptive_solver_integrates_the_dahl_ode():
 def test_energy_balance_of_a_bouncing_sliding_ball():
     """A spinning ball thrown onto the ground (Hunt-Crossley, bristle friction): kinetic +
     potential - work stays constant (measured 9.5e-7 J, the RK4 error at the contact's onset
-    and release), while friction and damping take a quarter of the energy."""
+    and release), while friction and damping take over 0.5 J of the 1.6 J kinetic energy."""
     b = jaxmbd.ModelBuilder()
     b.body("ball", M, 0.4 * M * R**2, q=(0.0, R + 0.01, 0.0), qd=(1.5, -1.0, 5.0))
     b.ground_contact("ball", (0.0, 0.0), R, 1e6, 1.5, "hunt-crossley", 0.2, mu=0.6, friction="bristle",
@@ -100,7 +100,7 @@ def test_energy_balance_of_a_bouncing_sliding_ball():
     model = b.build()
     sol = jaxmbd.simulate(model, 0.15, 1e-4, save_every=10)
     e = jaxmbd.energy(model, sol)
-    assert float(-e["work"][-1]) > 0.5  # J dissipated by friction and damping (of 2.0 J kinetic)
+    assert float(-e["work"][-1]) > 0.5  # J dissipated by friction and damping
     assert float(jnp.max(jnp.abs(e["balance"]))) < 1e-5
     assert np.any(np.asarray(sol.contact_deflection) != 0.0) and float(sol.contact_deflection[-1, 0]) == 0.0
 
