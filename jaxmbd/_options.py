@@ -38,8 +38,8 @@ class Checks(eqx.Module):
 class ContactMemory(eqx.Module):
     """The approach-velocity memory of Lankarani-Nikravesh and Flores contacts (docs/contact.md):
     `relaxation` (s), its relaxation time towards the penetration rate while the contact is
-    open (default 0.01), and `ramp` (m), the depth over which it freezes at impact (default
-    1e-5)."""
+    open (default 0.01; with diffrax solvers also that of a bristle's deflection towards 0 while
+    open), and `ramp` (m), the depth over which it freezes at impact (default 1e-5)."""
 
     relaxation: float = MEMORY_RELAXATION
     ramp: float = MEMORY_RAMP

@@ -121,7 +121,8 @@ _LEAF_QUANTITIES = (
     (RotationalSpringDamper, {"k": "spring_stiffness", "c": "spring_damping"}),
     (AbstractContact, {"stiffness": "contact_stiffness", "exponent": "exponent", "smoothing": "smoothing",
                        "approach_velocity": "approach_velocity", "damping": "contact_damping", "mu": "mu",
-                       "radius": "radius", "radius_i": "radius", "radius_j": "radius"}),
+                       "radius": "radius", "radius_i": "radius", "radius_j": "radius",
+                       "tangential_stiffness": "tangential_stiffness"}),
 )
 
 

@@ -81,6 +81,13 @@ def test_pulled_block_follows_the_bristle_ode(pull):
     assert x[-1] > 10 * Z_MAX  # the block slid
 
 
+def test_gill_steps_match_the_bristle_ode():
+    model = pulled_block()
+    sol = jaxmbd.simulate(model, T_PULL, DT_PULL, save_every=SAVE_PULL, solver=jaxmbd.Gill())
+    _, _, z = bristle_ode(np.asarray(sol.t))
+    np.testing.assert_allclose(np.asarray(sol.contact_deflection[:, 0]), z, atol=1e-6)
+
+
 def test_adaptive_solver_integrates_the_dahl_ode():
     model = pulled_block()
     sol = jaxmbd.simulate(model, 0.6, 0.01, solver=jaxmbd.Adaptive(diffrax.Tsit5(), rtol=1e-9, atol=1e-9))
