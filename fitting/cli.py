@@ -1,7 +1,7 @@
 """`jaxmbd fit`: parameter identification from the command line.
 
-With no arguments it fits the swing knee (`problems.knee_swing_models`, passive knee moment) on the
-embedded Cleveland State trial: training swing 7.986-8.404 s, held-out swing 9.173-9.592 s of the
+With no arguments it fits the swing knee (`problems.knee_swing_models`, the model class chosen from
+the training swings by `problems.knee_swing_selection`) on the embedded Cleveland State trial: training swing 7.986-8.404 s, held-out swing 9.173-9.592 s of the
 right leg, then every swing held out in turn (`leave_one_swing_out` in the report). Output folder
 (`--out`, default ./fit-output): fit_report.json (error figures with their units, the fitted
 parameters, identifiability warnings, timings), fit_result.json, parameters.csv, history.csv,
@@ -25,6 +25,7 @@ docs/fitting.md): the same files, with fit_windows.png (measured against fitted,
 window) in place of the swing figures and fit_config.json naming the config file.
 """
 
+import functools
 import json
 import pathlib
 import time
@@ -80,9 +81,11 @@ def add_parser(commands):
     fit.add_argument("--t0", type=float, metavar="T0", help="swings are looked for from this time (s) on")
     fit.add_argument("--t1", type=float, metavar="T1", help="swings are looked for up to this time (s)")
     fit.add_argument("--free", metavar="NAMES", help="comma-separated free parameters (default: all of the problem's)")
-    fit.add_argument("--swing-model", choices=("passive", "linear"), default="passive",
-                     help="swing: passive (default): linear spring-damper, double-exponential joint limits and the rest angle "
-                     "moved by the thigh and ankle angles (Riener and Edrich 1999); linear: the spring-damper alone")
+    fit.add_argument("--swing-model", choices=("auto", "passive", "linear"),
+                     help="swing: auto (swing problem's default): the class whose fit to the first part of each training swing "
+                     "forecasts the rest best, chosen again in every leave-one-swing-out fold; passive (joint problem's default): "
+                     "linear spring-damper, double-exponential joint limits and the rest angle moved by the thigh and ankle angles "
+                     "(Riener and Edrich 1999); linear: the spring-damper alone")
     fit.add_argument("--ablation", action="store_true", dest="swing_ablation", help="swing: also cross-validate each model term in turn (slow: one "
                      "compilation per term)")  # fmt: skip
     fit.add_argument("--offset-torque", action="store_true", help="swing: fit a constant knee torque instead of the rest angle "
@@ -103,8 +106,9 @@ OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mas
 #: What fit_config.json holds for a fit from a config file.
 CONFIG_OPTIONS = ("config", "max_iter")
 #: The built-in problems' option values when not given (all others: None).
-BUILT_IN_DEFAULTS = {"problem": "swing", "trial": "csu", "swing_model": "passive", "swing_ablation": False, "offset_torque": False,
-                     "optimizer": "lm"}  # fmt: skip
+BUILT_IN_DEFAULTS = {"problem": "swing", "trial": "csu", "swing_ablation": False, "offset_torque": False, "optimizer": "lm"}
+#: The swing model class of each problem when --swing-model is not given.
+SWING_MODEL = {"swing": "auto", "joint": "passive"}
 
 
 def run(args):
@@ -281,7 +285,7 @@ def _swing(args, out):
     else:
         used = found
         fit, extra = _cross_validated(args, swings, free, out)
-        train, heldout, model_class = fit.train, fit.heldout, args.swing_model or "passive"
+        train, heldout, model_class = fit.train, fit.heldout, extra["model_selection"]["chosen"]
     result = fit.result
     result.write(out)
     knee_swing.plot_swings(fit, out / "swing_fit.png")
@@ -297,9 +301,13 @@ def _swing(args, out):
             print(f"leave-one-swing-out, {cv['model_class']}: held-out RMSE {cv['mean_heldout_rmse_deg']:.2f} deg (mean of "
                   f"{len(cv['folds'])} swings), replay of the nearest training swing {cv['mean_replay_rmse_deg']:.2f} deg")
     terms = knee_swing_models.MODEL_CLASSES[model_class].describe() if model_class in knee_swing_models.MODEL_CLASSES else "linear spring-damper"
+    selection = extra.get("model_selection")
+    if selection:
+        print(f"model class: {selection['chosen']} ({selection['why']})")
+    named = f"{model_class} (chosen by {selection['rule_name']})" if selection and selection["rule_name"] != model_class else model_class
     return {
         "problem": "swing",
-        "model_class": f"{model_class}: thigh motion prescribed; shank and foot swing about the knee under gravity; {terms}",
+        "model_class": f"{named}: thigh motion prescribed; shank and foot swing about the knee under gravity; {terms}",
         "signals": "measured knee flexion (rad) of the training swings as the target; measured hip centre, thigh angle and "
         "ankle angle of each swing as inputs; its knee angle and rate at toe-off as its initial state",
         "train": {"source": train.label, "t0_s": float(train.time[0]), "t1_s": float(train.time[-1])},
@@ -316,16 +324,19 @@ def _cross_validated(args, swings, free, out):
     """The fit of the chosen model class on all swings but the held-out one (the second found,
     or --heldout), its leave-one-swing-out figures over all swings and, with --ablation, those of
     each term in turn."""
-    from .problems import knee_swing, knee_swing_models
+    from .problems import knee_swing, knee_swing_models, knee_swing_selection
 
     swings = knee_swing_models.padded(swings)
-    model_class = knee_swing_models.MODEL_CLASSES[args.swing_model or "passive"]
+    name = args.swing_model or SWING_MODEL["swing"]
+    model_class = knee_swing_selection.AutoClass() if name == "auto" else knee_swing_models.MODEL_CLASSES[name]
     held = 1
     train = [s for i, s in enumerate(swings) if i != held]
-    main = knee_swing_models.fit_swings(train, model_class, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume),
-                                   progress=not args.no_progress, nsamples=max(len(s.time) for s in swings))  # fmt: skip
+    nsamples = max(len(s.time) for s in swings)
+    fitter = functools.partial(knee_swing_models.fit_swings, model_class=model_class) if isinstance(model_class, knee_swing_models.SwingModelClass) else model_class.fit
+    main = fitter(train, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress, nsamples=nsamples)
     report, curves = knee_swing_models.main_figures(main, swings[held])
-    extra: dict[str, Any] = {"leave_one_swing_out": knee_swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main})}
+    cv = knee_swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main})
+    extra: dict[str, Any] = {"leave_one_swing_out": cv, "model_selection": knee_swing_selection.summary(name, main, cv)}
     if args.swing_ablation:
         extra["ablation"] = knee_swing_models.ablation(swings, max_iter=args.max_iter)
     fit = knee_swing.SwingFit(main.result, main.params, swings[0] if held else swings[1], swings[held], curves, report)
@@ -467,6 +478,9 @@ def _joint(args, out):
         name = (refused or ["optimizer"])[0].replace("_", "-").replace("swing-ablation", "ablation")
         raise ConfigurationError(f"--{name} does not apply to the joint problem (it fits every swing and contact parameter by "
                                  "Levenberg-Marquardt; --train/--heldout pick the strides)")  # fmt: skip
+    if args.swing_model == "auto":
+        raise ConfigurationError("--swing-model auto chooses the class from the training swings of a trial; the joint problem fits "
+                                 "one stride's swing: give passive or linear")  # fmt: skip
     if args.mass is not None and not args.mass > 0:
         raise ConfigurationError(f"--mass must be positive, got {args.mass}")
     if args.ik or args.setup or args.trial == "opensim-subject01":
@@ -485,7 +499,7 @@ def _joint(args, out):
         # the later stride trains (its markers are complete); the earlier one, whose stance has a marker gap, is held out
         train = _stride(strides[::-1], args.train, source)
         heldout = _stride(strides[::-1], args.heldout, source, exclude=train)
-    model_class = knee_swing_models.MODEL_CLASSES[args.swing_model or "passive"]
+    model_class = knee_swing_models.MODEL_CLASSES[args.swing_model or SWING_MODEL["joint"]]
     fit = joint_gait.fit_joint(train, heldout, model_class=model_class, max_iter=args.max_iter, out=out, resume=bool(args.resume),
                                progress=not args.no_progress)  # fmt: skip
     fit.result.write(out)

@@ -21,6 +21,7 @@ knee-angle errors (deg) of all training swings after toe-off, plus the priors.
 import dataclasses
 import os
 from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -200,7 +201,8 @@ def measured_knees(swings: Sequence[Swing], nsamples: int) -> tuple[jax.Array, j
 @dataclasses.dataclass
 class MultiSwingFit:
     """A fit of one model class to `train` swings (padded): the `FitResult`, its
-    `ParameterSet`, the `References` of the training swings and the compiled `Program`."""
+    `ParameterSet`, the `References` of the training swings and the compiled `Program`;
+    `selection`: how the class was chosen, when it was (`knee_swing_selection`)."""
 
     result: FitResult
     params: ParameterSet
@@ -208,6 +210,7 @@ class MultiSwingFit:
     refs: References
     train: tuple
     program: Program
+    selection: dict | None = None
 
     def predict(self, s: Swing) -> tuple[np.ndarray, int]:
         """Simulated knee flexion (n,) rad of swing `s` (padded like the training swings) with
@@ -285,8 +288,11 @@ def heldout_figures(fit: MultiSwingFit, s: Swing) -> dict:
     pendulum = fit.pendulum(s)
     curve, source = nearest_replay(fit.train, s)
     err = knee - s.knee
+    chosen = {} if fit.selection is None else {"selection": fit.selection}
     return {
         "heldout": s.label,
+        "model_class": fit.model_class.name,
+        **chosen,
         "rmse_deg": rms_deg(err),
         "max_error_deg": float(np.rad2deg(np.max(np.abs(err)))),
         "status": status,
@@ -297,9 +303,21 @@ def heldout_figures(fit: MultiSwingFit, s: Swing) -> dict:
     }
 
 
+class ClassChooser(Protocol):
+    """A rule that picks the model class from training swings (`knee_swing_selection.AutoClass`)."""
+
+    @property
+    def name(self) -> str: ...
+
+    def describe(self) -> str: ...
+
+    def fit(self, train: Sequence[Swing], *, free: Sequence[str] | None = None, max_iter: int = 60, nsamples: int | None = None,
+            **kwargs: Any) -> MultiSwingFit: ...  # fmt: skip
+
+
 def leave_one_out(
     swings: Sequence[Swing],
-    model_class: SwingModelClass,
+    model_class: "SwingModelClass | ClassChooser",
     *,
     free: Sequence[str] | None = None,
     max_iter: int = 60,
@@ -307,8 +325,9 @@ def leave_one_out(
     progress: bool = False,
 ) -> dict:
     """Leave-one-swing-out cross-validation: for each swing, `fit_swings` on all the others and
-    the figures on it (`heldout_figures`). `done` maps a held-out swing's index to a
-    `MultiSwingFit` already made without it (reused). Returns the folds and their means."""
+    the figures on it (`heldout_figures`); a `ClassChooser` makes its choice in each fold from
+    that fold's training swings. `done` maps a held-out swing's index to a `MultiSwingFit`
+    already made without it (reused). Returns the folds and their means."""
     if len(swings) < 2:
         raise ValueError(f"leave-one-swing-out needs two swings or more, got {len(swings)}")
     swings = padded(swings)
@@ -316,7 +335,12 @@ def leave_one_out(
     folds = []
     for i, s in enumerate(swings):
         others = [t for j, t in enumerate(swings) if j != i]
-        fit = (done or {}).get(i) or fit_swings(others, model_class, free=free, max_iter=max_iter, progress=progress, nsamples=nsamples)
+        fit = (done or {}).get(i)
+        if fit is None:
+            if isinstance(model_class, SwingModelClass):
+                fit = fit_swings(others, model_class, free=free, max_iter=max_iter, progress=progress, nsamples=nsamples)
+            else:
+                fit = model_class.fit(others, free=free, max_iter=max_iter, progress=progress, nsamples=nsamples)
         folds.append(heldout_figures(fit, s))
     mean = lambda key: float(np.mean([f[key] for f in folds]))
     return {"model_class": model_class.name, "terms": model_class.describe(), "folds": folds,

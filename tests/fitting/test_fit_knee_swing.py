@@ -148,11 +148,13 @@ def test_cli_fit_setup_without_model(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_main_job_reaches_the_goals(tmp_path):
-    """`jaxmbd fit` as README runs it (passive knee). Reached (CPU, float64): training RMSE 0.13
-    deg, held-out 1.00 deg, largest error 2.2 deg, unfitted pendulum 7.75 deg; replaying the
-    training swing gives 1.59 deg, which the fit beats on both leave-one-swing-out folds."""
+    """`jaxmbd fit` as README runs it (the class chosen from the training swings: passive in
+    every fold). Reached (CPU, float64): training RMSE 0.13 deg, held-out 1.00 deg, largest error
+    2.2 deg, unfitted pendulum 7.75 deg; replaying the training swing gives 1.59 deg, which the
+    fit beats on both leave-one-swing-out folds."""
     assert cli.main(["fit", "--out", str(tmp_path), "--no-progress"]) == 0
     report = json.loads((tmp_path / "fit_report.json").read_text())
+    assert report["model_selection"]["fold_classes"] == ["passive", "passive"], report["model_selection"]
     goals = report["goals"]
     assert goals["train_rmse_le_1deg"] and goals["heldout_rmse_le_2.5deg"]
     assert goals["heldout_max_and_heel_strike_error_le_5deg"] and goals["2x_better_than_pendulum"]

@@ -186,11 +186,12 @@ def test_synthetic_recovery_of_the_passive_knee(swings):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("side", ["l", pytest.param("r", marks=pytest.mark.xfail(
-    reason="right leg: 1.64 / 1.64 deg held out, below the replays (1.73 / 1.72 deg) but above 1.5 deg", strict=False))])
-def test_subject01_swings_are_predicted_better_than_replay(tmp_path, monkeypatch, side):
-    """`jaxmbd fit --trial opensim-subject01`: every held-out swing within 1.5 deg and below the
-    replay of the other swing."""
+@pytest.mark.parametrize(("side", "chosen"), [("l", "passive"), ("r", "linear")])
+def test_subject01_swings_are_predicted_better_than_replay(tmp_path, monkeypatch, side, chosen):
+    """`jaxmbd fit --trial opensim-subject01` (class chosen per fold from its training swing):
+    every held-out swing within 1.5 deg and below the replay of the other swing. Reached: left
+    passive in both folds, 0.38 / 0.35 deg; right linear in both, 1.40 / 1.47 deg (the passive
+    class, which over-fits the right leg's training swing, would give 1.64 / 1.64 deg)."""
     import json
 
     from helpers.paths import SHARED, SHARED_ABSENT, SUBJECT01
@@ -201,7 +202,9 @@ def test_subject01_swings_are_predicted_better_than_replay(tmp_path, monkeypatch
         pytest.skip(SHARED_ABSENT)
     monkeypatch.setenv("JAXMBD_DATA_MIRROR", str(SHARED))
     assert cli.main(["fit", "--trial", "opensim-subject01", "--side", side, "--out", str(tmp_path), "--no-progress"]) == 0
-    folds = json.loads((tmp_path / "fit_report.json").read_text())["leave_one_swing_out"]["folds"]
+    report = json.loads((tmp_path / "fit_report.json").read_text())
+    folds = report["leave_one_swing_out"]["folds"]
     assert len(folds) == 2
+    assert report["model_selection"]["fold_classes"] == [chosen, chosen], report["model_selection"]
     for f in folds:
         assert f["rmse_deg"] <= 1.5 and f["rmse_deg"] < f["replay_rmse_deg"], f
