@@ -61,29 +61,33 @@ class AutoClass:
         "forecast_rmse_deg" {class: deg}, "fit_rmse_deg" {class: deg, on the samples fitted}}."""
         cut = [truncated(s, self.fraction) for s in train]
         forecast, fitted = {}, {}
-        for name in self.candidates:
-            inner = fit_swings([c for c, _ in cut], MODEL_CLASSES[name], free=_free_of(name, free, train[0]), max_iter=max_iter, progress=False, nsamples=nsamples)
+        candidates = [c for c in self.candidates if _free_of(c, free, train[0], self.candidates) != []]  # one with nothing free is none
+        for name in candidates:
+            inner = fit_swings([c for c, _ in cut], MODEL_CLASSES[name], free=_free_of(name, free, train[0], self.candidates), max_iter=max_iter,
+                               progress=False, nsamples=nsamples)  # fmt: skip
             knees = [inner.predict(s)[0] for s in train]
             forecast[name] = rms_deg(np.concatenate([k[n:] - s.knee[n:] for k, s, (_, n) in zip(knees, train, cut)]))
             fitted[name] = rms_deg(np.concatenate([k[:n] - s.knee[:n] for k, s, (_, n) in zip(knees, train, cut)]))
-        chosen = min(self.candidates, key=lambda name: (forecast[name], self.candidates.index(name)))
+        chosen = min(candidates, key=lambda name: (forecast[name], self.candidates.index(name)))
         return {"chosen": chosen, "rule": self.describe(), "forecast_fraction": self.fraction, "forecast_rmse_deg": forecast, "fit_rmse_deg": fitted}
 
     def fit(self, train: Sequence[Swing], *, free: Sequence[str] | None = None, max_iter: int = 60, nsamples: int | None = None, **kwargs) -> MultiSwingFit:
         """`fit_swings` of the chosen class on `train` (`kwargs`: its `out`, `resume`, `progress`)."""
         selection = self.choose(train, free=free, max_iter=max_iter, nsamples=nsamples)
         name = selection["chosen"]
-        fit = fit_swings(train, MODEL_CLASSES[name], free=_free_of(name, free, train[0]), max_iter=max_iter, nsamples=nsamples, **kwargs)
+        fit = fit_swings(train, MODEL_CLASSES[name], free=_free_of(name, free, train[0], self.candidates), max_iter=max_iter, nsamples=nsamples, **kwargs)
         return dataclasses.replace(fit, selection=selection)
 
 
-def _free_of(name: str, free: Sequence[str] | None, s: Swing) -> list[str] | None:
-    """The names of `free` that class `name` has (all of them when None): `--free` may name
-    passive terms that the linear candidate lacks."""
+def _free_of(name: str, free: Sequence[str] | None, s: Swing, candidates: Sequence[str]) -> list[str] | None:
+    """The names of `free` for class `name` (all of its own when None): those of another
+    candidate that it lacks (the passive terms, for linear) are left out, names no candidate has
+    are kept, so that its fit refuses them by name."""
     if free is None:
         return None
-    known = {p.label for p in class_parameters(s, MODEL_CLASSES[name])}
-    return [p for p in free if p in known]
+    labels = {c: {p.label for p in class_parameters(s, MODEL_CLASSES[c])} for c in candidates}
+    others = set().union(*labels.values()) - labels[name]
+    return [p for p in free if p not in others]
 
 
 def summary(rule: str, main: MultiSwingFit, cv: dict) -> dict:

@@ -89,6 +89,22 @@ def test_every_fold_chooses_from_its_own_training_swings(swings, monkeypatch):
     assert cv["model_class"] == "auto"
 
 
+def test_free_passive_terms_leave_the_linear_candidate_its_own(swings, monkeypatch):
+    """`--free` naming passive terms: the linear candidate fits the names it has, and none
+    when it has none of them (then it is no candidate); a name no class has reaches the fit."""
+    seen = stand_in_fits(monkeypatch, {"linear": 0.01, "passive": 0.02})
+    monkeypatch.setattr(knee_swing_selection, "fit_swings", lambda train, model_class, free=None, **kw: seen.append((model_class.name, free))
+                        or StandIn(model_class.name))  # fmt: skip
+    knee_swing_selection.AutoClass().choose(swings[:1], free=["forces.knee.k", "forces.knee.g_hip"])
+    assert seen == [("linear", ["forces.knee.k"]), ("passive", ["forces.knee.k", "forces.knee.g_hip"])]
+    seen.clear()
+    assert knee_swing_selection.AutoClass().choose(swings[:1], free=["forces.knee.g_hip"])["chosen"] == "passive"
+    assert seen == [("passive", ["forces.knee.g_hip"])]
+    seen.clear()
+    knee_swing_selection.AutoClass().choose(swings[:1], free=["bodies.knee.mass"])
+    assert seen[0] == ("linear", ["bodies.knee.mass"])
+
+
 def test_forecast_fraction_that_leaves_nothing_to_forecast_is_refused(swings):
     with pytest.raises(ValueError, match="keeps .* samples; it needs at least 5 and one to forecast"):
         knee_swing_selection.truncated(swings[0], 1.0)
@@ -138,24 +154,28 @@ TRUTH = {
 }  # fmt: skip
 
 
+#: Noise of the synthetic knee angles (deg): the measured swings' training RMSE (0.13-0.27 deg).
+NOISE_DEG = 0.15
+
+
 def synthetic(s, name, seed):
-    """Swing `s` with its knee flexion made by the engine from class `name` at `TRUTH` and 0.5 deg
-    of white noise after toe-off."""
+    """Swing `s` with its knee flexion made by the engine from class `name` at `TRUTH` and
+    `NOISE_DEG` of white noise after toe-off."""
     c = knee_swing_models.MODEL_CLASSES[name]
     model = knee_swing_models.class_model(s, c, knee_swing_models.References.of([s]))
     for path, value in TRUTH[name].items():
         model = ParameterSet(model, [Parameter(path)]).apply(model, jnp.asarray([value]))
     knee, status = knee_swing.simulate_knee(model, s)
     assert int(status) == jaxmbd.RESULTS.successful
-    noise = np.deg2rad(0.5) * np.random.default_rng(seed).standard_normal(len(s.time) - 1)
+    noise = np.deg2rad(NOISE_DEG) * np.random.default_rng(seed).standard_normal(len(s.time) - 1)
     return dataclasses.replace(s, knee=np.asarray(knee) + np.concatenate([[0.0], noise]), label=f"{name} synthetic")
 
 
 @pytest.mark.slow  # two fits of each class (a minute or more)
 @pytest.mark.parametrize("truth", ["linear", "passive"])
 def test_synthetic_swing_selects_the_class_that_made_it(swings, truth):
-    """One training swing made by the engine from a class (0.5 deg noise): the forecast test picks
-    that class, and the chosen class forecasts the rest of the swing to within twice the noise."""
+    """One training swing made by the engine from a class (`NOISE_DEG` of noise): the forecast
+    test picks that class, and it forecasts the rest of the swing within 1 deg."""
     data = synthetic(swings[0], truth, seed=3)
     selection = knee_swing_selection.AutoClass().choose([data], nsamples=max(len(s.time) for s in swings))
     assert selection["chosen"] == truth, selection
