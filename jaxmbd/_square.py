@@ -27,26 +27,38 @@ def _first_max(score):
 def _inverse_batch(a, floored):
     """a^-1 (n, n, B) of a batch a (n, n, B) (batch last). A zero pivot zeroes its row of the
     result or, `floored`, every pivot below eps^2 max|a| is raised to it (a singular a then has a
-    huge but finite inverse)."""
+    huge but finite inverse).
+
+    In place (n x n storage, no augmented identity): step k swaps the pivot row p into row k,
+    scales it by 1 / pivot and replaces column k by the multipliers -a[i, k] / pivot; the result
+    inverts the row-permuted a, whose columns are then put back in the original row order."""
     n = a.shape[0]
     floor = jnp.finfo(a.dtype).eps ** 2 * jnp.maximum(jnp.max(jnp.abs(a), axis=(0, 1))[None], jnp.finfo(a.dtype).tiny)  # (1, B)
-    aug = jnp.concatenate([a, jnp.broadcast_to(jnp.eye(n, dtype=a.dtype)[..., None], a.shape)], axis=1)
-    rows = jnp.arange(n, dtype=a.dtype)[:, None]
+    rows = jnp.arange(n, dtype=a.dtype)[:, None]  # (n, 1)
+    cols = rows.T  # (1, n)
 
-    def step(k, aug):
-        column = jax.lax.dynamic_index_in_dim(aug, k, axis=1, keepdims=False)  # (n, B)
+    def step(k, state):
+        x, order = state  # order[i]: the row of a now in row i
+        column = jax.lax.dynamic_index_in_dim(x, k, axis=1, keepdims=False)  # (n, B)
         p = _first_max(jnp.where(rows >= k, jnp.abs(column), -1.0))
         chosen, at_k = rows == p, rows == k
         pivot = jnp.sum(jnp.where(chosen, column, 0.0), axis=0, keepdims=True)  # (1, B)
         if floored:
             pivot = jnp.where(jnp.abs(pivot) < floor, jnp.where(pivot < 0, -floor, floor), pivot)
-        row = jnp.sum(jnp.where(chosen[:, None], aug, 0.0), axis=0) / jnp.where(pivot == 0, jnp.inf, pivot)
-        row_k = jax.lax.dynamic_index_in_dim(aug, k, axis=0, keepdims=False)
+        reciprocal = 1.0 / jnp.where(pivot == 0, jnp.inf, pivot)
+        row = jnp.where(at_k, reciprocal, jnp.sum(jnp.where(chosen[:, None], x, 0.0), axis=0) * reciprocal)
+        row_k = jax.lax.dynamic_index_in_dim(x, k, axis=0, keepdims=False)
         factor = jnp.where(chosen, jax.lax.dynamic_index_in_dim(column, k, keepdims=True), column)  # rows p, k swap
-        swapped = jnp.where(chosen[:, None], row_k[None], aug)
-        return jnp.where(at_k[:, None], row[None], swapped - factor[:, None] * row[None])
+        swapped = jnp.where(cols[..., None] == k, 0.0, jnp.where(chosen[:, None], row_k[None], x))
+        x = jnp.where(at_k[:, None], row[None], swapped - factor[:, None] * row[None])
+        order_p = jnp.sum(jnp.where(chosen, order, 0.0), axis=0, keepdims=True)
+        order = jnp.where(at_k, order_p, jnp.where(chosen, jax.lax.dynamic_index_in_dim(order, k, keepdims=True), order))
+        return x, order
 
-    return jax.lax.fori_loop(0, n, step, aug)[:, n:]
+    order = jnp.broadcast_to(rows, (n, a.shape[-1]))
+    x, order = jax.lax.fori_loop(0, n, step, (a, order))
+    # a^-1[:, order[i]] = x[:, i]
+    return jnp.sum(jnp.where((order[:, None] == cols[..., None])[None], x[:, :, None], 0.0), axis=1)
 
 
 @functools.cache
