@@ -276,17 +276,27 @@ class CircleContact(AbstractContact):
 
 
 # approach-velocity memory (state of the integrator, see docs/contact.md) -----------------------
+def _contact_indices(model, has_state) -> tuple[int, ...]:
+    """Indices in `model.forces` of the contacts for which `has_state(contact)` (static)."""
+    return tuple(i for i, f in enumerate(model.forces) if isinstance(f, AbstractContact) and has_state(f))
+
+
+def _with_contact_field(model, indices, field, values):
+    """The model with the `field` of each contact `model.forces[i]`, i in `indices`, set from
+    `values` (len(indices),) in that order."""
+    if not indices:
+        return model
+    return eqx.tree_at(lambda m: [getattr(m.forces[i], field) for i in indices], model, [values[k] for k in range(len(indices))])
+
+
 def memory_indices(model) -> tuple[int, ...]:
     """Indices in `model.forces` of the contacts whose law needs the approach velocity (static)."""
-    return tuple(i for i, f in enumerate(model.forces) if isinstance(f, AbstractContact) and f.needs_memory)
+    return _contact_indices(model, lambda f: f.needs_memory)
 
 
 def with_memory(model, memory):
     """The model with each memory contact's `approach_velocity` set from `memory` (ncontact,) m/s."""
-    idx = memory_indices(model)
-    if not idx:
-        return model
-    return eqx.tree_at(lambda m: [m.forces[i].approach_velocity for i in idx], model, [memory[k] for k in range(len(idx))])
+    return _with_contact_field(model, memory_indices(model), "approach_velocity", memory)
 
 
 def _depths_rates(model, q, qd):
@@ -348,15 +358,12 @@ def memory_rate(model, q, qd, qdd, memory, relaxation, ramp):
 # bristle deflection (state of the integrator, see docs/contact.md) -----------------------------
 def deflection_indices(model) -> tuple[int, ...]:
     """Indices in `model.forces` of the bristle-friction contacts (static)."""
-    return tuple(i for i, f in enumerate(model.forces) if isinstance(f, AbstractContact) and f.has_deflection)
+    return _contact_indices(model, lambda f: f.has_deflection)
 
 
 def with_deflection(model, deflection):
     """The model with each bristle contact's `deflection` set from `deflection` (ndeflection,) m."""
-    idx = deflection_indices(model)
-    if not idx:
-        return model
-    return eqx.tree_at(lambda m: [m.forces[i].deflection for i in idx], model, [deflection[k] for k in range(len(idx))])
+    return _with_contact_field(model, deflection_indices(model), "deflection", deflection)
 
 
 def _slips_limits(model, q, qd):

@@ -313,20 +313,20 @@ def initial_state(model: Model, state0: State | None) -> State:
     q, qd = jnp.asarray(state0.q, dtype=float), jnp.asarray(state0.qd, dtype=float)
     if q.shape != (model.nbody, 3):
         raise ValueError(f"simulate: state0.q must be (nbody, 3) = {(model.nbody, 3)} for this model, got {q.shape}")
-    memory, nmemory = state0.memory, len(memory_indices(model))
-    if memory is not None:
-        memory = jnp.asarray(memory, dtype=float)
-        if memory.shape != (nmemory,):
-            raise ValueError(f"simulate: state0.memory must be None or (nmemory,) = ({nmemory},) for this model's LN "
-                             f"and Flores contacts, got {memory.shape}")  # fmt: skip
-    deflection, ndeflection = state0.deflection, len(deflection_indices(model))
-    if deflection is not None:
-        deflection = jnp.asarray(deflection, dtype=float)
-        if deflection.shape != (ndeflection,):
-            raise ValueError(f"simulate: state0.deflection must be None or (ndeflection,) = ({ndeflection},) for this model's "
-                             f"bristle-friction contacts, got {deflection.shape}")  # fmt: skip
-    work = jnp.asarray(state0.work, dtype=float)
-    return State(q, qd, work, memory if nmemory else None, deflection if ndeflection else None)
+    memory = _contact_state(state0.memory, len(memory_indices(model)), "memory", "LN and Flores contacts")
+    deflection = _contact_state(state0.deflection, len(deflection_indices(model)), "deflection", "bristle-friction contacts")
+    return State(q, qd, jnp.asarray(state0.work, dtype=float), memory, deflection)
+
+
+def _contact_state(value, count, field, contacts):
+    """`state0.<field>` as a float array (count,), or None when the field is None or the model
+    has no such contacts (count 0); `ValueError` for another shape."""
+    if value is None:
+        return None
+    value = jnp.asarray(value, dtype=float)
+    if value.shape != (count,):
+        raise ValueError(f"simulate: state0.{field} must be None or (n{field},) = ({count},) for this model's {contacts}, got {value.shape}")
+    return value if count else None
 
 
 @functools.partial(jit, static_argnames=("t0", "t1", "dt", "nsteps", "solver", "save_every", "checks", "contact_memory"))
