@@ -198,8 +198,7 @@ class AbstractContact(AbstractForce):
 
     def forces(self, q: AugmentedBodyArray, qd: AugmentedBodyArray) -> tuple[ContactKinematics, Float[Array, ""], Float[Array, ""]]:
         """(ContactKinematics, N normal force N, F_t tangential force N) at augmented q, qd."""
-        k = self.kinematics(q, qd)
-        n = normal_force(self.law, k.depth, k.rate, self.stiffness, self.exponent, self.damping, self.approach_velocity)
+        k, n = self.normal(q, qd)
         if self.has_deflection:
             return k, n, bristle_force(self.deflection, n, self.mu, self.tangential_stiffness)
         return k, n, friction_force(k.slip, n, self.mu, self.smoothing, self.friction)
@@ -366,6 +365,13 @@ def with_deflection(model, deflection):
     return _with_contact_field(model, deflection_indices(model), "deflection", deflection)
 
 
+def with_contact_state(model, memory=None, deflection=None):
+    """The model with its memory contacts' approach velocities from `memory` (nmemory,) m/s and
+    its bristle contacts' deflections from `deflection` (ndeflection,) m; None leaves them."""
+    model = model if memory is None else with_memory(model, memory)
+    return model if deflection is None else with_deflection(model, deflection)
+
+
 def _slips_limits(model, q, qd):
     """Slip velocities (m/s) and z_max (m) of the bristle contacts, (ndeflection,) each, for q, qd
     (nbody, 3) (the model's approach velocities set)."""
@@ -420,8 +426,7 @@ def contact_forces(model: Model, solution: Solution) -> dict[str, tuple[jax.Arra
         raise ValueError("this model has bristle-friction contacts: pass the Solution that simulate returned")
 
     def at(q, qd, m, z):
-        mod = model if m is None else with_memory(model, m)
-        mod = mod if z is None else with_deflection(mod, z)
+        mod = with_contact_state(model, m, z)
         qa, qda = augment(q), augment(qd)
         return [f.force_on_body(qa, qda) for f in _contacts(mod)]
 

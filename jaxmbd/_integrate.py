@@ -29,6 +29,7 @@ from ._contact import (
     stage_deflection,
     step_deflection,
     step_memory,
+    with_contact_state,
     with_deflection,
     with_memory,
 )
@@ -230,8 +231,7 @@ def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row
     (`Solution.contact_deflection`)."""
 
     def at(t, q, qd, m, z):
-        mod = model if m is None else with_memory(model, m)
-        mod = mod if z is None else with_deflection(mod, z)
+        mod = with_contact_state(model, m, z)
         acc = accelerations(mod, q, qd, t)
         return acc.qdd, acc.lam, instant_outputs(mod, acc.system, q, qd, t, acc.lam)
 
