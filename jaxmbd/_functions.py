@@ -12,6 +12,7 @@ import jax.numpy as jnp
 from jax.typing import ArrayLike
 import numpy as np
 
+from ._compile import jit
 from ._custom_types import RealScalarLike
 
 
@@ -99,6 +100,7 @@ def _solve_tridiagonal(lower, diag, upper, rhs):
     return x
 
 
+@jit  # called eagerly when a model is built: one compiled program per knot count, not a scan traced per call
 def _not_a_knot_second_derivatives(t, y):
     """Second derivatives (n,) at the knots of the not-a-knot cubic spline through (t, y).
 
@@ -159,6 +161,7 @@ class Spline(AbstractFunction):
         return _evaluate_spline(spline.t, spline.values, spline.m2, t)
 
 
+@jit
 def _evaluate_spline(knots, y, m2, t):
     n = knots.shape[0]
     i = jnp.clip(jnp.searchsorted(knots, t, side="right") - 1, 0, n - 2)
