@@ -21,7 +21,8 @@ import json
 import math
 import os
 import pathlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -110,6 +111,13 @@ def _read(path: pathlib.Path) -> dict:
     ):
         raise CheckpointError(f"{path}: malformed checkpoint, its history is not iterations 1 to {payload['iteration']}")
     return payload
+
+
+def check_checkpoint(path: str | os.PathLike[str]) -> None:
+    """Check that `path` is a readable, intact fit checkpoint (format, version, checksum,
+    fields), before anything is compiled; whether it is of the fit to resume is checked when
+    that fit loads it. **Raises:** `CheckpointError` naming the file."""
+    _read(pathlib.Path(path))
 
 
 def _changes(saved: dict, now: dict) -> list:
@@ -253,10 +261,40 @@ def _jacobian(residuals, mode):
     return _JACOBIANS[key]
 
 
+class Block(NamedTuple):
+    """One independent block of a least-squares problem: its residual `rows` and parameter
+    `columns` (index sequences); no other parameter acts on its rows."""
+
+    name: str
+    rows: Sequence[int]
+    columns: Sequence[int]
+
+
+def _check_blocks(blocks: Sequence[Block], n: int, p: int, J: np.ndarray) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """`blocks` as (name, rows, columns) index arrays, checked: the rows partition the n
+    residuals, the columns the p parameters, and the Jacobian `J` (n, p) at the start is zero
+    outside them. **Raises:** `ValueError` naming the block or the entry at fault."""
+    parts = [(b.name, np.asarray(b.rows, int).reshape(-1), np.asarray(b.columns, int).reshape(-1)) for b in blocks]
+    for what, size, k in (("rows", n, 1), ("columns", p, 2)):
+        taken = np.concatenate([part[k] for part in parts])
+        if sorted(taken.tolist()) != list(range(size)):
+            raise ValueError(f"least_squares: the blocks' {what} must take each of the {size} {what} once "
+                             f"(got {len(taken)} indices, {len(set(taken.tolist()))} distinct, range {taken.min(initial=0)}..{taken.max(initial=0)})")
+    for name, rows, columns in parts:
+        others = np.setdiff1d(np.arange(p), columns)
+        outside = J[np.ix_(rows, others)]
+        if outside.size and np.any(outside != 0.0):
+            i, j = np.unravel_index(np.argmax(np.abs(outside)), outside.shape)
+            raise ValueError(f"least_squares: block {name!r} is not independent: residual {rows[i]} depends on parameter {others[j]} "
+                             f"of another block (d r / d z = {outside[i, j]:.3g})")
+    return parts
+
+
 def least_squares(
     residuals: Callable[..., jax.Array], params: ParameterSet, *, args: tuple = (), z0: ArrayLike | None = None,
     max_iter: int = 100, tol: float = 1e-10, out: str | os.PathLike[str] | None = None, resume: bool = False,
     progress: bool = True, jacobian: str | Callable[..., jax.Array] = "forward", data_rows: int | None = None,
+    blocks: Sequence[Block] | None = None,
 ) -> FitResult:
     """Minimise 0.5 |residuals(z)|^2 by Levenberg-Marquardt (Nielsen's damping update).
 
@@ -272,76 +310,132 @@ def least_squares(
       (z, *args) -> (n, p) that gives the Jacobian itself (for residuals in independent blocks).
     - `data_rows`: how many leading residuals are data (the rest priors), for the
       identifiability report (see `uncertainty`).
+    - `blocks`: independent `Block`s of a separable problem (their rows and columns each a
+      partition; checked on the Jacobian at the start). Each block has its own damping, step
+      acceptance and stop test, so the fit takes every block exactly where fitting it alone
+      would, while one residual and one Jacobian evaluation per iteration serve all of them.
+      The history's damping is the largest of the blocks still iterating.
 
     **Returns:** `FitResult` with standard errors and identifiability warnings from the
     Jacobian at the optimum.
 
     **Raises:** `CheckpointError` (a `ValueError`) for a checkpoint that cannot be resumed,
-    `FileNotFoundError` when `resume` finds none.
+    `FileNotFoundError` when `resume` finds none; `ValueError` for blocks that are not a
+    partition or not independent.
     """
     compiled = residuals if hasattr(residuals, "lower") else jaxmbd.jit(residuals)
     jacobian_of = _jacobian(residuals, jacobian)
     fn = lambda z: compiled(z, *args)
     jac_fn = lambda z: jacobian_of(z, *args)
     half_square = lambda z: 0.5 * float(np.sum(np.asarray(fn(jnp.asarray(z))) ** 2))
-    fingerprint = _fingerprint(params, "levenberg-marquardt", {"tol": tol, "jacobian": jacobian if isinstance(jacobian, str) else "given"}, args)
+    options = {"tol": tol, "jacobian": jacobian if isinstance(jacobian, str) else "given"}
+    if blocks is not None:
+        options["blocks"] = [[b.name, np.asarray(b.rows, int).tolist(), np.asarray(b.columns, int).tolist()] for b in blocks]
+    fingerprint = _fingerprint(params, "levenberg-marquardt", options, args)
+    nblocks = 1 if blocks is None else len(blocks)
+    mu: list[float | None]
+    nu: list[float]
+    done: list[list[str] | None]  # per block, once stopped: [status, message]
     if resume:
         path, saved = _load(out, fingerprint, half_square)
         z, history, status, message = saved["z"], saved["history"], saved["status"], saved["message"]
-        mu, nu = _number(path, saved["solver"], "mu"), _number(path, saved["solver"], "nu")
+        mu, nu, done = _solver_state(path, saved["solver"], nblocks)
     else:
         _clear(out)
-        z = np.asarray(params.z0 if z0 is None else z0, float)
-        mu, nu, history, status, message = None, 2.0, [], None, None
-    r = np.asarray(fn(jnp.asarray(z)))
+        z = np.array(params.z0 if z0 is None else z0, float)
+        mu, nu, done = [None for _ in range(nblocks)], [2.0] * nblocks, [None for _ in range(nblocks)]
+        history, status, message = [], None, None
+    z, r = np.array(z, float), np.array(fn(jnp.asarray(z)))
     loss = 0.5 * float(r @ r)
     if not math.isfinite(loss):
         return _result(params, z, history, "diverged", f"the loss is not finite at the start point ({loss})")
     J = np.asarray(jac_fn(jnp.asarray(z)))
-    if mu is None:
-        mu = 1e-3 * float(np.max(np.diag(J.T @ J), initial=1.0))
+    parts = [("", np.arange(r.shape[0]), np.arange(z.shape[0]))] if blocks is None else _check_blocks(blocks, r.shape[0], z.shape[0], J)
+    for b, (_, rows, columns) in enumerate(parts):
+        if mu[b] is None:
+            Jb = J[np.ix_(rows, columns)]
+            mu[b] = 1e-3 * float(np.max(np.diag(Jb.T @ Jb), initial=1.0))
     bar = tqdm(total=max_iter, initial=len(history), desc="least squares", disable=not progress, leave=False)
     while status is None and len(history) < max_iter:
-        g = J.T @ r
-        if np.max(np.abs(g)) <= tol * (1.0 + loss):
-            status, message = "converged", "gradient below tolerance"
+        z_new, trials = z.copy(), []
+        for b, (_, rows, columns) in enumerate(parts):
+            if done[b] is not None:
+                continue
+            rb, Jb = r[rows], J[np.ix_(rows, columns)]
+            loss_b = 0.5 * float(rb @ rb)
+            g = Jb.T @ rb
+            if np.max(np.abs(g)) <= tol * (1.0 + loss_b):
+                done[b] = ["converged", "gradient below tolerance"]
+                continue
+            A = Jb.T @ Jb
+            step = np.linalg.solve(A + mu[b] * np.diag(np.maximum(np.diag(A), 1e-12)), -g)
+            z_new[columns] += step
+            trials.append((b, step, g, A, loss_b))
+        if not trials:
+            status, message = _overall(parts, done)
             break
-        A = J.T @ J
-        step = np.linalg.solve(A + mu * np.diag(np.maximum(np.diag(A), 1e-12)), -g)
-        z_new = z + step
         r_new = np.asarray(fn(jnp.asarray(z_new)))
-        loss_new = 0.5 * float(r_new @ r_new)
-        predicted = -(g @ step) - 0.5 * step @ A @ step
-        rho = (loss - loss_new) / predicted if predicted > 0 else -1.0
-        accepted = math.isfinite(loss_new) and rho > 0
-        if accepted:
-            if (loss - loss_new) / max(loss, 1e-300) < tol and np.linalg.norm(step) <= tol * (np.linalg.norm(z) + tol):
-                status, message = "converged", "relative decrease of the loss and step below tolerance"
-            z, r, loss = z_new, r_new, loss_new
+        moved = False
+        for b, step, g, A, loss_b in trials:
+            _, rows, columns = parts[b]
+            loss_new = 0.5 * float(r_new[rows] @ r_new[rows])
+            predicted = -(g @ step) - 0.5 * step @ A @ step
+            rho = (loss_b - loss_new) / predicted if predicted > 0 else -1.0
+            if math.isfinite(loss_new) and rho > 0:
+                if (loss_b - loss_new) / max(loss_b, 1e-300) < tol and np.linalg.norm(step) <= tol * (np.linalg.norm(z[columns]) + tol):
+                    done[b] = ["converged", "relative decrease of the loss and step below tolerance"]
+                z[columns], r[rows] = z_new[columns], r_new[rows]
+                mu[b] *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                nu[b], moved = 2.0, True
+            else:
+                mu[b] *= nu[b]
+                nu[b] *= 2.0
+                if mu[b] > 1e16:
+                    done[b] = ["converged", "no step decreases the loss (damping exhausted)"] if math.isfinite(loss_new) else [
+                        "diverged", f"the loss is not finite near the best point ({loss_new}); kept the best point"]
+        if moved:
+            loss = 0.5 * float(r @ r)
             J = np.asarray(jac_fn(jnp.asarray(z)))
-            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-            nu = 2.0
-        else:
-            mu *= nu
-            nu *= 2.0
-            if mu > 1e16:
-                status = "converged" if math.isfinite(loss_new) else "diverged"
-                message = "no step decreases the loss (damping exhausted)" if status == "converged" else (
-                    f"the loss is not finite near the best point ({loss_new}); kept the best point"
-                )
-        history.append({"iteration": len(history) + 1, "loss": loss, "damping": mu, "accepted": bool(accepted)})
+        if all(d is not None for d in done):
+            status, message = _overall(parts, done)
+        damping = max(mu[b] for b, *_ in trials)
+        history.append({"iteration": len(history) + 1, "loss": loss, "damping": damping, "accepted": moved})
         if out is not None:  # the stop decision too, so that a resume stops where this fit does
+            solver = {"mu": mu[0], "nu": nu[0]} if blocks is None else {"mu": mu, "nu": nu, "done": done}
             _save(out, {"fingerprint": fingerprint, "iteration": len(history), "z": z.tolist(), "history": history, "status": status,
-                        "message": message, "probe": {"z": z.tolist(), "loss": loss}, "solver": {"mu": mu, "nu": nu}})  # fmt: skip
+                        "message": message, "probe": {"z": z.tolist(), "loss": loss}, "solver": solver})  # fmt: skip
         bar.update(1)
         bar.set_postfix(loss=f"{loss:.4g}")
     bar.close()
     if status is None:
         status, message = "max_iter", f"stopped after {max_iter} iterations"
+        finished = [f"{name}: {d[1]}" for (name, *_), d in zip(parts, done) if d is not None and blocks is not None]
+        message += f" ({'; '.join(finished)})" if finished else ""
     jac_at, bounded = _sensitivity_point(params, z)
     if bounded:
         J = np.asarray(jac_fn(jnp.asarray(jac_at)))
     return _result(params, z, history, status, message, r, J, data_rows, jac_at, bounded)
+
+
+def _overall(parts, done: list) -> tuple[str, str]:
+    """The fit's status and message once every block has stopped: "diverged" if one did."""
+    status = "diverged" if any(d[0] == "diverged" for d in done) else "converged"
+    if len(parts) == 1:
+        return status, done[0][1]
+    return status, "; ".join(f"{name}: {d[1]}" for (name, *_), d in zip(parts, done))
+
+
+def _solver_state(path, solver: dict, nblocks: int) -> tuple[list[float | None], list[float], list[list[str] | None]]:
+    """The damping mu, its factor nu and each block's stop ([status, message] or None) of a
+    Levenberg-Marquardt checkpoint with `nblocks` blocks (one: plain numbers, no stops)."""
+    if nblocks == 1 and "done" not in solver:
+        return [_number(path, solver, "mu")], [_number(path, solver, "nu")], [None]
+    mus, nus, stops = (solver.get(k) for k in ("mu", "nu", "done"))
+    if not (isinstance(mus, list) and isinstance(nus, list) and isinstance(stops, list) and len(mus) == len(nus) == len(stops) == nblocks):
+        raise CheckpointError(f"{path}: the solver state is not that of {nblocks} blocks")
+    if not all(d is None or (isinstance(d, list) and len(d) == 2 and all(isinstance(x, str) for x in d)) for d in stops):
+        raise CheckpointError(f"{path}: malformed block stops {stops!r}")
+    return [_number(path, {"mu": v}, "mu") for v in mus], [_number(path, {"nu": v}, "nu") for v in nus], list(stops)
 
 
 def minimize(

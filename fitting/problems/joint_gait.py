@@ -19,7 +19,9 @@ With the foot's motion prescribed in stance, the contact forces depend on no seg
 and the swing depends on no contact term: the Jacobian is block diagonal, the parameter
 correlations between the blocks are zero, and the optimum is the one the two problems reach
 apart. The Jacobian is assembled from the two blocks (`least_squares(jacobian=...)`), so neither
-block's derivatives are pushed through the other. The held-out stance is first levelled to the
+block's derivatives are pushed through the other, and Levenberg-Marquardt runs the blocks with
+their own damping and stop tests (`least_squares(blocks=...)`), so that each takes the path of
+its problem fitted alone instead of a step scaled by the other block's progress. The held-out stance is first levelled to the
 training one from its kinematics alone (`foot_contact.level`); the held-out swing is simulated
 with its own drivers and initial state.
 """
@@ -35,7 +37,7 @@ import numpy as np
 
 import jaxmbd
 
-from ..optimize import CHECKPOINT, least_squares
+from ..optimize import CHECKPOINT, Block, least_squares
 from ..params import ParameterSet, concatenated
 from ..result import FitResult
 from . import foot_contact, knee_swing, knee_swing_data, knee_swing_models
@@ -172,9 +174,10 @@ def fit_joint(
         if not again and zs0 is None:
             zs0 = knee_swing.grid_start(swing_params, swing_residuals)
         z0 = None if again else jnp.concatenate([jnp.asarray(zs0), contact_params.z0])
-        rows = knee_rows + 2 * train.stance.time.shape[0]
+        grf_rows = 2 * train.stance.time.shape[0]
         result = least_squares(residuals, joint, z0=z0, max_iter=max_iter, out=folder, resume=again, progress=progress,
-                               jacobian=jacobian, data_rows=rows)  # fmt: skip
+                               jacobian=jacobian, data_rows=knee_rows + grf_rows,
+                               blocks=blocks(swing_params, contact_params, knee_rows, grf_rows))  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:
             best = (cost, result, joint, base)
@@ -186,6 +189,20 @@ def fit_joint(
     foot = contact_params.apply(None, jnp.asarray(z[split:]))
     curves, report = evaluate(swing_fit, foot, dataclasses.replace(train, swing=swings[0]), dataclasses.replace(heldout, swing=swings[1]))
     return JointFit(result, joint, swing_fit, foot, train, heldout, curves, report)
+
+
+def blocks(swing_params: ParameterSet, contact_params: ParameterSet, knee_rows: int, grf_rows: int) -> tuple[Block, Block]:
+    """The swing and contact `Block`s of the joint residual vector [knee rows, GRF rows, swing
+    priors, contact priors] over z = [swing, contact]: with their own Levenberg-Marquardt damping
+    and stop test, each block takes the path of its problem fitted alone."""
+    swing_priors = int(swing_params.prior_residuals(swing_params.z0).shape[0])
+    contact_priors = int(contact_params.prior_residuals(contact_params.z0).shape[0])
+    split = len(swing_params.z0)
+    prior0 = knee_rows + grf_rows
+    swing = Block("swing", [*range(knee_rows), *range(prior0, prior0 + swing_priors)], range(split))
+    contact = Block("contact", [*range(knee_rows, prior0), *range(prior0 + swing_priors, prior0 + swing_priors + contact_priors)],
+                    range(split, split + len(contact_params.z0)))  # fmt: skip
+    return swing, contact
 
 
 def joint_residuals(

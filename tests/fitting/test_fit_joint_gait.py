@@ -73,6 +73,67 @@ def test_least_squares_with_a_given_jacobian_reaches_the_closed_form():
     np.testing.assert_allclose(list(result.stderr.values()), list(forward.stderr.values()), rtol=1e-8)
 
 
+def _two_decays():
+    """Two independent exponential-decay fits y = a exp(-b t) in one vector z = [log a1, b1, log a2, b2]."""
+    t = np.linspace(0.0, 3.0, 40)
+    rng = np.random.default_rng(7)
+    y1 = 2.0 * np.exp(-1.3 * t) + 0.01 * rng.normal(size=40)
+    y2 = 0.5 * np.exp(-0.2 * t) + 0.01 * rng.normal(size=40)
+    pendulum = jaxmbd.models.spring_pendulum(k=1.0, c=1.0)
+    one = lambda tag: ParameterSet(pendulum, [Parameter("forces.spring.k", "log", name=f"a{tag}"), Parameter("forces.spring.c", name=f"b{tag}")])
+    curve = lambda z, y: jnp.exp(z[0]) * jnp.exp(-z[1] * t) - y
+    return one("1"), one("2"), (lambda z: curve(z, y1)), (lambda z: curve(z, y2))
+
+
+def test_least_squares_by_blocks_takes_each_block_where_its_fit_alone_goes():
+    """Independent blocks with their own damping: the joint fit's parameters, block by block,
+    are those of each block fitted alone (same iterations, to rounding), and its iteration count
+    is the longer of the two; one shared damping takes another path."""
+    from jaxmbd.fitting.optimize import Block
+
+    first, second, r1, r2 = _two_decays()
+    start = jnp.asarray([0.0, 3.0, 2.0, 0.01])
+    alone = [least_squares(r, p, z0=start[s], max_iter=200, progress=False) for r, p, s in ((r1, first, slice(0, 2)), (r2, second, slice(2, 4)))]
+    residuals = lambda z: jnp.concatenate([r1(z[:2]), r2(z[2:])])
+    blocks = [Block("one", range(40), [0, 1]), Block("two", range(40, 80), [2, 3])]
+    joint = least_squares(residuals, concatenated(first, second), z0=start, max_iter=200, progress=False, blocks=blocks)
+    np.testing.assert_allclose(joint.z, np.concatenate([a.z for a in alone]), rtol=1e-12, atol=1e-14)
+    assert len(joint.history) == max(len(a.history) for a in alone) and len(alone[0].history) != len(alone[1].history)
+    assert joint.status == "converged" and joint.message.startswith("one: ") and "; two: " in joint.message
+    shared = least_squares(residuals, concatenated(first, second), z0=start, max_iter=200, progress=False)
+    assert len(shared.history) != len(joint.history)
+
+
+def test_least_squares_refuses_blocks_that_are_not_independent(tmp_path):
+    from jaxmbd.fitting.optimize import Block
+
+    first, second, r1, _ = _two_decays()
+    residuals = lambda z: jnp.concatenate([r1(z[:2]), r1(z[2:] + z[:2])])
+    joint = concatenated(first, second)
+    with pytest.raises(ValueError, match="block 'two' is not independent: residual 40 depends on parameter 0"):
+        least_squares(residuals, joint, progress=False, blocks=[Block("one", range(40), [0, 1]), Block("two", range(40, 80), [2, 3])])
+    with pytest.raises(ValueError, match="rows must take each of the 80 rows once"):
+        least_squares(residuals, joint, progress=False, blocks=[Block("one", range(40), [0, 1]), Block("two", range(39, 80), [2, 3])])
+
+
+def test_least_squares_by_blocks_resumes_where_it_stopped(tmp_path):
+    """A blocked fit stopped by max_iter and resumed with more iterations ends where the
+    uninterrupted fit does, the block that had converged staying put."""
+    from jaxmbd.fitting.optimize import Block
+
+    first, second, r1, r2 = _two_decays()
+    residuals = lambda z: jnp.concatenate([r1(z[:2]), r2(z[2:])])
+    blocks = [Block("one", range(40), [0, 1]), Block("two", range(40, 80), [2, 3])]
+    kwargs = dict(z0=jnp.asarray([0.0, 3.0, 2.0, 0.01]), progress=False, blocks=blocks)
+    full = least_squares(residuals, concatenated(first, second), max_iter=200, **kwargs)
+    cut = min(len(full.history) - 2, 8)
+    part = least_squares(residuals, concatenated(first, second), max_iter=cut, out=tmp_path, **kwargs)
+    assert part.status == "max_iter"
+    resumed = least_squares(residuals, concatenated(first, second), max_iter=200, out=tmp_path, resume=True, **kwargs)
+    np.testing.assert_array_equal(resumed.z, full.z)
+    assert resumed.history == full.history and resumed.message == full.message
+
+
 def test_strides_pair_each_stance_with_its_swing():
     stance = lambda hs, to: types.SimpleNamespace(heel_strike=hs, toe_off=to)
     stances = [stance(0.618, 1.409), stance(1.245, 2.017), stance(3.0, 3.5)]
