@@ -112,7 +112,7 @@ SWING_MODEL = {"swing": "auto", "joint": "passive"}
 
 
 def run(args):
-    from .optimize import CHECKPOINT
+    from .optimize import CHECKPOINT, check_checkpoint
 
     given = args.config
     if args.resume:
@@ -125,7 +125,10 @@ def run(args):
         for k, v in saved.items():
             setattr(args, k, v)
         # killed before the first checkpoint: start again (the contact problem: per start)
-        args.resume = (out / CHECKPOINT).is_file() or any(out.glob(f"*/{CHECKPOINT}"))
+        found = [p for p in (out / CHECKPOINT, *sorted(out.glob(f"*/{CHECKPOINT}"))) if p.is_file()]
+        for path in found:  # a corrupt one fails now, not after minutes of compiling what comes before it
+            check_checkpoint(path)
+        args.resume = bool(found)
     else:
         out = pathlib.Path(args.out)
     config = _load_config(args)
