@@ -127,6 +127,41 @@ def test_synthetic_parameters_recovered(trial):
     assert fit.report["train"]["vertical"]["rms_bw_pct"] < 1e-3
 
 
+@pytest.mark.slow  # one contact fit of the real stance (about 10 s after compiling)
+@needs_data
+def test_synthetic_bristle_parameters_recovered_within_three_standard_errors(trial):
+    """GRF made by the default contact model (Flores normal force, Dahl bristle friction) on the
+    real right-foot motion, with 2 % body weight of noise on both components: the fit from the
+    default start recovers every parameter the report does not flag as weakly determined within 3
+    standard errors (seed 11; seeds 1-3 gave at most 2.5 standard errors, the bristle stiffness),
+    and leaves residuals of the noise's size. The three sphere stiffnesses are flagged, a weak
+    combination, each correlated with the exponent at r > 0.97: the stance determines the force
+    each sphere carries better than its split between stiffness and exponent."""
+    stance = trial["r"][0]
+    model, touch = foot_contact.foot_model(stance, law="flores", friction="bristle")
+    free = [f"{c}.{k}" for c in foot_contact.SPHERES for k in ("y", "stiffness")] + ["contact.exponent", "contact.damping", "contact.mu",
+                                                                                      "contact.tangential_stiffness"]  # fmt: skip
+    params = ParameterSet(model, foot_contact.default_parameters(model, touch, free))
+    truth = {"heel.y": touch["heel"] - 0.006, "heel.stiffness": 4e5, "forefoot.y": touch["forefoot"] - 0.012, "forefoot.stiffness": 1.5e5,
+             "toe.y": touch["toe"] - 0.004, "toe.stiffness": 3e5, "contact.exponent": 1.4, "contact.damping": 0.6, "contact.mu": 0.7,
+             "contact.tangential_stiffness": 5e3}  # fmt: skip
+    z = [to_unconstrained(p.transform, truth[p.label], p.label) for p in params.parameters]
+    generated = foot_contact.predict(params.apply(None, jnp.asarray(z)), stance)
+    rng, noise = np.random.default_rng(11), 0.02 * stance.body_weight
+    synthetic = dataclasses.replace(stance, fy=np.asarray(generated["fy"]) + noise * rng.standard_normal(len(stance.time)),
+                                    fx=np.asarray(generated["fx"]) + noise * rng.standard_normal(len(stance.time)))  # fmt: skip
+    fit = foot_contact.fit_grf(synthetic, synthetic, start={}, free=free, max_iter=200, levelled=False)
+    result = fit.result
+    assert result.status == "converged", result.message
+    flagged = {n for w in result.identifiability if "weakly determined" in w for n in free if n in w.split()}
+    checked = [n for n in free if n not in flagged]
+    assert {"heel.y", "forefoot.y", "toe.y", "contact.mu", "contact.tangential_stiffness"} <= set(checked), result.identifiability
+    for n in checked:
+        assert abs(result.values[n] - truth[n]) <= 3.0 * result.stderr[n], (n, result.values[n], truth[n], result.stderr[n])
+    for component in ("vertical", "ap"):
+        assert fit.report["train"][component]["rms_bw_pct"] == pytest.approx(2.0, abs=0.4), component
+
+
 @pytest.fixture(scope="module")
 def fit(trial):
     """The fit on the right stance, predicting the left one."""
