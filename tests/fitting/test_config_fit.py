@@ -86,6 +86,7 @@ def test_simulated_target_matches_small_angle_closed_form(tmp_path):
     np.testing.assert_allclose(np.asarray(fitted), expected, atol=CLOSED_FORM_TOL, err_msg="rod angle (rad)")
 
 
+@pytest.mark.slow  # a study (17 s): the CLI example below checks k and c within 3 standard errors on its own data
 def test_synthetic_recovery_within_three_standard_errors(tmp_path):
     """Engine data with k = 2 N m/rad, c = 0.1 N m s/rad and 0.5 deg of noise (another seed than
     the example's): the fit from 30 % below recovers both within 3 standard errors, with the
