@@ -7,7 +7,9 @@ right leg, then every swing held out in turn (`leave_one_swing_out` in the repor
 parameters, identifiability warnings, timings), fit_result.json, parameters.csv, history.csv,
 swing_fit.png, loss.png, correlation.png, checkpoint.json (the one-file checkpoint, see
 `jaxmbd.fitting.optimize`) and fit_config.json (what `--resume` repeats), each written atomically.
-`--resume` of a fit killed before its first checkpoint runs it again from the start.
+`--resume` continues every fit of the run from its own checkpoint (select-<class>/, fold-<i>/ and
+ablation-<k>/ of the swing problem, start-<i>/ of the contact and joint problems) and runs one killed
+before its first checkpoint again from the start.
 
 `jaxmbd fit --problem contact` fits heel, forefoot and toe contact spheres of a foot with
 prescribed motion to the ground reaction of one stance and reports on another
@@ -112,7 +114,7 @@ SWING_MODEL = {"swing": "auto", "joint": "passive"}
 
 
 def run(args):
-    from .optimize import CHECKPOINT, check_checkpoint
+    from .optimize import check_checkpoint
 
     given = args.config
     if args.resume:
@@ -125,7 +127,7 @@ def run(args):
         for k, v in saved.items():
             setattr(args, k, v)
         # killed before the first checkpoint: start again (the contact problem: per start)
-        found = [p for p in (out / CHECKPOINT, *sorted(out.glob(f"*/{CHECKPOINT}"))) if p.is_file()]
+        found = checkpoints(out)
         for path in found:  # a corrupt one fails now, not after minutes of compiling what comes before it
             check_checkpoint(path)
         args.resume = bool(found)
@@ -134,8 +136,8 @@ def run(args):
     config = _load_config(args)
     if not args.resume:
         out.mkdir(parents=True, exist_ok=True)
-        for old in [out / CHECKPOINT, *out.glob(f"start-*/{CHECKPOINT}")]:  # an earlier fit's: gone before its options are replaced
-            old.unlink(missing_ok=True)
+        for old in checkpoints(out):  # an earlier fit's: gone before its options are replaced
+            old.unlink()
         if config is None:
             default = CONTACT_MAX_ITER if args.problem == "contact" else DEFAULT_MAX_ITER
             args.max_iter = default if args.max_iter is None else args.max_iter
@@ -155,6 +157,23 @@ def run(args):
     report["wall_time_s"] = time.perf_counter() - started
     write_atomic(out / REPORT, json.dumps(report, indent=2, default=_json_default) + "\n")
     print(f"wrote {out / REPORT} ({report['wall_time_s']:.1f} s)")
+
+
+#: The folders in which a built-in problem keeps the checkpoints of its fits besides the main one:
+#: contact starts, swing class candidates, leave-one-swing-out folds, ablation classes.
+CHECKPOINT_FOLDERS = ("start-", "select-", "fold-", "ablation-")
+
+
+def checkpoints(out: pathlib.Path) -> list[pathlib.Path]:
+    """The checkpoint files of a fit in `out`: its own and those in `CHECKPOINT_FOLDERS`, nested."""
+    from .optimize import CHECKPOINT
+
+    found = [out / CHECKPOINT] if (out / CHECKPOINT).is_file() else []
+    for path in sorted(out.rglob(CHECKPOINT)):
+        parts = path.relative_to(out).parts[:-1]
+        if parts and all(part.startswith(CHECKPOINT_FOLDERS) for part in parts):
+            found.append(path)
+    return found
 
 
 def _saved_options(path: pathlib.Path) -> dict:
@@ -338,10 +357,10 @@ def _cross_validated(args, swings, free, out):
     fitter = functools.partial(knee_swing_models.fit_swings, model_class=model_class) if isinstance(model_class, knee_swing_models.SwingModelClass) else model_class.fit
     main = fitter(train, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress, nsamples=nsamples)
     report, curves = knee_swing_models.main_figures(main, swings[held])
-    cv = knee_swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main})
+    cv = knee_swing_models.leave_one_out(swings, model_class, free=free, max_iter=args.max_iter, done={held: main}, out=out, resume=bool(args.resume))
     extra: dict[str, Any] = {"leave_one_swing_out": cv, "model_selection": knee_swing_selection.summary(name, main, cv)}
     if args.swing_ablation:
-        extra["ablation"] = knee_swing_models.ablation(swings, max_iter=args.max_iter)
+        extra["ablation"] = knee_swing_models.ablation(swings, max_iter=args.max_iter, out=out, resume=bool(args.resume))
     fit = knee_swing.SwingFit(main.result, main.params, swings[0] if held else swings[1], swings[held], curves, report)
     return fit, extra
 

@@ -20,8 +20,9 @@ knee-angle errors (deg) of all training swings after toe-off, plus the priors.
 
 import dataclasses
 import os
+import pathlib
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Protocol
 
 import jax
 import jax.numpy as jnp
@@ -31,7 +32,7 @@ from jaxtyping import ArrayLike, Float
 import jaxmbd
 from jaxmbd import Spline
 
-from ..optimize import least_squares
+from ..optimize import CHECKPOINT, least_squares
 from ..params import Parameter, ParameterSet
 from ..result import FitResult
 from . import knee_swing
@@ -259,8 +260,11 @@ def fit_swings(
     own drivers and initial state), Levenberg-Marquardt from the best knee spring-damper of
     `knee_swing.GRID`. Swings of one trial should be `padded` together first, so that every fold of
     `leave_one_out` reuses one compiled program; `nsamples` (default: the longest training
-    swing's) is how many samples it simulates, at least those of every swing it will predict."""
+    swing's) is how many samples it simulates, at least those of every swing it will predict.
+    `out`: the checkpoint folder; `resume` continues from its checkpoint where there is one (else
+    the fit starts afresh)."""
     train = tuple(train)
+    resume = resume and out is not None and (pathlib.Path(out) / CHECKPOINT).is_file()  # killed before its first checkpoint: afresh
     refs = References.of(train)
     models = [class_model(s, model_class, refs) for s in train]
     params = ParameterSet(models[0], class_parameters(train[0], model_class, free))
@@ -312,7 +316,7 @@ class ClassChooser(Protocol):
     def describe(self) -> str: ...
 
     def fit(self, train: Sequence[Swing], *, free: Sequence[str] | None = None, max_iter: int = 60, nsamples: int | None = None,
-            **kwargs: Any) -> MultiSwingFit: ...  # fmt: skip
+            out: str | os.PathLike[str] | None = None, resume: bool = False, progress: bool = True) -> MultiSwingFit: ...  # fmt: skip
 
 
 def leave_one_out(
@@ -323,11 +327,15 @@ def leave_one_out(
     max_iter: int = 60,
     done: dict[int, MultiSwingFit] | None = None,
     progress: bool = False,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
 ) -> dict:
     """Leave-one-swing-out cross-validation: for each swing, `fit_swings` on all the others and
     the figures on it (`heldout_figures`); a `ClassChooser` makes its choice in each fold from
     that fold's training swings. `done` maps a held-out swing's index to a `MultiSwingFit`
-    already made without it (reused). Returns the folds and their means."""
+    already made without it (reused). `out`: a folder with one checkpoint folder per fold
+    (`fold-<i>`, the fit's own under it), which `resume` continues. Returns the folds and their
+    means."""
     if len(swings) < 2:
         raise ValueError(f"leave-one-swing-out needs two swings or more, got {len(swings)}")
     swings = padded(swings)
@@ -337,10 +345,11 @@ def leave_one_out(
         others = [t for j, t in enumerate(swings) if j != i]
         fit = (done or {}).get(i)
         if fit is None:
+            folder = None if out is None else pathlib.Path(out) / f"fold-{i}"
             if isinstance(model_class, SwingModelClass):
-                fit = fit_swings(others, model_class, free=free, max_iter=max_iter, progress=progress, nsamples=nsamples)
+                fit = fit_swings(others, model_class, free=free, max_iter=max_iter, progress=progress, nsamples=nsamples, out=folder, resume=resume)
             else:
-                fit = model_class.fit(others, free=free, max_iter=max_iter, progress=progress, nsamples=nsamples)
+                fit = model_class.fit(others, free=free, max_iter=max_iter, progress=progress, nsamples=nsamples, out=folder, resume=resume)
         folds.append(heldout_figures(fit, s))
     mean = lambda key: float(np.mean([f[key] for f in folds]))
     return {"model_class": model_class.name, "terms": model_class.describe(), "folds": folds,
@@ -348,12 +357,15 @@ def leave_one_out(
             "mean_pendulum_rmse_deg": mean("pendulum_rmse_deg"), "mean_train_rmse_deg": mean("train_rmse_deg")}  # fmt: skip
 
 
-def ablation(swings: Sequence[Swing], classes: Sequence[SwingModelClass] = ABLATION, *, max_iter: int = 60) -> list[dict]:
+def ablation(swings: Sequence[Swing], classes: Sequence[SwingModelClass] = ABLATION, *, max_iter: int = 60,
+             out: str | os.PathLike[str] | None = None, resume: bool = False) -> list[dict]:  # fmt: skip
     """`leave_one_out` of each class in turn, with how much each term removes from the mean
-    held-out RMSE of the class before it (deg, positive: the term helps)."""
+    held-out RMSE of the class before it (deg, positive: the term helps); `out`: a folder with
+    one checkpoint folder per class (`ablation-<k>`), which `resume` continues."""
     rows, before = [], None
-    for model_class in classes:
-        cv = leave_one_out(swings, model_class, max_iter=max_iter)
+    for k, model_class in enumerate(classes):
+        folder = None if out is None else pathlib.Path(out) / f"ablation-{k}"
+        cv = leave_one_out(swings, model_class, max_iter=max_iter, out=folder, resume=resume)
         cv["removed_deg"] = None if before is None else before - cv["mean_heldout_rmse_deg"]
         before = cv["mean_heldout_rmse_deg"]
         rows.append(cv)

@@ -16,6 +16,8 @@ leave-one-swing-out.
 """
 
 import dataclasses
+import os
+import pathlib
 from collections.abc import Sequence
 
 import numpy as np
@@ -56,26 +58,32 @@ class AutoClass:
                 f"{100 * self.fraction:.0f} % of every training swing, the one forecasting the rest best (RMSE) kept, "
                 "a tie to the simpler")  # fmt: skip
 
-    def choose(self, train: Sequence[Swing], *, free: Sequence[str] | None = None, max_iter: int = 60, nsamples: int | None = None) -> dict:
+    def choose(self, train: Sequence[Swing], *, free: Sequence[str] | None = None, max_iter: int = 60, nsamples: int | None = None,
+               out: str | os.PathLike[str] | None = None, resume: bool = False) -> dict:  # fmt: skip
         """The choice on `train` (padded swings): {"chosen", "rule", "forecast_fraction",
-        "forecast_rmse_deg" {class: deg}, "fit_rmse_deg" {class: deg, on the samples fitted}}."""
+        "forecast_rmse_deg" {class: deg}, "fit_rmse_deg" {class: deg, on the samples fitted}};
+        `out`: a folder for each candidate's checkpoint (`select-<class>`), which `resume` continues."""
         cut = [truncated(s, self.fraction) for s in train]
         forecast, fitted = {}, {}
         candidates = [c for c in self.candidates if _free_of(c, free, train[0], self.candidates) != []]  # one with nothing free is none
         for name in candidates:
+            folder = None if out is None else pathlib.Path(out) / f"select-{name}"
             inner = fit_swings([c for c, _ in cut], MODEL_CLASSES[name], free=_free_of(name, free, train[0], self.candidates), max_iter=max_iter,
-                               progress=False, nsamples=nsamples)  # fmt: skip
+                               progress=False, nsamples=nsamples, out=folder, resume=resume)  # fmt: skip
             knees = [inner.predict(s)[0] for s in train]
             forecast[name] = rms_deg(np.concatenate([k[n:] - s.knee[n:] for k, s, (_, n) in zip(knees, train, cut)]))
             fitted[name] = rms_deg(np.concatenate([k[:n] - s.knee[:n] for k, s, (_, n) in zip(knees, train, cut)]))
         chosen = min(candidates, key=lambda name: (forecast[name], self.candidates.index(name)))
         return {"chosen": chosen, "rule": self.describe(), "forecast_fraction": self.fraction, "forecast_rmse_deg": forecast, "fit_rmse_deg": fitted}
 
-    def fit(self, train: Sequence[Swing], *, free: Sequence[str] | None = None, max_iter: int = 60, nsamples: int | None = None, **kwargs) -> MultiSwingFit:
-        """`fit_swings` of the chosen class on `train` (`kwargs`: its `out`, `resume`, `progress`)."""
-        selection = self.choose(train, free=free, max_iter=max_iter, nsamples=nsamples)
+    def fit(self, train: Sequence[Swing], *, free: Sequence[str] | None = None, max_iter: int = 60, nsamples: int | None = None,
+            out: str | os.PathLike[str] | None = None, resume: bool = False, progress: bool = True) -> MultiSwingFit:  # fmt: skip
+        """`fit_swings` of the chosen class on `train`, its checkpoint in `out` and the candidates'
+        in `out`/select-<class> (`resume` continues each that has one)."""
+        selection = self.choose(train, free=free, max_iter=max_iter, nsamples=nsamples, out=out, resume=resume)
         name = selection["chosen"]
-        fit = fit_swings(train, MODEL_CLASSES[name], free=_free_of(name, free, train[0], self.candidates), max_iter=max_iter, nsamples=nsamples, **kwargs)
+        fit = fit_swings(train, MODEL_CLASSES[name], free=_free_of(name, free, train[0], self.candidates), max_iter=max_iter, nsamples=nsamples,
+                         out=out, resume=resume, progress=progress)  # fmt: skip
         return dataclasses.replace(fit, selection=selection)
 
 

@@ -121,6 +121,26 @@ def test_cli_fit_resume_repeats_the_saved_options(tmp_path):
     assert len(resumed["fit"]["parameters"]) == 3
 
 
+@pytest.mark.slow  # three runs of the default fit at 3 iterations (one compilation)
+@pytest.mark.parametrize("after_writes", [5, 11])
+def test_cli_fit_resumes_the_class_choice_and_the_folds(tmp_path, monkeypatch, after_writes):
+    """The default swing fit interrupted (Ctrl-C) inside the class choice of the main fit (the
+    passive candidate's checkpoints in select-passive/) or inside the second fold's choice
+    (fold-0/select-linear/), and resumed: every fit continues from its own checkpoint or starts
+    where it had none, and the report is that of the uninterrupted fit."""
+    from helpers.interrupt import run_interrupted
+
+    argv = ["fit", "--max-iter", "3", "--no-progress", "--out"]
+    assert cli.main([*argv, str(tmp_path / "full")]) == 0
+    assert run_interrupted([*argv, str(tmp_path / "cut")], monkeypatch, after_writes=after_writes) == 130
+    cut = tmp_path / "cut"
+    assert (cut / ("select-passive" if after_writes < 9 else "fold-0/select-linear") / "checkpoint.json").is_file()
+    assert cli.main(["fit", "--resume", str(cut), "--no-progress"]) == 0
+    full, resumed = (json.loads((tmp_path / t / "fit_report.json").read_text()) for t in ("full", "cut"))
+    for key in ("fit", "model_selection", "leave_one_swing_out", "heldout_rmse_deg", "train_rmse_deg"):
+        assert resumed[key] == full[key], key
+
+
 def test_cli_fit_bad_free_parameter(tmp_path, capsys):
     assert cli.main(["fit", "--out", str(tmp_path), "--free", "bodies.knee.mass", "--no-progress"]) == 2
     assert "unknown free parameters ['bodies.knee.mass']" in capsys.readouterr().err
