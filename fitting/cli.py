@@ -92,6 +92,8 @@ def add_parser(commands):
                      "compilation per term)")  # fmt: skip
     fit.add_argument("--offset-torque", action="store_true", help="swing: fit a constant knee torque instead of the rest angle "
                      "(one training swing, no cross-validation)")  # fmt: skip
+    fit.add_argument("--friction", choices=("bristle", "tanh"), help="contact and joint problems: the contacts' friction law, "
+                     "bristle (Dahl, one tangential stiffness for all contacts; default) or tanh (smooth Coulomb, one smoothing velocity)")  # fmt: skip
     fit.add_argument("--optimizer", choices=("lm", "adam", "lbfgs"), default="lm",
                      help="lm: Levenberg-Marquardt (default); adam or lbfgs (optax) on the same loss")
     fit.add_argument("--max-iter", type=int, metavar="N", help=f"iterations (default {DEFAULT_MAX_ITER}, contact problem {CONTACT_MAX_ITER} per start; CONFIG.toml: its "
@@ -104,7 +106,9 @@ def add_parser(commands):
 
 
 OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mass", "side", "train", "heldout", "t0", "t1", "free",
-           "swing_model", "swing_ablation", "offset_torque", "optimizer", "max_iter")  # fmt: skip
+           "swing_model", "swing_ablation", "offset_torque", "friction", "optimizer", "max_iter")  # fmt: skip
+#: Options added since fit_config.json was first written, with the value an older folder resumes with.
+ADDED_OPTIONS = {"friction": None}
 #: What fit_config.json holds for a fit from a config file.
 CONFIG_OPTIONS = ("config", "max_iter")
 #: The built-in problems' option values when not given (all others: None).
@@ -144,6 +148,8 @@ def run(args):
         keys = OPTIONS if config is None else CONFIG_OPTIONS
         write_atomic(out / CONFIG, json.dumps({k: getattr(args, k) for k in keys}, indent=2) + "\n")
     started = time.perf_counter()
+    if config is None and args.friction is not None and args.problem not in ("contact", "joint"):
+        raise ConfigurationError(f"--friction applies to the contact and joint problems, not to the {args.problem} problem")
     if config is not None:
         report = _from_config(args, config, out)
     elif args.problem == "swing":
@@ -184,6 +190,8 @@ def _saved_options(path: pathlib.Path) -> dict:
         saved = json.loads(path.read_bytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ConfigurationError(f"{path}: not a readable fit configuration ({e}); fit again with --out") from None
+    if isinstance(saved, dict) and set(saved) == set(OPTIONS) - set(ADDED_OPTIONS):
+        saved = {**ADDED_OPTIONS, **saved}
     if not isinstance(saved, dict) or set(saved) not in (set(OPTIONS), set(CONFIG_OPTIONS)):
         have = set(saved) if isinstance(saved, dict) else set()
         raise ConfigurationError(f"{path}: not a fit configuration of this jaxmbd (missing {sorted(set(OPTIONS) - have)}, "
@@ -419,7 +427,8 @@ def _contact(args, out):
         if train is heldout:
             raise ConfigurationError(f"--train and --heldout pick the same stance ({train.heel_strike:.3f}-{train.toe_off:.3f} s)")
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
-    fit = foot_contact.fit_grf(train, heldout, free=free, max_iter=args.max_iter, out=out, resume=bool(args.resume), progress=not args.no_progress)
+    fit = foot_contact.fit_grf(train, heldout, free=free, friction=args.friction or foot_contact.FRICTION, max_iter=args.max_iter, out=out,
+                               resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
     result = fit.result
     result.write(out)
     foot_contact.plot_grf(fit, out / "grf_fit.png")
@@ -522,8 +531,8 @@ def _joint(args, out):
         train = _stride(strides[::-1], args.train, source)
         heldout = _stride(strides[::-1], args.heldout, source, exclude=train)
     model_class = knee_swing_models.MODEL_CLASSES[args.swing_model or SWING_MODEL["joint"]]
-    fit = joint_gait.fit_joint(train, heldout, model_class=model_class, max_iter=args.max_iter, out=out, resume=bool(args.resume),
-                               progress=not args.no_progress)  # fmt: skip
+    fit = joint_gait.fit_joint(train, heldout, model_class=model_class, friction=args.friction or foot_contact.FRICTION, max_iter=args.max_iter,
+                               out=out, resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
     fit.result.write(out)
     joint_gait.plot_joint(fit, out / "joint_fit.png")
     _print_table(fit.result)

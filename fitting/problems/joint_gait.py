@@ -145,6 +145,7 @@ def fit_joint(
     heldout: Stride,
     *,
     model_class: knee_swing_models.SwingModelClass = knee_swing_models.MODEL_CLASSES["passive"],
+    friction: str = foot_contact.FRICTION,
     free: Sequence[str] | None = None,
     max_iter: int = 60,
     out: str | os.PathLike[str] | None = None,
@@ -156,13 +157,14 @@ def fit_joint(
 
     The swing block starts from `knee_swing.grid_start`; the contact block from each of
     `foot_contact.STARTS` in turn (one fit each, checkpoints in `out`/start-<i>), and the fit of
-    lowest training cost is kept. `free` names swing parameters to keep free (default all)."""
+    lowest training cost is kept. `friction`: the contacts' friction law ("bristle" or "tanh",
+    as `foot_contact.fit_grf`). `free` names swing parameters to keep free (default all)."""
     swings, refs, swing_params, prog, swing_args, knee_rows = _swing_block(train.swing, heldout.swing, model_class, free)
     swing_residuals = lambda zs: prog.residuals(zs, *swing_args)
     zs0 = None
     best, built = None, None
     for i, overrides in enumerate(foot_contact.STARTS):
-        foot, touch = foot_contact.foot_model(train.stance, start=overrides)
+        foot, touch = foot_contact.foot_model(train.stance, friction=friction, start=overrides)
         contact_params = ParameterSet(foot, foot_contact.default_parameters(foot, touch))
         spec = [(p.label, str(p.transform), p.prior) for p in contact_params.parameters]
         if built is None or built[0] != spec:  # the starts differ in start values only: one compiled program serves them all

@@ -77,6 +77,23 @@ def test_contact_resume_continues_to_the_same_numbers(tmp_path, monkeypatch):
     assert (tmp_path / "cut" / "history.csv").read_text() == (tmp_path / "full" / "history.csv").read_text()
 
 
+@pytest.mark.slow  # one start of a short fit
+def test_friction_option_sets_the_contacts_law(tmp_path):
+    """`--friction tanh`: the fitted foot (contact-fit.toml) and the report carry smooth Coulomb
+    friction with its smoothing velocity fitted, not the default bristle."""
+    out = tmp_path / "fit"
+    assert cli.main(["fit", "--problem", "contact", "--friction", "tanh", "--max-iter", "2", "--out", str(out), "--no-progress"]) == 0
+    report, toml = _report(out), (out / "contact-fit.toml").read_text()
+    assert "smooth Coulomb friction (tanh)" in report["model_class"] and 'friction = "tanh"' in toml
+    assert "contact.smoothing" in {p["name"] for p in report["fit"]["parameters"]}
+    assert json.loads((out / "fit_config.json").read_text())["friction"] == "tanh"
+
+
+def test_friction_option_is_refused_by_the_swing_problem(tmp_path, capsys):
+    assert cli.main(["fit", "--friction", "tanh", "--out", str(tmp_path), "--no-progress"]) == 2
+    assert "--friction applies to the contact and joint problems, not to the swing problem" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("argv", "message"), [
     (["--swing-model", "linear"], "--problem contact does not take --swing-model"),
     (["--optimizer", "adam"], "--problem contact does not take --optimizer"),
