@@ -113,6 +113,12 @@ def _read(path: pathlib.Path) -> dict:
     return payload
 
 
+def resumable(out: str | os.PathLike[str] | None, resume: bool) -> bool:
+    """Whether a fit asked to `resume` in folder `out` has a checkpoint there to resume from; one
+    killed before its first checkpoint (or without a folder) starts afresh instead."""
+    return resume and out is not None and (pathlib.Path(out) / CHECKPOINT).is_file()
+
+
 def check_checkpoint(path: str | os.PathLike[str]) -> None:
     """Check that `path` is a readable, intact fit checkpoint (format, version, checksum,
     fields), before anything is compiled; whether it is of the fit to resume is checked when

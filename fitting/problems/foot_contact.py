@@ -40,7 +40,7 @@ from jaxmbd.files import figure, save_figure
 from jaxmbd.biomech.gait7 import Segment as Segment
 from jaxmbd.geometry import rotate
 
-from ..optimize import CHECKPOINT, least_squares
+from ..optimize import least_squares, resumable
 from ..params import Parameter, ParameterSet
 from ..result import FitResult
 from .foot_contact_data import CUTOFF as CUTOFF
@@ -345,7 +345,7 @@ def fit_grf(
             return jnp.concatenate([grf_residuals(params.apply(None, z), train, ap_weight), params.prior_residuals(z)])
 
         folder = None if out is None else start_folder(out, k)
-        again = resume and folder is not None and (folder / CHECKPOINT).is_file()
+        again = resumable(folder, resume)
         result = least_squares(jaxmbd.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * train.time.shape[0],
                                out=folder, resume=again)  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))

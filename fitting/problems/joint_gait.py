@@ -37,7 +37,7 @@ import numpy as np
 
 import jaxmbd
 
-from ..optimize import CHECKPOINT, Block, least_squares
+from ..optimize import Block, least_squares, resumable
 from ..params import ParameterSet, concatenated
 from ..result import FitResult
 from . import foot_contact, knee_swing, knee_swing_data, knee_swing_models
@@ -172,7 +172,7 @@ def fit_joint(
                      *joint_residuals(swing_residuals, knee_rows, contact_params, train.stance))  # fmt: skip
         _, base, joint, residuals, jacobian = built
         folder = None if out is None else foot_contact.start_folder(out, i)
-        again = resume and folder is not None and (folder / CHECKPOINT).is_file()  # killed before this start's first checkpoint: from its start
+        again = resumable(folder, resume)  # killed before this start's first checkpoint: from its start
         if not again and zs0 is None:
             zs0 = knee_swing.grid_start(swing_params, swing_residuals)
         z0 = None if again else jnp.concatenate([jnp.asarray(zs0), contact_params.z0])

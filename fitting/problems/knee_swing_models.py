@@ -32,7 +32,7 @@ from jaxtyping import ArrayLike, Float
 import jaxmbd
 from jaxmbd import Spline
 
-from ..optimize import CHECKPOINT, least_squares
+from ..optimize import least_squares, resumable
 from ..params import Parameter, ParameterSet
 from ..result import FitResult
 from . import knee_swing
@@ -264,7 +264,7 @@ def fit_swings(
     `out`: the checkpoint folder; `resume` continues from its checkpoint where there is one (else
     the fit starts afresh)."""
     train = tuple(train)
-    resume = resume and out is not None and (pathlib.Path(out) / CHECKPOINT).is_file()  # killed before its first checkpoint: afresh
+    resume = resumable(out, resume)
     refs = References.of(train)
     models = [class_model(s, model_class, refs) for s in train]
     params = ParameterSet(models[0], class_parameters(train[0], model_class, free))
