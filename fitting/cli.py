@@ -406,6 +406,7 @@ def _contact(args, out):
                                  "stances that --train and --heldout pick)")  # fmt: skip
     if args.mass is not None and not args.mass > 0:
         raise ConfigurationError(f"--mass must be positive, got {args.mass}")
+    momentum = None
     if args.ik or args.setup or args.trial == "opensim-subject01":
         ik, grf, osim, loads = _grf_files(args)
         side = args.side or "r"
@@ -415,6 +416,7 @@ def _contact(args, out):
         other = "l" if side == "r" else "r"
         train = _stance(found.get(side, []), args.train, "--train", f"{grf}: {side} foot")
         heldout = _stance(found.get(other, []), args.heldout, "--heldout", f"{grf}: {other} foot")
+        momentum = (ik, osim)
     else:
         _csu_options(args)
         data = None if args.trial == "csu" else args.trial
@@ -431,7 +433,8 @@ def _contact(args, out):
                                resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
     result = fit.result
     result.write(out)
-    foot_contact.plot_grf(fit, out / "grf_fit.png")
+    entry, curves = (None, None) if momentum is None else _momentum(*momentum, fit, args.in_degrees)
+    foot_contact.plot_grf(fit, out / "grf_fit.png", curves)
     from jaxmbd import dump_model
 
     write_atomic(out / "contact-fit.toml", dump_model(fit.model, name=f"foot with contacts fitted to {train.source} stance "
@@ -458,8 +461,23 @@ def _contact(args, out):
         "heldout": _stance_entry(fit.heldout),
         **figures,
         "warnings": foot_contact.plausibility(fit),
+        **({} if entry is None else {"momentum": entry}),
         "fit": result.to_dict(),
     }
+
+
+def _momentum(ik, osim, fit, in_degrees) -> tuple[dict, dict]:
+    """(report section, curves) of the whole-body momentum prediction of the contact fit's stances
+    (`problems.momentum_grf`), printed."""
+    from .problems import momentum_grf
+
+    prediction = momentum_grf.fit_momentum(ik, osim, fit.train, fit.heldout_measured, in_degrees=in_degrees)
+    entry = momentum_grf.report_entry(prediction)
+    for tag in ("train", "heldout"):
+        print(f"momentum balance, {'training' if tag == 'train' else 'held-out'} stance: vertical r {entry[f'{tag}_grf_vertical_r']:.3f}, "
+              f"RMS {entry[f'{tag}_grf_vertical_rms_pct_bw']:.1f} % BW; AP r {entry[f'{tag}_grf_ap_r']:.3f}, "
+              f"RMS {entry[f'{tag}_grf_ap_rms_pct_bw']:.1f} % BW (heel-strike delay {1000 * entry['strike_delay_s']:.0f} ms)")  # fmt: skip
+    return entry, prediction.curves
 
 
 def _stance(stances, window, option, source, default=0):

@@ -400,10 +400,10 @@ def with_body_mass(stance: Stance, mass: float) -> Stance:
     return dataclasses.replace(stance, body_weight=mass * G, foot=foot)
 
 
-def plot_grf(fit: GrfFit, path: str | os.PathLike[str]) -> None:
+def plot_grf(fit: GrfFit, path: str | os.PathLike[str], momentum: Mapping[str, Mapping[str, np.ndarray]] | None = None) -> None:
     """Measured against predicted vertical and AP GRF (N) and centre of pressure (m, lab, where
     the measured fy > 20 % BW) of the training and held-out stances (PNG, written atomically, on
-    a `matplotlib.figure.Figure`)."""
+    a `matplotlib.figure.Figure`); `momentum`: the curves of `momentum_grf.MomentumFit` drawn too."""
     fig, axes = figure((11, 8), 3, 2, sharex="col")
     for col, (tag, stance) in enumerate((("train", fit.train), ("heldout", fit.heldout))):
         c, r, t = fit.curves[tag], fit.report[tag], stance.time
@@ -412,6 +412,8 @@ def plot_grf(fit: GrfFit, path: str | os.PathLike[str]) -> None:
             ax = axes[row, col]
             ax.plot(t, getattr(stance, key), "k-", label="measured")
             ax.plot(t, c[key], "C3--", label="contact model")
+            if momentum is not None:
+                ax.plot(t, momentum[tag][key], "C0:", label="momentum balance")
             m = r["vertical" if key == "fy" else "ap"]
             ax.set_title(f"{name}: {label} GRF, r = {m['r']:.3f}, RMS = {m['rms_bw_pct']:.1f} % BW", fontsize=9)
             ax.set_ylabel("N")

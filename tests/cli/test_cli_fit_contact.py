@@ -134,7 +134,7 @@ def test_contact_grf_file_it_cannot_read(tmp_path, capsys):
 def test_contact_fit_of_opensim_files(tmp_path):
     """Any OpenSim trial by its three files: trained on the right foot, held out on the left, the
     numbers of docs/contact-fitting.md with the default bristle friction (train vertical r 0.975,
-    held out 0.915; AP r 0.79 / 0.77; CoP 5.5 / 7.7 cm)."""
+    held out 0.915; AP r 0.79 / 0.77; CoP 5.5 / 7.7 cm), and the momentum predictor's section."""
     files = ["--ik", str(SUBJECT01 / "subject01_walk_IK.mot"), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"),
              "--model", str(SUBJECT01 / "subject01.osim")]  # fmt: skip
     assert cli.main(["fit", "--problem", "contact", *files, "--out", str(tmp_path), "--no-progress"]) == 0
@@ -144,6 +144,9 @@ def test_contact_fit_of_opensim_files(tmp_path):
     assert report["train_grf_ap_r"] > 0.75 and report["heldout_grf_ap_r"] > 0.7
     assert report["train_cop_rms_m"] < 0.065 and report["heldout_cop_rms_m"] < 0.085
     assert np.isfinite([report[k] for k in FIGURES]).all()
+    momentum = report["momentum"]  # the whole-body momentum predictor on the same stances
+    assert momentum["heldout_grf_vertical_r"] > 0.99 and momentum["heldout_grf_vertical_rms_pct_bw"] < 4.0
+    assert momentum["heldout_grf_ap_r"] > 0.82 and 0.01 < momentum["strike_delay_s"] < 0.045
 
 
 @needs_shared

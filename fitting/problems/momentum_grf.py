@@ -1,0 +1,84 @@
+"""Each foot's ground reaction predicted from the whole-body kinematics of an OpenSim trial
+(`jaxmbd.biomech.whole_body`: the momentum balance of all bodies, shared between the feet by
+kinematic gait events), with one parameter fitted on the training stance: the delay (s) from
+the heel's furthest forward position to the foot's landing. The delay is the grid point of
+`DELAYS` with the lowest training error (vertical and AP force squared, the contact fit's
+weighting); the held-out stance plays no part. Reported with the contact fit's figures
+(`foot_contact.metrics`) on the same stances; the method gives no centre of pressure.
+"""
+
+import dataclasses
+import os
+from typing import Any
+
+import numpy as np
+
+from jaxmbd.biomech import whole_body
+from jaxmbd.biomech.legs import legs
+from jaxmbd.biomech.sagittal import SagittalModel
+from jaxmbd.datasets import read_osim
+
+from .foot_contact import Stance, metrics
+from .foot_contact_data import coordinate_splines
+
+#: Heel-strike delays (s) searched on the training stance.
+DELAYS = np.round(np.arange(0.0, 0.0605, 0.001), 6)
+
+
+@dataclasses.dataclass(frozen=True)
+class MomentumFit:
+    """`strike_delay` s (fitted), `cutoff` Hz, predicted `curves` {train|heldout: {"fy", "fx"}
+    (n,) N} and `report` {train|heldout: {vertical|ap: metrics}}, and the kinematic `events`."""
+
+    strike_delay: float
+    cutoff: float
+    curves: dict[str, dict[str, np.ndarray]]
+    report: dict[str, dict[str, Any]]
+    events: dict[str, Any]
+
+
+def fit_momentum(ik: str | os.PathLike[str], osim: str | os.PathLike[str], train: Stance, heldout: Stance, *,
+                 in_degrees: bool | None = None, cutoff: float = whole_body.CUTOFF) -> MomentumFit:  # fmt: skip
+    """The momentum prediction of `train` and `heldout` (stances of the trial `ik` of model
+    `osim`) with the heel-strike delay fitted on `train` (see the module docstring)."""
+    sag = SagittalModel(read_osim(osim))
+    found = legs(sag)
+    spline = coordinate_splines(sag, ik, in_degrees=in_degrees, cutoff=cutoff)
+    span = (float(spline.x[0]), float(spline.x[-1]))
+    events = whole_body.kinematic_events(sag.kinematics, found, spline, *span)
+    stances = {"train": train, "heldout": heldout}
+    totals = {tag: whole_body.momentum_ground_reaction(sag.kinematics, spline, s.time) for tag, s in stances.items()}
+    delayed = lambda delay: {k: dataclasses.replace(e, heel_strikes=e.heel_strikes + delay) for k, e in events.items()}
+
+    def predicted(tag, delay):
+        share = whole_body.support_shares(stances[tag].time, delayed(delay))[stances[tag].side]
+        return share * totals[tag][:, 1], share * totals[tag][:, 0]
+
+    def cost(delay):
+        fy, fx = predicted("train", delay)
+        return float(np.sum((fy - train.fy) ** 2 + (fx - train.fx) ** 2))
+
+    delay = float(DELAYS[int(np.argmin([cost(d) for d in DELAYS]))])
+    curves, report = {}, {}
+    for tag, s in stances.items():
+        fy, fx = predicted(tag, delay)
+        curves[tag] = {"fy": fy, "fx": fx}
+        report[tag] = {"vertical": metrics(fy, s.fy, s.body_weight), "ap": metrics(fx, s.fx, s.body_weight)}
+    return MomentumFit(delay, cutoff, curves, report, delayed(delay))
+
+
+def report_entry(fit: MomentumFit) -> dict[str, Any]:
+    """The fit as a report section: method, `strike_delay_s`, `cutoff_hz`, the kinematic events
+    and `<train|heldout>_grf_<vertical|ap>_<r|rms_pct_bw>`."""
+    out: dict[str, Any] = {
+        "method": "each foot's share of the whole-body momentum balance M (a_com - g) of all the model's bodies, the share from "
+        "kinematic gait events (heel strike: heel furthest in front of the pelvis plus the fitted delay; toe-off: toe furthest "
+        "behind it), falling linearly over double support; no force data but the training stance's, for the delay",
+        "strike_delay_s": fit.strike_delay,
+        "cutoff_hz": fit.cutoff,
+        "events": {side: {"heel_strikes_s": e.heel_strikes.tolist(), "toe_offs_s": e.toe_offs.tolist()} for side, e in fit.events.items()},
+    }
+    for tag, r in fit.report.items():
+        out |= {f"{tag}_grf_vertical_r": r["vertical"]["r"], f"{tag}_grf_vertical_rms_pct_bw": r["vertical"]["rms_bw_pct"],
+                f"{tag}_grf_ap_r": r["ap"]["r"], f"{tag}_grf_ap_rms_pct_bw": r["ap"]["rms_bw_pct"]}  # fmt: skip
+    return out

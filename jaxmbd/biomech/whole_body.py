@@ -1,0 +1,145 @@
+"""Ground reactions from whole-body kinematics alone: the momentum balance of every body of an
+OpenSim model, shared between the feet by the gait events of the kinematics.
+
+The total ground reaction on a body whose only external loads are gravity and the ground is
+F = M (a_com - g), M the total mass and a_com the acceleration of the whole-body centre of mass
+(all bodies, 3-D, from the model's own kinematics; `momentum_ground_reaction`). With one foot on
+the ground it is that foot's reaction. Over double support the share of the trailing foot falls
+linearly from 1 at the leading foot's heel strike to 0 at its own toe-off (`support_shares`; the
+linear fall had a lower training error than a cubic smoothstep on OpenSim's subject01 walk,
+docs/contact-fitting.md). Heel strikes and toe-offs come from the kinematics too
+(`kinematic_events`, Zeni et al. 2008): a heel strike where the heel is furthest in front of the
+pelvis (plus `strike_delay`: the heel is furthest forward a little before it lands;
+`jaxmbd.fitting.problems.momentum_grf` fits it on one stance), a toe-off where the toe is
+furthest behind it. No force data enters: the reactions are a prediction, to compare with a
+force plate or to use where there is none.
+"""
+
+import dataclasses
+from collections.abc import Callable, Mapping
+
+import numpy as np
+import numpy.typing as npt
+from scipy.signal import argrelextrema
+
+from jaxmbd.datasets import GaitEvents
+
+from .legs import Leg
+from .opensim_kinematics import ModelKinematics
+
+#: Low-pass cutoff (Hz) of the coordinates for the centre-of-mass acceleration (Winter's 6 Hz for gait).
+CUTOFF = 6.0
+#: Central-difference step (s) of the centre-of-mass acceleration along the coordinate spline.
+STEP = 1e-3
+#: Rate (Hz) at which the kinematic events are searched, and the half window (s) of an extremum.
+EVENT_RATE = 600.0
+EVENT_WINDOW = 0.1
+
+
+def centre_of_mass(kin: ModelKinematics, c: npt.ArrayLike) -> np.ndarray:
+    """The whole-body centre of mass (..., 3) m in ground of coordinates c (..., ncoord)."""
+    c = np.asarray(c, float)
+    transforms = kin.transforms(c)
+    total, moment = 0.0, np.zeros(c.shape[:-1] + (3,))
+    for name in kin.bodies:
+        body = kin.osim.bodies[name]
+        r, p = transforms[name]
+        moment += body.mass * (p + np.einsum("...ij,j->...i", r, np.asarray(body.com, float)))
+        total += body.mass
+    if not total > 0:
+        raise ValueError(f"{kin.osim.source}: the bodies have no mass")
+    return moment / total
+
+
+def momentum_ground_reaction(kin: ModelKinematics, spline: Callable[[np.ndarray], np.ndarray], t: npt.ArrayLike) -> np.ndarray:
+    """Total ground reaction F = M (a_com - g) (n, 3) N in ground at times t (n,) s, along the
+    coordinate trajectory `spline` (t (n,) -> c (n, ncoord), SI); a_com by central differences
+    of step `STEP`."""
+    t = np.asarray(t, float)
+    mass = sum(kin.osim.bodies[b].mass for b in kin.bodies)
+    com = [centre_of_mass(kin, spline(t + k * STEP)) for k in (-1, 0, 1)]
+    acceleration = (com[0] - 2 * com[1] + com[2]) / STEP**2
+    return mass * (acceleration - np.asarray(kin.osim.gravity, float))
+
+
+def kinematic_events(kin: ModelKinematics, legs: Mapping[str, Leg], spline: Callable[[np.ndarray], np.ndarray], t0: float, t1: float,
+                     strike_delay: float = 0.0) -> dict[str, GaitEvents]:  # fmt: skip
+    """{side: `GaitEvents`} of each leg in t0-t1 s from the kinematics (Zeni et al. 2008): heel
+    strikes where the heel body's origin is furthest in front of the pelvis (the root body) along
+    ground x, the walking direction, plus `strike_delay` s (the foot is furthest forward a little
+    before it lands), toe-offs where the toe body's origin is furthest behind it; extrema within
+    `EVENT_WINDOW` s of the file's ends are not events."""
+    t = np.arange(t0, t1 + 0.5 / EVENT_RATE, 1.0 / EVENT_RATE)
+    transforms = kin.transforms(spline(t))
+    pelvis = transforms[kin.bodies[0]][1][:, 0]
+    order = max(1, round(EVENT_WINDOW * EVENT_RATE))
+    inside = lambda i: i[(t[i] > t0 + EVENT_WINDOW) & (t[i] < t1 - EVENT_WINDOW)]
+    out = {}
+    for side, leg in legs.items():
+        heel = transforms[leg.heel][1][:, 0] - pelvis
+        toe = transforms[leg.toe][1][:, 0] - pelvis
+        strikes = inside(argrelextrema(heel, np.greater, order=order)[0])
+        offs = inside(argrelextrema(toe, np.less, order=order)[0])
+        out[side] = GaitEvents(t[strikes[heel[strikes] > 0]] + strike_delay, t[offs[toe[offs] < 0]], float("nan"), EVENT_WINDOW)
+    return out
+
+
+def _stance_intervals(events: GaitEvents, t0: float, t1: float) -> list[tuple[float, float]]:
+    """[(heel strike, toe-off)] s of one foot: each strike to the next toe-off, a toe-off before
+    the first strike from t0, a strike after the last toe-off to t1."""
+    marks = sorted([(float(s), "hs") for s in events.heel_strikes] + [(float(o), "to") for o in events.toe_offs])
+    out, start = [], t0 if marks and marks[0][1] == "to" else None
+    for time, kind in marks:
+        if kind == "hs" and start is None:
+            start = time
+        elif kind == "to" and start is not None:
+            out.append((start, time))
+            start = None
+    if start is not None:
+        out.append((start, t1))
+    return out
+
+
+def support_shares(t: npt.ArrayLike, events: Mapping[str, GaitEvents]) -> dict[str, np.ndarray]:
+    """{side: share (n,)} of the total ground reaction each foot carries at times t (n,) s: 1 in
+    single support, 0 off the ground (both 0 in flight), and over double support the trailing
+    foot's share falling linearly from 1 at the leading foot's heel strike to 0 at its own
+    toe-off (the leading foot has the rest)."""
+    t = np.asarray(t, float)
+    t0, t1 = float(t.min()), float(t.max())
+    intervals = {side: _stance_intervals(e, t0 - 10.0, t1 + 10.0) for side, e in events.items()}
+    shares = {side: np.zeros_like(t) for side in events}
+    for k, tk in enumerate(t):
+        on = {side: next(((a, b) for a, b in iv if a <= tk <= b), None) for side, iv in intervals.items()}
+        standing = {side: ab for side, ab in on.items() if ab is not None}
+        if len(standing) == 1:
+            shares[next(iter(standing))][k] = 1.0
+        elif len(standing) >= 2:
+            (trail, (_, trail_off)), (lead, (lead_strike, _)) = sorted(standing.items(), key=lambda s: s[1][0])[:2]
+            fall = np.clip((tk - lead_strike) / max(trail_off - lead_strike, 1e-9), 0.0, 1.0)
+            shares[trail][k], shares[lead][k] = 1.0 - fall, fall
+    return shares
+
+
+@dataclasses.dataclass(frozen=True)
+class FootReactions:
+    """`time` (n,) s, `total` (n, 3) N (M (a_com - g)), per side `share` (n,) and `force` (n, 3) N
+    (share * total), and the kinematic `events` per side."""
+
+    time: np.ndarray
+    total: np.ndarray
+    share: dict[str, np.ndarray]
+    force: dict[str, np.ndarray]
+    events: dict[str, GaitEvents]
+
+
+def foot_reactions(kin: ModelKinematics, legs: Mapping[str, Leg], spline: Callable[[np.ndarray], np.ndarray], t: npt.ArrayLike,
+                   span: tuple[float, float], strike_delay: float = 0.0) -> FootReactions:  # fmt: skip
+    """Each foot's ground reaction at times t (n,) s predicted from the kinematics alone (see the
+    module docstring); events searched over `span` (t0, t1) s, the coordinate spline's range,
+    heel strikes delayed by `strike_delay` s (`kinematic_events`)."""
+    t = np.asarray(t, float)
+    total = momentum_ground_reaction(kin, spline, t)
+    events = kinematic_events(kin, legs, spline, *span, strike_delay=strike_delay)
+    share = support_shares(t, events)
+    return FootReactions(t, total, share, {side: s[:, None] * total for side, s in share.items()}, events)

@@ -1,0 +1,84 @@
+"""Ground reactions from whole-body kinematics (`jaxmbd.biomech.whole_body`): the centre of mass
+against OpenSim's, the momentum balance against subject01's force plates, the kinematic events
+against the force-plate events, and the double-support shares in closed form."""
+
+import numpy as np
+import pytest
+from helpers.paths import SUBJECT01, needs_shared
+
+from jaxmbd.biomech import whole_body
+from jaxmbd.biomech.legs import legs
+from jaxmbd.biomech.sagittal import SagittalModel
+from jaxmbd.datasets import GaitEvents, gait_events, read_osim
+from jaxmbd.fitting.problems.foot_contact_data import coordinate_splines, foot_forces
+
+G = 9.80665
+
+
+@pytest.fixture(scope="module")
+def subject01():
+    """(SagittalModel, legs, 6 Hz coordinate spline, {side: (time, [fx, fy, px])}) of the walk."""
+    if not SUBJECT01.is_dir():
+        pytest.skip("the shared subject01 walk is absent")
+    sag = SagittalModel(read_osim(SUBJECT01 / "subject01.osim"))
+    found = legs(sag)
+    spline = coordinate_splines(sag, SUBJECT01 / "subject01_walk_IK.mot", cutoff=whole_body.CUTOFF)
+    return sag, found, spline, foot_forces(sag, found, SUBJECT01 / "subject01_walk_grf.mot", spline)
+
+
+@needs_shared
+def test_centre_of_mass_equals_opensim(opensim, subject01):
+    sag, _, spline, _ = subject01
+    om = opensim.Model(str(SUBJECT01 / "subject01.osim"))
+    state = om.initSystem()
+    kin = sag.kinematics
+    for t in (0.3, 1.0, 1.9):
+        c = spline(np.array([t]))[0]
+        for name, value in zip(kin.coordinates, c):
+            coordinate = om.getCoordinateSet().get(name)
+            coordinate.setLocked(state, False)
+            coordinate.setValue(state, float(value), False)
+        om.realizePosition(state)
+        ref = om.calcMassCenterPosition(state)
+        np.testing.assert_allclose(whole_body.centre_of_mass(kin, c), [ref.get(i) for i in range(3)], rtol=0, atol=1e-12)
+
+
+@needs_shared
+def test_momentum_balance_matches_the_force_plates(subject01):
+    """M (a_com - g) of the 6 Hz IK against the sum of both plates (independent data): vertical
+    r 0.978 / 2.8 % BW, AP r 0.981 / 1.9 % BW when written."""
+    sag, _, spline, forces = subject01
+    t = np.arange(0.05, 2.45, 1 / 200)
+    total = whole_body.momentum_ground_reaction(sag.kinematics, spline, t)
+    measured = sum(np.column_stack([np.interp(t, tg, f[:, k]) for k in range(2)]) for tg, f in forces.values())
+    weight = 72.6 * G
+    for k, (r_min, rms_max) in enumerate([(0.97, 0.025), (0.97, 0.035)]):  # AP, vertical
+        assert np.corrcoef(total[:, k], measured[:, k])[0, 1] > r_min
+        assert np.sqrt(np.mean((total[:, k] - measured[:, k]) ** 2)) < rms_max * weight
+    assert np.abs(total[:, 2]).max() < 0.15 * weight  # sideways: small, not zero (3-D motion)
+
+
+@needs_shared
+def test_kinematic_events_match_the_force_plate_events(subject01):
+    """Toe-offs within 10 ms of the plates' (20 N); heel strikes 10-40 ms early (the heel is
+    furthest forward just before it lands), as Zeni et al. report."""
+    sag, found, spline, forces = subject01
+    events = whole_body.kinematic_events(sag.kinematics, found, spline, float(spline.x[0]), float(spline.x[-1]))
+    for side, (tg, f) in forces.items():
+        plate = gait_events(tg, f[:, 1], 20.0)
+        ours = events[side]
+        assert len(ours.toe_offs) == len(plate.toe_offs) and len(ours.heel_strikes) >= 1
+        np.testing.assert_allclose(ours.toe_offs, plate.toe_offs, atol=0.01)
+        for hs in ours.heel_strikes:
+            lag = plate.heel_strikes[np.argmin(np.abs(plate.heel_strikes - hs))] - hs
+            assert 0.01 < lag < 0.04, (side, hs, lag)
+
+
+def test_support_shares_in_closed_form():
+    """Right stance to 0.6 s, left from 0.5 s to 1.1 s, right again from 1.3 s: single support 1,
+    the trailing foot's share linear over double support, flight 0 for both."""
+    events = {"r": GaitEvents(np.array([1.3]), np.array([0.6]), np.nan, 0.1), "l": GaitEvents(np.array([0.5]), np.array([1.1]), np.nan, 0.1)}
+    t = np.array([0.2, 0.5, 0.525, 0.55, 0.6, 0.8, 1.2, 1.4])
+    shares = whole_body.support_shares(t, events)
+    np.testing.assert_allclose(shares["r"], [1, 1, 0.75, 0.5, 0, 0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(shares["l"], [0, 0, 0.25, 0.5, 1, 1, 0, 0], atol=1e-12)
