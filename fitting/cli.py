@@ -21,6 +21,8 @@ file) beside the report, and one checkpoint folder per start (start-0, start-1).
 `jaxmbd fit --problem joint` fits the swing knee and the foot contacts with one parameter vector
 to one stride's knee angles and ground reactions and reports on another (`problems.joint_gait`):
 joint_fit.png in place of the swing figures, checkpoints in start-<i>/ (one per contact start).
+With `--stance momentum` (OpenSim trials) the stance's ground reaction is the whole-body momentum
+balance instead (`problems.joint_momentum`), coupled to the swing through the shank and foot masses.
 
 `jaxmbd fit CONFIG.toml` runs the fit a TOML file describes instead (`fit_config`, `config_fit`;
 docs/fitting.md): the same files, with fit_windows.png (measured against fitted, per target and
@@ -94,6 +96,9 @@ def add_parser(commands):
                      "(one training swing, no cross-validation)")  # fmt: skip
     fit.add_argument("--friction", choices=("bristle", "tanh"), help="contact and joint problems: the contacts' friction law, "
                      "bristle (Dahl, one tangential stiffness for all contacts; default) or tanh (smooth Coulomb, one smoothing velocity)")  # fmt: skip
+    fit.add_argument("--stance", choices=("contact", "momentum"), help="joint problem: the stance's ground reaction from contact "
+                     "spheres on the foot (default) or from the whole-body momentum balance shared by kinematic gait events (OpenSim "
+                     "trials; couples the two signals through the shank and foot masses)")  # fmt: skip
     fit.add_argument("--optimizer", choices=("lm", "adam", "lbfgs"), default="lm",
                      help="lm: Levenberg-Marquardt (default); adam or lbfgs (optax) on the same loss")
     fit.add_argument("--max-iter", type=int, metavar="N", help=f"iterations (default {DEFAULT_MAX_ITER}, contact problem {CONTACT_MAX_ITER} per start; CONFIG.toml: its "
@@ -106,9 +111,9 @@ def add_parser(commands):
 
 
 OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mass", "side", "train", "heldout", "t0", "t1", "free",
-           "swing_model", "swing_ablation", "offset_torque", "friction", "optimizer", "max_iter")  # fmt: skip
+           "swing_model", "swing_ablation", "offset_torque", "friction", "stance", "optimizer", "max_iter")  # fmt: skip
 #: Options added since fit_config.json was first written, with the value an older folder resumes with.
-ADDED_OPTIONS = {"friction": None}
+ADDED_OPTIONS = {"friction": None, "stance": None}
 #: What fit_config.json holds for a fit from a config file.
 CONFIG_OPTIONS = ("config", "max_iter")
 #: The built-in problems' option values when not given (all others: None).
@@ -150,6 +155,8 @@ def run(args):
     started = time.perf_counter()
     if config is None and args.friction is not None and args.problem not in ("contact", "joint"):
         raise ConfigurationError(f"--friction applies to the contact and joint problems, not to the {args.problem} problem")
+    if config is None and args.stance is not None and args.problem != "joint":
+        raise ConfigurationError(f"--stance applies to the joint problem, not to the {args.problem} problem")
     if config is not None:
         report = _from_config(args, config, out)
     elif args.problem == "swing":
@@ -532,6 +539,9 @@ def _joint(args, out):
                                  "one stride's swing: give passive or linear")  # fmt: skip
     if args.mass is not None and not args.mass > 0:
         raise ConfigurationError(f"--mass must be positive, got {args.mass}")
+    momentum = args.stance == "momentum"
+    if momentum and args.friction is not None:
+        raise ConfigurationError("--friction is the contact stance's; --stance momentum has no contacts")
     if args.ik or args.setup or args.trial == "opensim-subject01":
         ik, grf, osim, loads = _grf_files(args)
         by_side = joint_gait.opensim_strides(ik, grf, osim, in_degrees=args.in_degrees, mass=args.mass, external_loads=loads)
@@ -542,6 +552,9 @@ def _joint(args, out):
                           f"{ik} {other}", exclude=train)  # fmt: skip
         source = ik
     else:
+        if momentum:
+            raise ConfigurationError("--stance momentum needs the motion of every body: an OpenSim trial (--ik/--grf/--model, "
+                                     "--setup or --trial opensim-subject01); the CSU trial has the right leg only")  # fmt: skip
         _csu_options(args)
         strides = joint_gait.csu_strides(None if args.trial == "csu" else args.trial, 67.2 if args.mass is None else args.mass)
         source = "embedded CSU trial" if args.trial == "csu" else args.trial
@@ -549,8 +562,17 @@ def _joint(args, out):
         train = _stride(strides[::-1], args.train, source)
         heldout = _stride(strides[::-1], args.heldout, source, exclude=train)
     model_class = knee_swing_models.MODEL_CLASSES[args.swing_model or SWING_MODEL["joint"]]
-    fit = joint_gait.fit_joint(train, heldout, model_class=model_class, friction=args.friction or foot_contact.FRICTION, max_iter=args.max_iter,
-                               out=out, resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
+    if momentum:
+        from .problems import joint_momentum
+
+        fit = joint_momentum.fit_joint_momentum(train, heldout, ik, osim, model_class=model_class, in_degrees=args.in_degrees, max_iter=args.max_iter,
+                                                out=out, resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
+        about = joint_momentum.description(fit)
+        notes = ["the momentum stance gives no centre of pressure: train_cop_rms_m and heldout_cop_rms_m are NaN"]
+    else:
+        fit = joint_gait.fit_joint(train, heldout, model_class=model_class, friction=args.friction or foot_contact.FRICTION, max_iter=args.max_iter,
+                                   out=out, resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
+        about, notes = joint_gait.description(fit), foot_contact.cop_warnings(train.stance, heldout.stance)
     fit.result.write(out)
     joint_gait.plot_joint(fit, out / "joint_fit.png")
     _print_table(fit.result)
@@ -559,8 +581,8 @@ def _joint(args, out):
         print(f"{'training' if tag == 'train' else 'held-out'} {stride.label}: swing knee RMSE {r[f'{tag}_knee_rmse_deg']:.2f} deg; stance "
               f"vertical GRF r {r[f'{tag}_grf_vertical_r']:.3f}, RMS {r[f'{tag}_grf_vertical_rms_pct_bw']:.1f} % BW; AP r "
               f"{r[f'{tag}_grf_ap_r']:.3f}, RMS {r[f'{tag}_grf_ap_rms_pct_bw']:.1f} % BW; CoP RMS {100 * r[f'{tag}_cop_rms_m']:.1f} cm")  # fmt: skip
-    return {"problem": "joint", **joint_gait.description(fit), "source": source, "train": train.window(), "heldout": heldout.window(),
-            **r, "warnings": foot_contact.cop_warnings(train.stance, heldout.stance), "fit": fit.result.to_dict()}  # fmt: skip
+    return {"problem": "joint", **about, "source": source, "train": train.window(), "heldout": heldout.window(),
+            **r, "warnings": notes, "fit": fit.result.to_dict()}  # fmt: skip
 
 
 def _stride(strides, window, source, exclude=None):

@@ -303,7 +303,7 @@ def plot_joint(fit: JointFit, path: str | os.PathLike[str]) -> None:
         for row, key, label in ((1, "fy", "vertical"), (2, "fx", "AP")):
             ax = axes[row][col]
             ax.plot(stance.time, getattr(stance, key), "k-", label="measured")
-            ax.plot(stance.time, g[key], "C0--", label="contact model")
+            ax.plot(stance.time, g[key], "C0--", label=fit.curves.get("predictor", "contact model"))
             r, rms = (fit.report[f"{tag}_grf_{'vertical' if key == 'fy' else 'ap'}_{m}"] for m in ("r", "rms_pct_bw"))
             ax.set_title(f"{name} stance: {label} GRF, r {r:.3f}, RMS {rms:.1f} % BW", fontsize=9)
             ax.set_ylabel("N")

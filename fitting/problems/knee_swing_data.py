@@ -18,8 +18,8 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
-from jaxmbd.biomech import SagittalModel, csu_leg
-from jaxmbd.datasets import PlanarGaitTrial, gait_events, lowpass, read_coordinates, read_osim, read_storage
+from jaxmbd.biomech import SagittalModel, csu_leg, whole_body
+from jaxmbd.datasets import GaitEvents, PlanarGaitTrial, gait_events, lowpass, read_coordinates, read_osim, read_storage
 from jaxmbd.biomech.gait7 import Segment
 from jaxmbd.biomech.legs import Leg
 
@@ -118,33 +118,22 @@ def csu_swings(
 def swings_from_force(time: npt.ArrayLike, vertical_force: npt.ArrayLike, threshold: float = 20.0) -> list[tuple[float, float]]:
     """(toe-off, heel strike) s of every swing in a vertical ground reaction of one foot (N):
     contact where it exceeds `threshold` N (`jaxmbd.datasets.gait_events`)."""
-    events = gait_events(np.asarray(time, float), np.asarray(vertical_force, float), threshold)
+    return swings_of(gait_events(np.asarray(time, float), np.asarray(vertical_force, float), threshold))
+
+
+def swings_from_kinematics(time: npt.ArrayLike, heel_x: np.ndarray, toe_x: np.ndarray, pelvis_x: np.ndarray) -> list[tuple[float, float]]:
+    """(toe-off, heel strike) s from foot kinematics alone (`jaxmbd.biomech.whole_body.zeni_events`,
+    Zeni et al. 2008)."""
+    return swings_of(whole_body.zeni_events(time, heel_x, toe_x, pelvis_x))
+
+
+def swings_of(events: GaitEvents) -> list[tuple[float, float]]:
+    """(toe-off, heel strike) s: each toe-off of `events` with the next heel strike."""
     out = []
     for toe_off in events.toe_offs:
         later = events.heel_strikes[events.heel_strikes > toe_off]
         if later.size:
             out.append((float(toe_off), float(later[0])))
-    return out
-
-
-def swings_from_kinematics(time: npt.ArrayLike, heel_x: np.ndarray, toe_x: np.ndarray, pelvis_x: np.ndarray) -> list[tuple[float, float]]:
-    """(toe-off, heel strike) s from foot kinematics alone (Zeni et al. 2008): heel strike where
-    the heel is farthest ahead of the pelvis, toe-off where the toe is farthest behind it, along
-    the direction the pelvis travels (+x on a treadmill)."""
-    from scipy.signal import find_peaks
-
-    t = np.asarray(time, float)
-    travel = float(pelvis_x[-1] - pelvis_x[0])
-    forward = -1.0 if travel < -0.5 else 1.0
-    rate = (t.size - 1) / (t[-1] - t[0])
-    spacing = max(1, int(0.35 * rate))
-    strikes, _ = find_peaks(forward * (np.asarray(heel_x) - pelvis_x), distance=spacing, prominence=0.05)
-    offs, _ = find_peaks(-forward * (np.asarray(toe_x) - pelvis_x), distance=spacing, prominence=0.05)
-    out = []
-    for i in offs:
-        later = strikes[strikes > i]
-        if later.size:
-            out.append((float(t[i]), float(t[later[0]])))
     return out
 
 

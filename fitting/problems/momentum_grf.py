@@ -40,14 +40,17 @@ class MomentumFit:
 def fit_momentum(ik: str | os.PathLike[str], osim: str | os.PathLike[str], train: Stance, heldout: Stance, *,
                  in_degrees: bool | None = None, cutoff: float = whole_body.CUTOFF) -> MomentumFit:  # fmt: skip
     """The momentum prediction of `train` and `heldout` (stances of the trial `ik` of model
-    `osim`) with the heel-strike delay fitted on `train` (see the module docstring)."""
-    sag = SagittalModel(read_osim(osim))
+    `osim`) with the heel-strike delay fitted on `train` (see the module docstring); the model's
+    masses scaled to each stance's body weight."""
+    model = read_osim(osim)
+    sag = SagittalModel(model)
     found = legs(sag)
     spline = coordinate_splines(sag, ik, in_degrees=in_degrees, cutoff=cutoff)
     span = (float(spline.x[0]), float(spline.x[-1]))
     events = whole_body.kinematic_events(sag.kinematics, found, spline, *span)
     stances = {"train": train, "heldout": heldout}
-    totals = {tag: whole_body.momentum_ground_reaction(sag.kinematics, spline, s.time) for tag, s in stances.items()}
+    weight = lambda s: s.body_weight / (model.total_mass * float(np.linalg.norm(model.gravity)))  # a --mass other than the model's
+    totals = {tag: weight(s) * whole_body.momentum_ground_reaction(sag.kinematics, spline, s.time) for tag, s in stances.items()}
     delayed = lambda delay: {k: dataclasses.replace(e, heel_strikes=e.heel_strikes + delay) for k, e in events.items()}
 
     def predicted(tag, delay):

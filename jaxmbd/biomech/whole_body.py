@@ -20,7 +20,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 import numpy.typing as npt
-from scipy.signal import argrelextrema
+from scipy.signal import find_peaks
 
 from jaxmbd.datasets import GaitEvents
 
@@ -31,9 +31,11 @@ from .opensim_kinematics import ModelKinematics
 CUTOFF = 6.0
 #: Central-difference step (s) of the centre-of-mass acceleration along the coordinate spline.
 STEP = 1e-3
-#: Rate (Hz) at which the kinematic events are searched, and the half window (s) of an extremum.
+#: Rate (Hz) at which the kinematic events are searched; least time (s) between two events of a
+#: kind and least prominence (m) of the heel's or toe's excursion about the pelvis.
 EVENT_RATE = 600.0
-EVENT_WINDOW = 0.1
+EVENT_SPACING = 0.35
+EVENT_PROMINENCE = 0.05
 
 
 def centre_of_mass(kin: ModelKinematics, c: npt.ArrayLike) -> np.ndarray:
@@ -51,36 +53,55 @@ def centre_of_mass(kin: ModelKinematics, c: npt.ArrayLike) -> np.ndarray:
     return moment / total
 
 
-def momentum_ground_reaction(kin: ModelKinematics, spline: Callable[[np.ndarray], np.ndarray], t: npt.ArrayLike) -> np.ndarray:
-    """Total ground reaction F = M (a_com - g) (n, 3) N in ground at times t (n,) s, along the
-    coordinate trajectory `spline` (t (n,) -> c (n, ncoord), SI); a_com by central differences
-    of step `STEP`."""
+def body_accelerations(kin: ModelKinematics, spline: Callable[[np.ndarray], np.ndarray], t: npt.ArrayLike) -> dict[str, np.ndarray]:
+    """{body: acceleration of its centre of mass minus gravity, a - g (n, 3) m/s^2} at times t
+    (n,) s along the coordinate trajectory `spline` (t (n,) -> c (n, ncoord), SI); central
+    differences of step `STEP`. m (a - g) summed over the bodies is the ground reaction."""
     t = np.asarray(t, float)
-    mass = sum(kin.osim.bodies[b].mass for b in kin.bodies)
-    com = [centre_of_mass(kin, spline(t + k * STEP)) for k in (-1, 0, 1)]
-    acceleration = (com[0] - 2 * com[1] + com[2]) / STEP**2
-    return mass * (acceleration - np.asarray(kin.osim.gravity, float))
+    frames = [kin.transforms(spline(t + k * STEP)) for k in (-1, 0, 1)]
+    gravity = np.asarray(kin.osim.gravity, float)
+    out = {}
+    for name in kin.bodies:
+        com = np.asarray(kin.osim.bodies[name].com, float)
+        x = [p + np.einsum("...ij,j->...i", r, com) for r, p in (f[name] for f in frames)]
+        out[name] = (x[0] - 2 * x[1] + x[2]) / STEP**2 - gravity
+    return out
+
+
+def momentum_ground_reaction(kin: ModelKinematics, spline: Callable[[np.ndarray], np.ndarray], t: npt.ArrayLike) -> np.ndarray:
+    """Total ground reaction F = M (a_com - g) = sum of m (a - g) over the bodies (n, 3) N in
+    ground at times t (n,) s, along the coordinate trajectory `spline` (`body_accelerations`)."""
+    accelerations = body_accelerations(kin, spline, t)
+    return np.sum([kin.osim.bodies[name].mass * a for name, a in accelerations.items()], axis=0)
+
+
+def zeni_events(time: npt.ArrayLike, heel_x: npt.ArrayLike, toe_x: npt.ArrayLike, pelvis_x: npt.ArrayLike) -> GaitEvents:
+    """Heel strikes and toe-offs (s) of one foot from its kinematics alone (Zeni et al. 2008): a
+    heel strike where the heel is farthest ahead of the pelvis, a toe-off where the toe is
+    farthest behind it, along the direction the pelvis travels (+x on a treadmill); peaks at
+    least `EVENT_SPACING` s apart and `EVENT_PROMINENCE` m high. Samples (n,) s and m."""
+    t = np.asarray(time, float)
+    pelvis_x = np.asarray(pelvis_x, float)
+    forward = -1.0 if float(pelvis_x[-1] - pelvis_x[0]) < -0.5 else 1.0
+    rate = (t.size - 1) / (t[-1] - t[0])
+    spacing = max(1, int(EVENT_SPACING * rate))
+    strikes, _ = find_peaks(forward * (np.asarray(heel_x, float) - pelvis_x), distance=spacing, prominence=EVENT_PROMINENCE)
+    offs, _ = find_peaks(-forward * (np.asarray(toe_x, float) - pelvis_x), distance=spacing, prominence=EVENT_PROMINENCE)
+    return GaitEvents(t[strikes], t[offs], float("nan"), EVENT_SPACING)
 
 
 def kinematic_events(kin: ModelKinematics, legs: Mapping[str, Leg], spline: Callable[[np.ndarray], np.ndarray], t0: float, t1: float,
                      strike_delay: float = 0.0) -> dict[str, GaitEvents]:  # fmt: skip
-    """{side: `GaitEvents`} of each leg in t0-t1 s from the kinematics (Zeni et al. 2008): heel
-    strikes where the heel body's origin is furthest in front of the pelvis (the root body) along
-    ground x, the walking direction, plus `strike_delay` s (the foot is furthest forward a little
-    before it lands), toe-offs where the toe body's origin is furthest behind it; extrema within
-    `EVENT_WINDOW` s of the file's ends are not events."""
+    """{side: `GaitEvents`} of each leg in t0-t1 s (`zeni_events` of the heel and toe bodies'
+    origins and the root body's, sampled at `EVENT_RATE`), the heel strikes moved by
+    `strike_delay` s (the heel is farthest forward a little before the foot lands)."""
     t = np.arange(t0, t1 + 0.5 / EVENT_RATE, 1.0 / EVENT_RATE)
     transforms = kin.transforms(spline(t))
     pelvis = transforms[kin.bodies[0]][1][:, 0]
-    order = max(1, round(EVENT_WINDOW * EVENT_RATE))
-    inside = lambda i: i[(t[i] > t0 + EVENT_WINDOW) & (t[i] < t1 - EVENT_WINDOW)]
     out = {}
     for side, leg in legs.items():
-        heel = transforms[leg.heel][1][:, 0] - pelvis
-        toe = transforms[leg.toe][1][:, 0] - pelvis
-        strikes = inside(argrelextrema(heel, np.greater, order=order)[0])
-        offs = inside(argrelextrema(toe, np.less, order=order)[0])
-        out[side] = GaitEvents(t[strikes[heel[strikes] > 0]] + strike_delay, t[offs[toe[offs] < 0]], float("nan"), EVENT_WINDOW)
+        e = zeni_events(t, transforms[leg.heel][1][:, 0], transforms[leg.toe][1][:, 0], pelvis)
+        out[side] = dataclasses.replace(e, heel_strikes=e.heel_strikes + strike_delay)
     return out
 
 

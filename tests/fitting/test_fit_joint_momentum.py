@@ -1,0 +1,80 @@
+"""The joint fit with the stance from whole-body momentum (`problems.joint_momentum`,
+`jaxmbd fit --problem joint --stance momentum`): the mass bookkeeping against a model whose
+masses are changed, the coupling of the two signals, and the fit on subject01's strides."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from helpers.paths import SUBJECT01
+
+from jaxmbd import cli
+from jaxmbd.biomech import whole_body
+from jaxmbd.biomech.legs import legs
+from jaxmbd.biomech.opensim_kinematics import ModelKinematics
+from jaxmbd.biomech.sagittal import SagittalModel
+from jaxmbd.datasets import read_osim
+from jaxmbd.fitting.problems import foot_contact, joint_momentum, momentum_grf
+from jaxmbd.fitting.problems.foot_contact_data import coordinate_splines
+
+IK, OSIM = (SUBJECT01 / "subject01_walk_IK.mot", SUBJECT01 / "subject01.osim")
+
+
+@pytest.fixture(scope="module")
+def stances():
+    if not SUBJECT01.is_dir():
+        pytest.skip("the shared subject01 walk is absent")
+    return foot_contact.load_trial(SUBJECT01)
+
+
+def test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses(stances):
+    """`MomentumStance.forces` with shank and foot masses changed by +12 % and -7 % equals the
+    share times the momentum balance of the .osim model with those bodies' masses changed and
+    the difference taken from the pelvis (the total held), computed afresh."""
+    train = stances["r"][0]
+    sag = SagittalModel(read_osim(OSIM))
+    leg = legs(sag)["r"]
+    events = momentum_grf.fit_momentum(IK, OSIM, train, stances["l"][0]).events
+    terms = joint_momentum.momentum_stances(IK, OSIM, {"train": train}, events, leg.shank.mass, leg.foot.mass)["train"]
+    ours = np.asarray(terms.forces(1.12 * leg.shank.mass, 0.93 * leg.foot.mass))
+
+    model = read_osim(OSIM)
+    members = lambda planar: sag.bodies[sag.names.index(planar)].members
+    bodies = dict(model.bodies)
+    moved = 0.0
+    for side_leg in legs(sag).values():
+        for names, factor in (([*members(side_leg.chain[1])], 1.12), ([b for p in side_leg.chain[2:] for b in members(p)], 0.93)):
+            for b in names:
+                moved += (factor - 1) * bodies[b].mass
+                bodies[b] = dataclasses.replace(bodies[b], mass=factor * bodies[b].mass)
+    bodies["pelvis"] = dataclasses.replace(bodies["pelvis"], mass=bodies["pelvis"].mass - moved)
+    changed = dataclasses.replace(model, bodies=bodies)
+    kin = ModelKinematics(changed)
+    spline = coordinate_splines(SagittalModel(changed), IK, cutoff=whole_body.CUTOFF)
+    total = whole_body.momentum_ground_reaction(kin, spline, train.time)
+    share = whole_body.support_shares(train.time, events)["r"]
+    np.testing.assert_allclose(ours, share[:, None] * total[:, :2], rtol=0, atol=1e-9 * train.body_weight)
+    assert np.abs(ours - np.asarray(terms.forces(leg.shank.mass, leg.foot.mass))).max() > 1.0  # the masses act (N)
+
+
+@pytest.mark.slow  # one joint fit, about a minute
+def test_cli_joint_momentum_fit_of_subject01(tmp_path):
+    """One parameter vector: held-out stride knee RMSE 1.00 deg, held-out vertical GRF r 0.997 /
+    3.1 % BW when written; the report says how the signals are coupled, CoP is NaN with a warning."""
+    out = tmp_path / "joint"
+    assert cli.main(["fit", "--problem", "joint", "--trial", "opensim-subject01", "--stance", "momentum", "--out", str(out), "--no-progress"]) == 0
+    report = json.loads((out / "fit_report.json").read_text())
+    assert report["heldout_knee_rmse_deg"] < 2.0 and report["heldout_knee_rmse_deg"] < report["swing"]["replay_heldout_rmse_deg"]
+    assert report["heldout_grf_vertical_r"] > 0.99 and report["heldout_grf_vertical_rms_pct_bw"] < 4.0
+    assert np.isnan(report["heldout_cop_rms_m"]) and any("centre of pressure" in w for w in report["warnings"])
+    assert "shank and foot masses enter both signals" in report["coupling"]
+    stderr = {p["name"]: p["stderr"] for p in report["fit"]["parameters"]}
+    assert 0 < stderr["bodies.shank.mass"] < 0.2 and (out / "joint_fit.png").is_file()
+
+
+def test_cli_refuses_the_momentum_stance_without_whole_body_motion(tmp_path, capsys):
+    assert cli.main(["fit", "--problem", "joint", "--stance", "momentum", "--out", str(tmp_path), "--no-progress"]) == 2
+    assert "--stance momentum needs the motion of every body" in capsys.readouterr().err
+    assert cli.main(["fit", "--problem", "contact", "--stance", "momentum", "--out", str(tmp_path), "--no-progress"]) == 2
+    assert "--stance applies to the joint problem" in capsys.readouterr().err
