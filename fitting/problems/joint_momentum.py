@@ -2,9 +2,9 @@
 foot's ground reaction from one parameter vector, coupled through the shank and foot masses.
 
 The swing block is `joint_gait`'s (the swing model class on the stride's swing, output error in
-deg). The stance foot's ground reaction is its share of the whole-body momentum balance,
-sum over the OpenSim bodies of m (a - g) (`jaxmbd.biomech.whole_body`, IK at 6 Hz), the share
-from kinematic gait events with the heel-strike delay fitted on the training stance alone
+deg). The stance foot's ground reaction is its part of the whole-body momentum balance, sum
+over the OpenSim bodies of m (a - g) (`jaxmbd.biomech.whole_body`, IK at 6 Hz), split between the
+feet by kinematic gait events with the heel-strike delay fitted on the training stance alone
 (`momentum_grf.fit_momentum`). The masses are the model's, scaled to the body weight, except
 that every shank and foot body of both legs takes the fitted shank and foot mass over their
 priors (the swing model stands for both legs, as when it predicts the other leg's swing), and
@@ -40,13 +40,15 @@ from .foot_contact import Stance
 
 @dataclasses.dataclass(frozen=True)
 class MomentumStance:
-    """The terms of one stance's predicted reaction (n samples, [x, y] N): `base` sum of m (a - g)
-    with the model's masses, `shank` and `foot` the same over the shank and foot bodies of both
-    legs, `root` a - g of the root body (m/s^2); `share` (n,) the stance foot's share;
-    `shank_mass`, `foot_mass` (kg) one leg's segment masses that `forces` scales from, and
-    `shank_total`, `foot_total` (kg) both legs' masses of those bodies."""
+    """The terms of one stance's predicted reaction at its n samples and then at the n
+    heel-strike times of its split (2n rows, [x, y] N): `base` sum of m (a - g) with the model's
+    masses, `shank` and `foot` the same over the shank and foot bodies of both legs, `root` a - g
+    of the root body (m/s^2); `own`, `carried` (n,) the stance foot's `whole_body.Split`
+    weights; `shank_mass`, `foot_mass` (kg) one leg's segment masses that `forces` scales from,
+    and `shank_total`, `foot_total` (kg) both legs' masses of those bodies."""
 
-    share: np.ndarray
+    own: np.ndarray
+    carried: np.ndarray
     base: np.ndarray
     shank: np.ndarray
     foot: np.ndarray
@@ -61,12 +63,13 @@ class MomentumStance:
         ds, df = shank_mass / self.shank_mass - 1.0, foot_mass / self.foot_mass - 1.0
         moved = ds * self.shank_total + df * self.foot_total
         total = self.base + ds * self.shank + df * self.foot - moved * self.root
-        return jnp.asarray(self.share)[:, None] * total
+        n = self.own.shape[0]
+        return jnp.asarray(self.own)[:, None] * total[:n] + jnp.asarray(self.carried)[:, None] * total[n:]
 
 
 def momentum_stances(ik: str | os.PathLike[str], osim: str | os.PathLike[str], stances: dict[str, Stance], events: dict,
                      shank_mass: float, foot_mass: float, in_degrees: bool | None = None) -> dict[str, MomentumStance]:  # fmt: skip
-    """{tag: `MomentumStance`} of the `stances` {tag: Stance} of the trial `ik` of `osim`, shared
+    """{tag: `MomentumStance`} of the `stances` {tag: Stance} of the trial `ik` of `osim`, split
     by the kinematic `events` ({side: GaitEvents}, with their delay); `shank_mass`, `foot_mass`
     (kg) the swing model's priors of one leg."""
     model = read_osim(osim)
@@ -80,11 +83,11 @@ def momentum_stances(ik: str | os.PathLike[str], osim: str | os.PathLike[str], s
     out = {}
     for tag, s in stances.items():
         scale = s.body_weight / (model.total_mass * float(np.linalg.norm(model.gravity)))
-        a = whole_body.body_accelerations(sag.kinematics, spline, s.time)
+        split = whole_body.support_split(s.time, events)[s.side]
+        a = whole_body.body_accelerations(sag.kinematics, spline, np.concatenate([s.time, split.strike]))
         term = lambda names: scale * np.sum([model.bodies[b].mass * a[b][:, :2] for b in names], axis=0)
-        share = whole_body.support_shares(s.time, events)[s.side]
-        out[tag] = MomentumStance(share, term(sag.kinematics.bodies), term(shank), term(foot), a[root][:, :2], shank_mass, foot_mass,
-                                  scale * sum(model.bodies[b].mass for b in shank), scale * sum(model.bodies[b].mass for b in foot))  # fmt: skip
+        out[tag] = MomentumStance(split.own, split.carried, term(sag.kinematics.bodies), term(shank), term(foot), a[root][:, :2], shank_mass,
+                                  foot_mass, scale * sum(model.bodies[b].mass for b in shank), scale * sum(model.bodies[b].mass for b in foot))  # fmt: skip
     return out
 
 
@@ -148,8 +151,8 @@ def description(fit: JointFit) -> dict[str, Any]:
     """The report's account of the fit: `model_class`, `signals`, `weights`, `coupling` (text)."""
     swing = fit.swing.model_class
     return {
-        "model_class": f"swing: {swing.name} ({swing.describe()}), thigh motion prescribed; stance: the stance foot's share of the "
-        "whole-body momentum balance (all bodies of the OpenSim model, IK at 6 Hz), shared by kinematic gait events with a heel-strike "
+        "model_class": f"swing: {swing.name} ({swing.describe()}), thigh motion prescribed; stance: the stance foot's part of the "
+        "whole-body momentum balance (all bodies of the OpenSim model, IK at 6 Hz), split by kinematic gait events with a heel-strike "
         f"delay of {1000 * fit.report['strike_delay_s']:.0f} ms fitted on the training stance",
         "signals": "targets: measured knee flexion (rad) of the training stride's swing and the vertical and anterior-posterior "
         "ground reaction (N) of its stance; inputs: the measured hip centre, thigh and ankle angles in swing and every body's "

@@ -1,5 +1,5 @@
 """Each foot's ground reaction predicted from the whole-body kinematics of an OpenSim trial
-(`jaxmbd.biomech.whole_body`: the momentum balance of all bodies, shared between the feet by
+(`jaxmbd.biomech.whole_body`: the momentum balance of all bodies, split between the feet by
 kinematic gait events), with one parameter fitted on the training stance: the delay (s) from
 the heel's furthest forward position to the foot's landing. The delay is the grid point of
 `DELAYS` with the lowest training error (vertical and AP force squared, the contact fit's
@@ -50,12 +50,17 @@ def fit_momentum(ik: str | os.PathLike[str], osim: str | os.PathLike[str], train
     events = whole_body.kinematic_events(sag.kinematics, found, spline, *span)
     stances = {"train": train, "heldout": heldout}
     weight = lambda s: s.body_weight / (model.total_mass * float(np.linalg.norm(model.gravity)))  # a --mass other than the model's
-    totals = {tag: weight(s) * whole_body.momentum_ground_reaction(sag.kinematics, spline, s.time) for tag, s in stances.items()}
+    totals = {tag: whole_body.momentum_ground_reaction(sag.kinematics, spline, s.time) for tag, s in stances.items()}
     delayed = lambda delay: {k: dataclasses.replace(e, heel_strikes=e.heel_strikes + delay) for k, e in events.items()}
 
+    def total_at(times):  # the few distinct heel-strike times of a split, each evaluated once
+        unique, index = np.unique(times, return_inverse=True)
+        return whole_body.momentum_ground_reaction(sag.kinematics, spline, unique)[index]
+
     def predicted(tag, delay):
-        share = whole_body.support_shares(stances[tag].time, delayed(delay))[stances[tag].side]
-        return share * totals[tag][:, 1], share * totals[tag][:, 0]
+        split = whole_body.support_split(stances[tag].time, delayed(delay))[stances[tag].side]
+        f = weight(stances[tag]) * split.apply(totals[tag], total_at(split.strike))
+        return f[:, 1], f[:, 0]
 
     def cost(delay):
         fy, fx = predicted("train", delay)
@@ -74,9 +79,10 @@ def report_entry(fit: MomentumFit) -> dict[str, Any]:
     """The fit as a report section: method, `strike_delay_s`, `cutoff_hz`, the kinematic events
     and `<train|heldout>_grf_<vertical|ap>_<r|rms_pct_bw>`."""
     out: dict[str, Any] = {
-        "method": "each foot's share of the whole-body momentum balance M (a_com - g) of all the model's bodies, the share from "
-        "kinematic gait events (heel strike: heel furthest in front of the pelvis plus the fitted delay; toe-off: toe furthest "
-        "behind it), falling linearly over double support; no force data but the training stance's, for the delay",
+        "method": "each foot's part of the whole-body momentum balance M (a_com - g) of all the model's bodies, split by kinematic "
+        "gait events (heel strike: heel furthest in front of the pelvis plus the fitted delay; toe-off: toe furthest behind it): "
+        "over double support the trailing foot carries the total at the leading heel strike falling linearly to 0 at its toe-off, "
+        "the leading foot the rest; no force data but the training stance's, for the delay",
         "strike_delay_s": fit.strike_delay,
         "cutoff_hz": fit.cutoff,
         "events": {side: {"heel_strikes_s": e.heel_strikes.tolist(), "toe_offs_s": e.toe_offs.tolist()} for side, e in fit.events.items()},

@@ -1,13 +1,14 @@
 """Ground reactions from whole-body kinematics alone: the momentum balance of every body of an
-OpenSim model, shared between the feet by the gait events of the kinematics.
+OpenSim model, split between the feet by the gait events of the kinematics.
 
 The total ground reaction on a body whose only external loads are gravity and the ground is
 F = M (a_com - g), M the total mass and a_com the acceleration of the whole-body centre of mass
 (all bodies, 3-D, from the model's own kinematics; `momentum_ground_reaction`). With one foot on
-the ground it is that foot's reaction. Over double support the share of the trailing foot falls
-linearly from 1 at the leading foot's heel strike to 0 at its own toe-off (`support_shares`; the
-linear fall had a lower training error than a cubic smoothstep on OpenSim's subject01 walk,
-docs/contact-fitting.md). Heel strikes and toe-offs come from the kinematics too
+the ground it is that foot's reaction. Over double support the trailing foot's reaction is the
+total at the leading foot's heel strike, falling linearly to 0 at its own toe-off, and the leading
+foot has the rest (`support_split`: Ren et al. 2008's smooth transition assumption; the linear
+fall had a lower training error than a cubic smoothstep and than sharing the current total on
+OpenSim's subject01 walk, docs/contact-fitting.md). Heel strikes and toe-offs come from the kinematics too
 (`kinematic_events`, Zeni et al. 2008): a heel strike where the heel is furthest in front of the
 pelvis (plus `strike_delay`: the heel is furthest forward a little before it lands;
 `jaxmbd.fitting.problems.momentum_grf` fits it on one stance), a toe-off where the toe is
@@ -121,35 +122,51 @@ def _stance_intervals(events: GaitEvents, t0: float, t1: float) -> list[tuple[fl
     return out
 
 
-def support_shares(t: npt.ArrayLike, events: Mapping[str, GaitEvents]) -> dict[str, np.ndarray]:
-    """{side: share (n,)} of the total ground reaction each foot carries at times t (n,) s: 1 in
-    single support, 0 off the ground (both 0 in flight), and over double support the trailing
-    foot's share falling linearly from 1 at the leading foot's heel strike to 0 at its own
-    toe-off (the leading foot has the rest)."""
+@dataclasses.dataclass(frozen=True)
+class Split:
+    """How one foot's reaction follows from the total F(t): `own` (n,) F(t) + `carried` (n,)
+    F(`strike` (n,) s), at each sample."""
+
+    own: np.ndarray
+    carried: np.ndarray
+    strike: np.ndarray
+
+    def apply(self, total: np.ndarray, at_strike: np.ndarray) -> np.ndarray:
+        """The foot's reaction (n, k) from the total at the samples and at `strike`, both (n, k)."""
+        return self.own[:, None] * total + self.carried[:, None] * at_strike
+
+
+def support_split(t: npt.ArrayLike, events: Mapping[str, GaitEvents]) -> dict[str, Split]:
+    """{side: `Split`} of the total ground reaction at times t (n,) s (the smooth transition
+    assumption of Ren et al. 2008, with a linear fall): one foot in stance carries the total, no
+    foot nothing (flight); over double support the trailing foot's reaction is the total at the
+    leading foot's heel strike falling linearly to 0 at its own toe-off, F(t_hs) (1 - s), and
+    the leading foot has the rest, F(t) - F(t_hs) (1 - s)."""
     t = np.asarray(t, float)
     t0, t1 = float(t.min()), float(t.max())
     intervals = {side: _stance_intervals(e, t0 - 10.0, t1 + 10.0) for side, e in events.items()}
-    shares = {side: np.zeros_like(t) for side in events}
+    out = {side: Split(np.zeros_like(t), np.zeros_like(t), t.copy()) for side in events}
     for k, tk in enumerate(t):
         on = {side: next(((a, b) for a, b in iv if a <= tk <= b), None) for side, iv in intervals.items()}
         standing = {side: ab for side, ab in on.items() if ab is not None}
         if len(standing) == 1:
-            shares[next(iter(standing))][k] = 1.0
+            out[next(iter(standing))].own[k] = 1.0
         elif len(standing) >= 2:
             (trail, (_, trail_off)), (lead, (lead_strike, _)) = sorted(standing.items(), key=lambda s: s[1][0])[:2]
-            fall = np.clip((tk - lead_strike) / max(trail_off - lead_strike, 1e-9), 0.0, 1.0)
-            shares[trail][k], shares[lead][k] = 1.0 - fall, fall
-    return shares
+            rest = 1.0 - np.clip((tk - lead_strike) / max(trail_off - lead_strike, 1e-9), 0.0, 1.0)
+            out[trail].carried[k], out[lead].own[k], out[lead].carried[k] = rest, 1.0, -rest
+            out[trail].strike[k] = out[lead].strike[k] = lead_strike
+    return out
 
 
 @dataclasses.dataclass(frozen=True)
 class FootReactions:
-    """`time` (n,) s, `total` (n, 3) N (M (a_com - g)), per side `share` (n,) and `force` (n, 3) N
-    (share * total), and the kinematic `events` per side."""
+    """`time` (n,) s, `total` (n, 3) N (M (a_com - g)), per side its `split` and `force` (n, 3)
+    N, and the kinematic `events` per side."""
 
     time: np.ndarray
     total: np.ndarray
-    share: dict[str, np.ndarray]
+    split: dict[str, Split]
     force: dict[str, np.ndarray]
     events: dict[str, GaitEvents]
 
@@ -162,5 +179,6 @@ def foot_reactions(kin: ModelKinematics, legs: Mapping[str, Leg], spline: Callab
     t = np.asarray(t, float)
     total = momentum_ground_reaction(kin, spline, t)
     events = kinematic_events(kin, legs, spline, *span, strike_delay=strike_delay)
-    share = support_shares(t, events)
-    return FootReactions(t, total, share, {side: s[:, None] * total for side, s in share.items()}, events)
+    split = support_split(t, events)
+    force = {side: sp.apply(total, momentum_ground_reaction(kin, spline, sp.strike)) for side, sp in split.items()}
+    return FootReactions(t, total, split, force, events)

@@ -74,11 +74,18 @@ def test_kinematic_events_match_the_force_plate_events(subject01):
             assert 0.01 < lag < 0.04, (side, hs, lag)
 
 
-def test_support_shares_in_closed_form():
-    """Right stance to 0.6 s, left from 0.5 s to 1.1 s, right again from 1.3 s: single support 1,
-    the trailing foot's share linear over double support, flight 0 for both."""
+def test_support_split_in_closed_form():
+    """Right stance to 0.6 s, left from 0.5 s to 1.1 s, right again from 1.3 s: single support
+    carries the total; over double support the trailing right foot carries the total at the left
+    heel strike falling linearly, the left the rest; flight nothing."""
     events = {"r": GaitEvents(np.array([1.3]), np.array([0.6]), np.nan, 0.1), "l": GaitEvents(np.array([0.5]), np.array([1.1]), np.nan, 0.1)}
     t = np.array([0.2, 0.5, 0.525, 0.55, 0.6, 0.8, 1.2, 1.4])
-    shares = whole_body.support_shares(t, events)
-    np.testing.assert_allclose(shares["r"], [1, 1, 0.75, 0.5, 0, 0, 0, 1], atol=1e-12)
-    np.testing.assert_allclose(shares["l"], [0, 0, 0.25, 0.5, 1, 1, 0, 0], atol=1e-12)
+    total = np.column_stack([np.sin(7 * t), 700 + 100 * np.cos(5 * t)])
+    at_strike = np.column_stack([np.sin(7 * 0.5), 700 + 100 * np.cos(5 * 0.5)])
+    split = whole_body.support_split(t, events)
+    right, left = (split[s].apply(total, np.column_stack([np.sin(7 * split[s].strike), 700 + 100 * np.cos(5 * split[s].strike)])) for s in "rl")
+    rest = np.array([0, 1, 0.75, 0.5, 0, 0, 0, 0])[:, None]  # the trailing right foot's part of F(0.5 s)
+    single_r, single_l = np.array([1, 0, 0, 0, 0, 0, 0, 1])[:, None], np.array([0, 0, 0, 0, 1, 1, 0, 0])[:, None]
+    np.testing.assert_allclose(right, single_r * total + rest * at_strike, atol=1e-12)
+    np.testing.assert_allclose(left, single_l * total + (rest > 0) * (total - rest * at_strike), atol=1e-12)
+    np.testing.assert_allclose((right + left)[:6], total[:6], atol=1e-12)  # both feet carry the total until the flight

@@ -146,7 +146,7 @@ def test_contact_fit_of_opensim_files(tmp_path):
     assert np.isfinite([report[k] for k in FIGURES]).all()
     momentum = report["momentum"]  # the whole-body momentum predictor on the same stances
     assert momentum["heldout_grf_vertical_r"] > 0.99 and momentum["heldout_grf_vertical_rms_pct_bw"] < 4.0
-    assert momentum["heldout_grf_ap_r"] > 0.82 and 0.01 < momentum["strike_delay_s"] < 0.045
+    assert momentum["heldout_grf_ap_r"] > 0.88 and 0.01 < momentum["strike_delay_s"] < 0.045
 
 
 @needs_shared

@@ -53,8 +53,9 @@ def test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses(stances):
     kin = ModelKinematics(changed)
     spline = coordinate_splines(SagittalModel(changed), IK, cutoff=whole_body.CUTOFF)
     total = whole_body.momentum_ground_reaction(kin, spline, train.time)
-    share = whole_body.support_shares(train.time, events)["r"]
-    np.testing.assert_allclose(ours, share[:, None] * total[:, :2], rtol=0, atol=1e-9 * train.body_weight)
+    split = whole_body.support_split(train.time, events)["r"]
+    expected = split.apply(total, whole_body.momentum_ground_reaction(kin, spline, split.strike))[:, :2]
+    np.testing.assert_allclose(ours, expected, rtol=0, atol=1e-9 * train.body_weight)
     assert np.abs(ours - np.asarray(terms.forces(leg.shank.mass, leg.foot.mass))).max() > 1.0  # the masses act (N)
 
 
@@ -63,7 +64,8 @@ def test_cli_joint_momentum_fit_of_subject01(tmp_path):
     """One parameter vector: held-out stride knee RMSE 1.00 deg, held-out vertical GRF r 0.997 /
     3.1 % BW when written; the report says how the signals are coupled, CoP is NaN with a warning."""
     out = tmp_path / "joint"
-    assert cli.main(["fit", "--problem", "joint", "--trial", "opensim-subject01", "--stance", "momentum", "--out", str(out), "--no-progress"]) == 0
+    files = ["--ik", str(IK), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"), "--model", str(OSIM)]
+    assert cli.main(["fit", "--problem", "joint", *files, "--stance", "momentum", "--out", str(out), "--no-progress"]) == 0
     report = json.loads((out / "fit_report.json").read_text())
     assert report["heldout_knee_rmse_deg"] < 2.0 and report["heldout_knee_rmse_deg"] < report["swing"]["replay_heldout_rmse_deg"]
     assert report["heldout_grf_vertical_r"] > 0.99 and report["heldout_grf_vertical_rms_pct_bw"] < 4.0

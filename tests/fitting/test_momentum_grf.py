@@ -16,12 +16,13 @@ def stances():
 
 
 def test_held_out_foot_of_subject01(stances):
-    """Held-out vertical r 0.997 / 3.1 % BW, AP r 0.840 / 5.2 % BW, delay 26 ms when written
-    (the contact fit: 0.915 / 17.7 and 0.77 / 7.7)."""
+    """Held-out vertical r 0.997 / 3.0 % BW, AP r 0.913 / 4.0 % BW, delay 26 ms when written
+    (the contact fit: 0.915 / 17.7 and 0.77 / 7.7); the issue's anchors are r >= 0.97, <= 8 % BW
+    and r >= 0.85, <= 5 % BW."""
     fit = momentum_grf.fit_momentum(SUBJECT01 / "subject01_walk_IK.mot", SUBJECT01 / "subject01.osim", stances["r"][0], stances["l"][0])
     assert 0.01 < fit.strike_delay < 0.045
     held = fit.report["heldout"]
     assert held["vertical"]["r"] > 0.99 and held["vertical"]["rms_bw_pct"] < 4.0
-    assert held["ap"]["r"] > 0.82 and held["ap"]["rms_bw_pct"] < 5.5
+    assert held["ap"]["r"] > 0.88 and held["ap"]["rms_bw_pct"] < 4.5
     entry = momentum_grf.report_entry(fit)
     assert entry["heldout_grf_vertical_r"] == held["vertical"]["r"] and entry["strike_delay_s"] == fit.strike_delay
