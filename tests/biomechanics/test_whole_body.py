@@ -4,7 +4,7 @@ against the force-plate events, and the double-support shares in closed form."""
 
 import numpy as np
 import pytest
-from helpers.paths import SUBJECT01, needs_shared
+from helpers.paths import MOCO_2D, SUBJECT01, needs_shared
 
 from jaxmbd.biomech import whole_body
 from jaxmbd.biomech.legs import legs
@@ -89,3 +89,22 @@ def test_support_split_in_closed_form():
     np.testing.assert_allclose(right, single_r * total + rest * at_strike, atol=1e-12)
     np.testing.assert_allclose(left, single_l * total + (rest > 0) * (total - rest * at_strike), atol=1e-12)
     np.testing.assert_allclose((right + left)[:6], total[:6], atol=1e-12)  # both feet carry the total until the flight
+
+
+@needs_shared
+def test_momentum_balance_of_the_moco_2d_walk():
+    """Another model and file generation: Moco's planar 2-D gait model with its half gait cycle of
+    OpenSim 4 column labels, against its own ground reactions (a Moco solution, so the two agree
+    up to the sampling of the coordinates). Unfiltered (0.47 s is too short for a 6 Hz filter's
+    ends): vertical r 0.979 / 5.2 % BW, AP r 0.981 / 1.7 % BW when written."""
+    sag = SagittalModel(read_osim(MOCO_2D / "2D_gait.osim"))
+    found = legs(sag)
+    spline = coordinate_splines(sag, MOCO_2D / "referenceCoordinates.sto", cutoff=0.0)
+    t = np.linspace(spline.x[0] + 0.02, spline.x[-1] - 0.02, 200)
+    total = whole_body.momentum_ground_reaction(sag.kinematics, spline, t)
+    forces = foot_forces(sag, found, MOCO_2D / "referenceGRF.sto", spline)
+    measured = sum(np.column_stack([np.interp(t, tg, f[:, k]) for k in range(2)]) for tg, f in forces.values())
+    weight = sag.osim.total_mass * G
+    for k, (r_min, rms_max) in enumerate([(0.97, 0.03), (0.97, 0.07)]):  # AP, vertical
+        assert np.corrcoef(total[:, k], measured[:, k])[0, 1] > r_min
+        assert np.sqrt(np.mean((total[:, k] - measured[:, k]) ** 2)) < rms_max * weight
