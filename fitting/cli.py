@@ -483,7 +483,8 @@ def _momentum(ik, osim, fit, in_degrees) -> tuple[dict, dict]:
     for tag in ("train", "heldout"):
         print(f"momentum balance, {'training' if tag == 'train' else 'held-out'} stance: vertical r {entry[f'{tag}_grf_vertical_r']:.3f}, "
               f"RMS {entry[f'{tag}_grf_vertical_rms_pct_bw']:.1f} % BW; AP r {entry[f'{tag}_grf_ap_r']:.3f}, "
-              f"RMS {entry[f'{tag}_grf_ap_rms_pct_bw']:.1f} % BW (heel-strike delay {1000 * entry['strike_delay_s']:.0f} ms)")  # fmt: skip
+              f"RMS {entry[f'{tag}_grf_ap_rms_pct_bw']:.1f} % BW; CoP RMS {100 * entry[f'{tag}_cop_rms_m']:.1f} cm (heel-strike delay "
+              f"{1000 * entry['strike_delay_s']:.0f} ms)")  # fmt: skip
     return entry, prediction.curves
 
 
@@ -568,7 +569,7 @@ def _joint(args, out):
         fit = joint_momentum.fit_joint_momentum(train, heldout, ik, osim, model_class=model_class, in_degrees=args.in_degrees, max_iter=args.max_iter,
                                                 out=out, resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
         about = joint_momentum.description(fit)
-        notes = ["the momentum stance gives no centre of pressure: train_cop_rms_m and heldout_cop_rms_m are NaN"]
+        notes = foot_contact.cop_warnings(train.stance, heldout.stance)
     else:
         fit = joint_gait.fit_joint(train, heldout, model_class=model_class, friction=args.friction or foot_contact.FRICTION, max_iter=args.max_iter,
                                    out=out, resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip

@@ -421,6 +421,8 @@ def plot_grf(fit: GrfFit, path: str | os.PathLike[str], momentum: Mapping[str, M
         ax = axes[2, col]
         ax.plot(t[loaded], stance.cop[loaded], "k.", ms=3, label="measured")
         ax.plot(t[loaded], c["cop"][loaded], "C3--", label="contact model")
+        if momentum is not None:
+            ax.plot(t[loaded], momentum[tag]["cop"][loaded], "C0:", label="momentum balance")
         ax.set_title(f"centre of pressure (fy > 20 % BW): RMS {100 * r['cop_rms_m']:.1f} cm", fontsize=9)
         ax.set_ylabel("x (m, lab)")
         ax.set_xlabel("time (s)")

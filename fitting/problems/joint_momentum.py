@@ -14,7 +14,8 @@ balance (through the difference of their accelerations from the pelvis's): the J
 block diagonal and the fit is one Levenberg-Marquardt problem. The residuals are [knee rows *
 `KNEE_WEIGHT`, GRF rows * `GRF_WEIGHT`, swing priors], as in `joint_gait`.
 
-Needs an OpenSim trial (every body's motion); gives no centre of pressure.
+Needs an OpenSim trial (every body's motion). The centres of pressure are `momentum_grf`'s
+(the angular momentum balance with the model's masses, not the fitted shank and foot masses).
 """
 
 import dataclasses
@@ -139,7 +140,7 @@ def fit_joint_momentum(
         grf_curves[tag] = {"fy": f[:, 1], "fx": f[:, 0]}
         v, ap = foot_contact.metrics(f[:, 1], s.fy, s.body_weight), foot_contact.metrics(f[:, 0], s.fx, s.body_weight)
         report |= {f"{tag}_grf_vertical_r": v["r"], f"{tag}_grf_vertical_rms_pct_bw": v["rms_bw_pct"], f"{tag}_grf_ap_r": ap["r"],
-                   f"{tag}_grf_ap_rms_pct_bw": ap["rms_bw_pct"], f"{tag}_cop_rms_m": math.nan}  # fmt: skip
+                   f"{tag}_grf_ap_rms_pct_bw": ap["rms_bw_pct"], f"{tag}_cop_rms_m": delay.report[tag]["cop_rms_m"]}  # fmt: skip
     report["strike_delay_s"] = delay.strike_delay
     report["swing"] = knee_report
     curves = {"knee": knee_curves, "grf": grf_curves, "stances": stances, "predictor": "momentum balance"}
@@ -160,6 +161,8 @@ def description(fit: JointFit) -> dict[str, Any]:
         "weights": {"knee_rows": f"{KNEE_WEIGHT:g} per deg of knee error at each sample",
                     "grf_rows": f"{GRF_WEIGHT:g} per body weight of force error / sqrt(samples), vertical and AP",
                     "priors": "those of the swing problem, unweighted"},  # fmt: skip
+        "centre_of_pressure": "from the whole-body angular momentum balance with the model's masses in single support, at the "
+        "trailing foot's toe and the leading foot's heel over double support (momentum_grf)",
         "coupling": "the shank and foot masses enter both signals: the swing dynamics and the momentum balance (each shank and foot "
         "body of both legs scaled to them, the difference taken from the pelvis, the total mass held), so one Levenberg-Marquardt "
         "fit of the whole vector",

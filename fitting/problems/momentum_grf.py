@@ -4,10 +4,12 @@ kinematic gait events), with one parameter fitted on the training stance: the de
 the heel's furthest forward position to the foot's landing. The delay is the grid point of
 `DELAYS` with the lowest training error (vertical and AP force squared, the contact fit's
 weighting); the held-out stance plays no part. Reported with the contact fit's figures
-(`foot_contact.metrics`) on the same stances; the method gives no centre of pressure.
+(`foot_contact.metrics`, and the centre-of-pressure RMS over the samples with measured
+fy > 20 % BW) on the same stances.
 """
 
 import dataclasses
+import math
 import os
 from typing import Any
 
@@ -18,7 +20,7 @@ from jaxmbd.biomech.legs import legs
 from jaxmbd.biomech.sagittal import SagittalModel
 from jaxmbd.datasets import read_osim
 
-from .foot_contact import Stance, metrics
+from .foot_contact import Stance, metrics, without_cop
 from .foot_contact_data import coordinate_splines
 
 #: Heel-strike delays (s) searched on the training stance.
@@ -28,7 +30,8 @@ DELAYS = np.round(np.arange(0.0, 0.0605, 0.001), 6)
 @dataclasses.dataclass(frozen=True)
 class MomentumFit:
     """`strike_delay` s (fitted), `cutoff` Hz, predicted `curves` {train|heldout: {"fy", "fx"}
-    (n,) N} and `report` {train|heldout: {vertical|ap: metrics}}, and the kinematic `events`."""
+    (n,) N, "cop" (n,) m lab x}, `report` {train|heldout: {vertical|ap: metrics, cop_rms_m}}, and
+    the kinematic `events`."""
 
     strike_delay: float
     cutoff: float
@@ -70,8 +73,12 @@ def fit_momentum(ik: str | os.PathLike[str], osim: str | os.PathLike[str], train
     curves, report = {}, {}
     for tag, s in stances.items():
         fy, fx = predicted(tag, delay)
-        curves[tag] = {"fy": fy, "fx": fx}
-        report[tag] = {"vertical": metrics(fy, s.fy, s.body_weight), "ap": metrics(fx, s.fx, s.body_weight)}
+        split = whole_body.support_split(s.time, delayed(delay))
+        cop = whole_body.centres_of_pressure(sag.kinematics, found, spline, s.time, split)[s.side]
+        curves[tag] = {"fy": fy, "fx": fx, "cop": cop}
+        loaded = s.fy > 0.2 * s.body_weight
+        cop_rms = math.nan if without_cop(s) else float(np.sqrt(np.mean((cop - s.cop)[loaded] ** 2)))
+        report[tag] = {"vertical": metrics(fy, s.fy, s.body_weight), "ap": metrics(fx, s.fx, s.body_weight), "cop_rms_m": cop_rms}
     return MomentumFit(delay, cutoff, curves, report, delayed(delay))
 
 
@@ -89,5 +96,5 @@ def report_entry(fit: MomentumFit) -> dict[str, Any]:
     }
     for tag, r in fit.report.items():
         out |= {f"{tag}_grf_vertical_r": r["vertical"]["r"], f"{tag}_grf_vertical_rms_pct_bw": r["vertical"]["rms_bw_pct"],
-                f"{tag}_grf_ap_r": r["ap"]["r"], f"{tag}_grf_ap_rms_pct_bw": r["ap"]["rms_bw_pct"]}  # fmt: skip
+                f"{tag}_grf_ap_r": r["ap"]["r"], f"{tag}_grf_ap_rms_pct_bw": r["ap"]["rms_bw_pct"], f"{tag}_cop_rms_m": r["cop_rms_m"]}  # fmt: skip
     return out

@@ -69,6 +69,31 @@ def body_accelerations(kin: ModelKinematics, spline: Callable[[np.ndarray], np.n
     return out
 
 
+def momentum_moment(kin: ModelKinematics, spline: Callable[[np.ndarray], np.ndarray], t: npt.ArrayLike) -> np.ndarray:
+    """Moment (n, 3) N m about the ground origin of the total ground reaction at times t (n,) s:
+    the sum over the bodies of c x m (a - g) + dH/dt, c the centre of mass, H = R I R^T omega its
+    angular momentum about it (omega from dR/dt R^T; derivatives by central differences of step
+    `STEP`)."""
+    t = np.asarray(t, float)
+    frames = [kin.transforms(spline(t + k * STEP)) for k in (-2, -1, 0, 1, 2)]
+    gravity = np.asarray(kin.osim.gravity, float)
+    total = np.zeros((t.shape[0], 3))
+    for name in kin.bodies:
+        body = kin.osim.bodies[name]
+        com, inertia = np.asarray(body.com, float), np.asarray(body.inertia_matrix, float)
+        x = [p + np.einsum("...ij,j->...i", r, com) for r, p in (f[name] for f in frames)]
+        acceleration = (x[1] - 2 * x[2] + x[3]) / STEP**2
+
+        def spin(k):  # H at frame k from the rotation's central difference
+            r = frames[k][name][0]
+            w = (frames[k + 1][name][0] - frames[k - 1][name][0]) / (2 * STEP) @ np.swapaxes(r, -1, -2)
+            omega = np.stack([w[..., 2, 1], w[..., 0, 2], w[..., 1, 0]], axis=-1)
+            return np.einsum("...ij,jk,...lk,...l->...i", r, inertia, r, omega)
+
+        total += np.cross(x[2], body.mass * (acceleration - gravity)) + (spin(3) - spin(1)) / (2 * STEP)
+    return total
+
+
 def momentum_ground_reaction(kin: ModelKinematics, spline: Callable[[np.ndarray], np.ndarray], t: npt.ArrayLike) -> np.ndarray:
     """Total ground reaction F = M (a_com - g) = sum of m (a - g) over the bodies (n, 3) N in
     ground at times t (n,) s, along the coordinate trajectory `spline` (`body_accelerations`)."""
@@ -182,3 +207,23 @@ def foot_reactions(kin: ModelKinematics, legs: Mapping[str, Leg], spline: Callab
     split = support_split(t, events)
     force = {side: sp.apply(total, momentum_ground_reaction(kin, spline, sp.strike)) for side, sp in split.items()}
     return FootReactions(t, total, split, force, events)
+
+
+def centres_of_pressure(kin: ModelKinematics, legs: Mapping[str, Leg], spline: Callable[[np.ndarray], np.ndarray], t: npt.ArrayLike,
+                        split: Mapping[str, Split]) -> dict[str, np.ndarray]:  # fmt: skip
+    """{side: centre of pressure x (n,) m in ground} at times t (n,) s on a ground at height 0:
+    in single support where the momentum balance puts it, M_z / F_y (`momentum_moment`,
+    `momentum_ground_reaction`); over double support at the trailing foot's toe body's origin
+    (push-off under the toes) and the leading foot's heel body's origin (it has just landed);
+    NaN off the ground."""
+    t = np.asarray(t, float)
+    force, moment = momentum_ground_reaction(kin, spline, t), momentum_moment(kin, spline, t)
+    single = moment[:, 2] / np.where(np.abs(force[:, 1]) > 1e-9, force[:, 1], np.nan)
+    transforms = kin.transforms(spline(t))
+    out = {}
+    for side, sp in split.items():
+        trailing, leading = (sp.own == 0) & (sp.carried > 0), (sp.own == 1) & (sp.carried < 0)
+        x = np.where((sp.own == 1) & (sp.carried == 0), single, np.nan)
+        x = np.where(trailing, transforms[legs[side].toe][1][:, 0], x)
+        out[side] = np.where(leading, transforms[legs[side].heel][1][:, 0], x)
+    return out

@@ -108,3 +108,36 @@ def test_momentum_balance_of_the_moco_2d_walk():
     for k, (r_min, rms_max) in enumerate([(0.97, 0.03), (0.97, 0.07)]):  # AP, vertical
         assert np.corrcoef(total[:, k], measured[:, k])[0, 1] > r_min
         assert np.sqrt(np.mean((total[:, k] - measured[:, k]) ** 2)) < rms_max * weight
+
+
+@needs_shared
+def test_standing_still_puts_the_centre_of_pressure_under_the_centre_of_mass(subject01):
+    """Statics in closed form: with the coordinates held at a walk's frame, the ground reaction
+    is M g straight up and its moment about the origin puts the centre of pressure under the
+    whole-body centre of mass (M_z / F_y = x_com)."""
+    sag, _, spline, _ = subject01
+    c0 = spline(np.array([1.0]))[0]
+    still = lambda t: np.tile(c0, (np.size(t), 1))
+    t = np.linspace(0.0, 0.1, 3)
+    force = whole_body.momentum_ground_reaction(sag.kinematics, still, t)
+    moment = whole_body.momentum_moment(sag.kinematics, still, t)
+    np.testing.assert_allclose(force, np.tile([0.0, 72.6 * G, 0.0], (3, 1)), atol=1e-6)
+    com = whole_body.centre_of_mass(sag.kinematics, c0)
+    np.testing.assert_allclose(moment[:, 2] / force[:, 1], com[0], atol=1e-9)
+    np.testing.assert_allclose(moment[:, 0] / force[:, 1], -com[2], atol=1e-9)  # and under it sideways
+
+
+@needs_shared
+def test_single_support_centre_of_pressure_matches_the_force_plate(subject01):
+    """Where one foot is on the ground, M_z / F_y of the 6 Hz IK against the plate's centre of
+    pressure (independent data, fy > 20 % BW): 2.0 and 3.6 cm RMS on the left and right single
+    supports of the trial when written."""
+    sag, found, spline, forces = subject01
+    events = whole_body.kinematic_events(sag.kinematics, found, spline, float(spline.x[0]), float(spline.x[-1]), strike_delay=0.026)
+    for side, (tg, f) in forces.items():
+        t = tg[(tg > 0.1) & (tg < 2.4)][::6]
+        split = whole_body.support_split(t, events)
+        single = (split[side].own == 1) & (split[side].carried == 0) & (np.interp(t, tg, f[:, 1]) > 0.2 * 72.6 * G)
+        cop = whole_body.centres_of_pressure(sag.kinematics, found, spline, t, split)[side]
+        error = cop[single] - np.interp(t[single], tg, f[:, 2])
+        assert single.sum() > 50 and np.sqrt(np.mean(error**2)) < 0.04, (side, np.sqrt(np.mean(error**2)))

@@ -62,14 +62,14 @@ def test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses(stances):
 @pytest.mark.slow  # one joint fit, about a minute
 def test_cli_joint_momentum_fit_of_subject01(tmp_path):
     """One parameter vector: held-out stride knee RMSE 1.00 deg, held-out vertical GRF r 0.997 /
-    3.1 % BW when written; the report says how the signals are coupled, CoP is NaN with a warning."""
+    3.0 % BW, CoP 2.0 cm when written; the report says how the signals are coupled."""
     out = tmp_path / "joint"
     files = ["--ik", str(IK), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"), "--model", str(OSIM)]
     assert cli.main(["fit", "--problem", "joint", *files, "--stance", "momentum", "--out", str(out), "--no-progress"]) == 0
     report = json.loads((out / "fit_report.json").read_text())
     assert report["heldout_knee_rmse_deg"] < 2.0 and report["heldout_knee_rmse_deg"] < report["swing"]["replay_heldout_rmse_deg"]
     assert report["heldout_grf_vertical_r"] > 0.99 and report["heldout_grf_vertical_rms_pct_bw"] < 4.0
-    assert np.isnan(report["heldout_cop_rms_m"]) and any("centre of pressure" in w for w in report["warnings"])
+    assert report["heldout_cop_rms_m"] < 0.03 and "centre_of_pressure" in report
     assert "shank and foot masses enter both signals" in report["coupling"]
     stderr = {p["name"]: p["stderr"] for p in report["fit"]["parameters"]}
     assert 0 < stderr["bodies.shank.mass"] < 0.2 and (out / "joint_fit.png").is_file()
