@@ -403,7 +403,8 @@ def _contact(contact, bodies):
     else:
         entry |= {"type": "circle", "bodies": [bodies[contact.body_i], bodies[contact.body_j]]}
         entry |= {"points": [contact.point_i, contact.point_j], "radii": [contact.radius_i, contact.radius_j]}
-    return entry | {key: getattr(contact, key) for key in _CONTACT_LAWS}
+    unused = ("smoothing",) if contact.friction == "bristle" else ("tangential_stiffness",)  # the friction law's own terms only
+    return entry | {key: getattr(contact, key) for key in _CONTACT_LAWS if key not in unused}
 
 
 def _function(fn):
