@@ -197,7 +197,7 @@ def _saved_options(path: pathlib.Path) -> dict:
         saved = json.loads(path.read_bytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ConfigurationError(f"{path}: not a readable fit configuration ({e}); fit again with --out") from None
-    if isinstance(saved, dict) and set(saved) == set(OPTIONS) - set(ADDED_OPTIONS):
+    if isinstance(saved, dict) and set(OPTIONS) - set(ADDED_OPTIONS) <= set(saved) <= set(OPTIONS):  # saved before some options existed
         saved = {**ADDED_OPTIONS, **saved}
     if not isinstance(saved, dict) or set(saved) not in (set(OPTIONS), set(CONFIG_OPTIONS)):
         have = set(saved) if isinstance(saved, dict) else set()

@@ -264,11 +264,13 @@ def test_cli_resume_with_a_corrupt_checkpoint_is_one_line(tmp_path, capsys):
     assert "not a readable fit checkpoint" in _one_line_error(capsys, tmp_path / CHECKPOINT)
 
 
-def test_cli_resumes_a_folder_saved_before_the_friction_option(tmp_path, capsys):
-    """A fit_config.json written before `--friction` existed is read with its default: the resume
-    goes on to the checkpoint (corrupt here), not to a refusal of the configuration."""
-    options = dict.fromkeys(set(fit_cli.OPTIONS) - {"friction"}) | {"problem": "swing", "trial": "csu", "offset_torque": False,
-                                                                        "optimizer": "lm", "max_iter": 2}  # fmt: skip
+@pytest.mark.parametrize("missing", [{"friction", "stance"}, {"stance"}], ids=["before --friction", "before --stance"])
+def test_cli_resumes_a_folder_saved_before_an_option_existed(tmp_path, capsys, missing):
+    """A fit_config.json written before `--friction` or `--stance` existed is read with their
+    defaults: the resume goes on to the checkpoint (corrupt here), not to a refusal of the
+    configuration."""
+    options = dict.fromkeys(set(fit_cli.OPTIONS) - missing) | {"problem": "swing", "trial": "csu", "offset_torque": False,
+                                                                  "optimizer": "lm", "max_iter": 2}  # fmt: skip
     (tmp_path / "fit_config.json").write_text(json.dumps(options))
     (tmp_path / CHECKPOINT).write_bytes(b"not json")
     assert cli.main(["fit", "--resume", str(tmp_path), "--no-progress"]) == 2
