@@ -83,8 +83,8 @@ def fit_momentum(ik: str | os.PathLike[str], osim: str | os.PathLike[str], train
 
 
 def report_entry(fit: MomentumFit) -> dict[str, Any]:
-    """The fit as a report section: method, `strike_delay_s`, `cutoff_hz`, the kinematic events
-    and `<train|heldout>_grf_<vertical|ap>_<r|rms_pct_bw>`."""
+    """The fit as a report section: method, `strike_delay_s`, `cutoff_hz`, the kinematic events,
+    `<train|heldout>_grf_<vertical|ap>_<r|rms_pct_bw>` and `<train|heldout>_cop_rms_m`."""
     out: dict[str, Any] = {
         "method": "each foot's part of the whole-body momentum balance M (a_com - g) of all the model's bodies, split by kinematic "
         "gait events (heel strike: heel furthest in front of the pelvis plus the fitted delay; toe-off: toe furthest behind it): "
