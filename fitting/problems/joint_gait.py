@@ -129,7 +129,11 @@ class JointFit:
     report: dict
 
 
-def _swing_block(train: Swing, heldout: Swing, model_class, free):
+def swing_block(train: Swing, heldout: Swing, model_class: knee_swing_models.SwingModelClass,
+                free: Sequence[str] | None) -> tuple[list[Swing], Any, ParameterSet, Any, tuple, int]:  # fmt: skip
+    """The swing block of a joint fit: (the two swings padded to one length, the training swing's
+    `References`, the `ParameterSet` of `model_class` (`free`: its names to keep, None for all),
+    the compiled `Program`, its arguments for the training swing, and the number of knee rows)."""
     swings = knee_swing_models.padded([train, heldout])
     refs = knee_swing_models.References.of(swings[:1])
     model = knee_swing_models.class_model(swings[0], model_class, refs)
@@ -159,7 +163,7 @@ def fit_joint(
     `foot_contact.STARTS` in turn (one fit each, checkpoints in `out`/start-<i>), and the fit of
     lowest training cost is kept. `friction`: the contacts' friction law ("bristle" or "tanh",
     as `foot_contact.fit_grf`). `free` names swing parameters to keep free (default all)."""
-    swings, refs, swing_params, prog, swing_args, knee_rows = _swing_block(train.swing, heldout.swing, model_class, free)
+    swings, refs, swing_params, prog, swing_args, knee_rows = swing_block(train.swing, heldout.swing, model_class, free)
     swing_residuals = lambda zs: prog.residuals(zs, *swing_args)
     zs0 = None
     best, built = None, None
@@ -187,7 +191,7 @@ def fit_joint(
     _, result, joint, contact_params = best
     split = len(swing_params)
     z = np.asarray(result.z)
-    swing_fit = knee_swing_models.MultiSwingFit(_block_result(result, swing_params, z[:split]), swing_params, model_class, refs, tuple(swings[:1]), prog)
+    swing_fit = knee_swing_models.MultiSwingFit(block_result(result, swing_params, z[:split]), swing_params, model_class, refs, tuple(swings[:1]), prog)
     foot = contact_params.apply(None, jnp.asarray(z[split:]))
     curves, report = evaluate(swing_fit, foot, dataclasses.replace(train, swing=swings[0]), dataclasses.replace(heldout, swing=swings[1]))
     return JointFit(result, joint, swing_fit, foot, train, heldout, curves, report)
@@ -239,7 +243,7 @@ def joint_residuals(
     return jaxmbd.jit(residuals), jacobian
 
 
-def _block_result(result: FitResult, params: ParameterSet, z: np.ndarray) -> FitResult:
+def block_result(result: FitResult, params: ParameterSet, z: np.ndarray) -> FitResult:
     """The part of `result` that belongs to `params` (its z, values and errors)."""
     keep = lambda d: {n: d[n] for n in params.names}
     index = [result.names.index(n) for n in params.names]
@@ -275,12 +279,16 @@ def description(fit: JointFit) -> dict[str, Any]:
         "signals": "targets: measured knee flexion (rad) of the training stride's swing and the vertical and anterior-posterior "
         "ground reaction (N) of its stance; inputs: the measured hip centre, thigh and ankle angles in swing and the measured foot "
         "pose and velocity in stance (belt frame)",
-        "weights": {"knee_rows": f"{KNEE_WEIGHT:g} per deg of knee error at each sample",
-                    "grf_rows": f"{GRF_WEIGHT:g} per body weight of force error / sqrt(samples), vertical and AP",
-                    "priors": "those of the swing and contact problems, unweighted"},  # fmt: skip
+        "weights": weights("those of the swing and contact problems, unweighted"),
         "coupling": "none: with the foot's motion prescribed in stance, no parameter enters both signals, so the Jacobian is block "
         "diagonal and the fit equals the swing and contact fits made apart",
     }
+
+
+def weights(priors: str) -> dict[str, str]:
+    """The report's `weights` of the knee and GRF rows, and what the `priors` are (text)."""
+    return {"knee_rows": f"{KNEE_WEIGHT:g} per deg of knee error at each sample",
+            "grf_rows": f"{GRF_WEIGHT:g} per body weight of force error / sqrt(samples), vertical and AP", "priors": priors}  # fmt: skip
 
 
 def plot_joint(fit: JointFit, path: str | os.PathLike[str]) -> None:

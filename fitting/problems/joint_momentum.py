@@ -35,7 +35,7 @@ from jaxmbd.datasets import read_osim
 from ..optimize import least_squares, resumable
 from . import foot_contact, knee_swing, knee_swing_models, momentum_grf
 from .foot_contact_data import coordinate_splines
-from .joint_gait import GRF_WEIGHT, KNEE_WEIGHT, JointFit, Stride, _block_result, _swing_block
+from .joint_gait import GRF_WEIGHT, KNEE_WEIGHT, JointFit, Stride, block_result, swing_block, weights
 from .foot_contact import Stance
 
 
@@ -108,7 +108,7 @@ def fit_joint_momentum(
     both on `heldout`. The heel-strike delay is fitted first, on `train`'s stance alone. `out`
     gets the checkpoint in start-0/ (`resume` continues it). `JointFit.foot` is the
     `momentum_grf.MomentumFit` of the delay."""
-    swings, refs, swing_params, prog, swing_args, knee_rows = _swing_block(train.swing, heldout.swing, model_class, None)
+    swings, refs, swing_params, prog, swing_args, knee_rows = swing_block(train.swing, heldout.swing, model_class, None)
     swing_residuals = lambda zs: prog.residuals(zs, *swing_args)
     delay = momentum_grf.fit_momentum(ik, osim, train.stance, heldout.stance, in_degrees=in_degrees)
     stances = {"train": train.stance, "heldout": heldout.stance}
@@ -130,7 +130,7 @@ def fit_joint_momentum(
     result = least_squares(jaxmbd.jit(residuals), swing_params, z0=z0, max_iter=max_iter, out=folder, resume=again, progress=progress,
                            data_rows=knee_rows + grf_rows)  # fmt: skip
     z = np.asarray(result.z)
-    swing_fit = knee_swing_models.MultiSwingFit(_block_result(result, swing_params, z), swing_params, model_class, refs, tuple(swings[:1]), prog)
+    swing_fit = knee_swing_models.MultiSwingFit(block_result(result, swing_params, z), swing_params, model_class, refs, tuple(swings[:1]), prog)
     knee_report, knee_curves = knee_swing_models.main_figures(swing_fit, swings[1])
     shank, foot = (float(v) for v in masses(jnp.asarray(z)))
     report: dict[str, Any] = {"train_knee_rmse_deg": knee_report["train_rmse_deg"], "heldout_knee_rmse_deg": knee_report["heldout_rmse_deg"]}
@@ -158,9 +158,7 @@ def description(fit: JointFit) -> dict[str, Any]:
         "signals": "targets: measured knee flexion (rad) of the training stride's swing and the vertical and anterior-posterior "
         "ground reaction (N) of its stance; inputs: the measured hip centre, thigh and ankle angles in swing and every body's "
         "motion (IK) in stance",
-        "weights": {"knee_rows": f"{KNEE_WEIGHT:g} per deg of knee error at each sample",
-                    "grf_rows": f"{GRF_WEIGHT:g} per body weight of force error / sqrt(samples), vertical and AP",
-                    "priors": "those of the swing problem, unweighted"},  # fmt: skip
+        "weights": weights("those of the swing problem, unweighted"),
         "centre_of_pressure": "from the whole-body angular momentum balance with the model's masses in single support, at the "
         "trailing foot's toe and the leading foot's heel over double support (momentum_grf)",
         "coupling": "the shank and foot masses enter both signals: the swing dynamics and the momentum balance (each shank and foot "

@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 from helpers.opensim_cases import MODELS
+from helpers.oracle import set_coordinates
 from helpers.paths import SUBJECT01 as SUBJECT01_FOLDER
 from helpers.paths import needs_shared
 
@@ -88,11 +89,7 @@ def test_forward_kinematics_equals_opensim(opensim, model):
     rng = np.random.default_rng(len(model))
     for _ in range(3):
         c = kin.default + rng.uniform(-0.4, 0.4, len(kin.coordinates))
-        for name, value in zip(kin.coordinates, c):
-            coordinate = om.getCoordinateSet().get(name)
-            coordinate.setLocked(state, False)
-            coordinate.setValue(state, float(value), False)
-        om.realizePosition(state)
+        set_coordinates(om, state, kin.coordinates, c)
         ours = kin.transforms(c)
         for body in kin.bodies:
             x = om.getBodySet().get(body).getTransformInGround(state)

@@ -4,6 +4,7 @@ against the force-plate events, and the double-support shares in closed form."""
 
 import numpy as np
 import pytest
+from helpers.oracle import set_coordinates
 from helpers.paths import MOCO_2D, SUBJECT01, needs_shared
 
 from jaxmbd.biomech import whole_body
@@ -34,11 +35,7 @@ def test_centre_of_mass_equals_opensim(opensim, subject01):
     kin = sag.kinematics
     for t in (0.3, 1.0, 1.9):
         c = spline(np.array([t]))[0]
-        for name, value in zip(kin.coordinates, c):
-            coordinate = om.getCoordinateSet().get(name)
-            coordinate.setLocked(state, False)
-            coordinate.setValue(state, float(value), False)
-        om.realizePosition(state)
+        set_coordinates(om, state, kin.coordinates, c)
         ref = om.calcMassCenterPosition(state)
         np.testing.assert_allclose(whole_body.centre_of_mass(kin, c), [ref.get(i) for i in range(3)], rtol=0, atol=1e-12)
 

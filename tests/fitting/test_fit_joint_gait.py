@@ -186,7 +186,7 @@ def test_joint_jacobian_by_blocks_is_the_full_jacobian():
     from jaxmbd.fitting.problems import foot_contact, knee_swing_models
 
     train, heldout = joint_gait.csu_strides()[::-1]
-    _, _, swing_params, prog, args, rows = joint_gait._swing_block(train.swing, heldout.swing, knee_swing_models.MODEL_CLASSES["passive"], None)
+    _, _, swing_params, prog, args, rows = joint_gait.swing_block(train.swing, heldout.swing, knee_swing_models.MODEL_CLASSES["passive"], None)
     foot, touch = foot_contact.foot_model(train.stance)
     contact_params = ParameterSet(foot, foot_contact.default_parameters(foot, touch))
     residuals, jacobian = joint_gait.joint_residuals(lambda zs: prog.residuals(zs, *args), rows, contact_params, train.stance)

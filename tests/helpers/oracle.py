@@ -11,3 +11,12 @@ def opensim_or_skip():
     osim.Logger.removeFileSink()  # no opensim.log in the working directory
     osim.Logger.setLevelString("error")
     return osim
+
+
+def set_coordinates(model, state, names, values) -> None:
+    """Put OpenSim `model`'s coordinates `names` at `values` (unlocked) in `state` and realize the positions."""
+    for name, value in zip(names, values):
+        coordinate = model.getCoordinateSet().get(name)
+        coordinate.setLocked(state, False)
+        coordinate.setValue(state, float(value), False)
+    model.realizePosition(state)

@@ -1,6 +1,8 @@
-"""The joint fit with the stance from whole-body momentum (`problems.joint_momentum`,
-`jaxmbd fit --problem joint --stance momentum`): the mass bookkeeping against a model whose
-masses are changed, the coupling of the two signals, and the fit on subject01's strides."""
+"""Ground reactions from whole-body momentum on OpenSim's subject01 walk: the predictor with its
+one fitted parameter (`problems.momentum_grf`), trained on the right stance and judged on the
+left foot's, whose force data it never sees; and the joint fit with that stance
+(`problems.joint_momentum`, `jaxmbd fit --problem joint --stance momentum`): the mass
+bookkeeping against a model whose masses are changed, and the fit on subject01's strides."""
 
 import dataclasses
 import json
@@ -26,6 +28,20 @@ def stances():
     if not SUBJECT01.is_dir():
         pytest.skip("the shared subject01 walk is absent")
     return foot_contact.load_trial(SUBJECT01)
+
+
+def test_held_out_foot_of_subject01(stances):
+    """Held-out vertical r 0.997 / 3.0 % BW, AP r 0.913 / 4.0 % BW, CoP 2.0 cm (train 3.6 cm),
+    delay 26 ms when written (the contact fit: 0.915 / 17.7, 0.77 / 7.7, 7.7 cm); the issue's
+    anchors are r >= 0.97, <= 8 % BW, r >= 0.85, <= 5 % BW and 3 cm."""
+    fit = momentum_grf.fit_momentum(IK, OSIM, stances["r"][0], stances["l"][0])
+    assert 0.01 < fit.strike_delay < 0.045
+    held = fit.report["heldout"]
+    assert held["vertical"]["r"] > 0.99 and held["vertical"]["rms_bw_pct"] < 4.0
+    assert held["ap"]["r"] > 0.88 and held["ap"]["rms_bw_pct"] < 4.5
+    assert held["cop_rms_m"] < 0.03 and fit.report["train"]["cop_rms_m"] < 0.045
+    entry = momentum_grf.report_entry(fit)
+    assert entry["heldout_grf_vertical_r"] == held["vertical"]["r"] and entry["strike_delay_s"] == fit.strike_delay
 
 
 def test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses(stances):
