@@ -138,3 +138,15 @@ def test_single_support_centre_of_pressure_matches_the_force_plate(subject01):
         cop = whole_body.centres_of_pressure(sag.kinematics, found, spline, t, split)[side]
         error = cop[single] - np.interp(t[single], tg, f[:, 2])
         assert single.sum() > 50 and np.sqrt(np.mean(error**2)) < 0.04, (side, np.sqrt(np.mean(error**2)))
+
+
+@needs_shared
+def test_foot_reactions_add_up_to_the_total(subject01):
+    """`foot_reactions` in one call: the two feet carry the whole momentum balance at every
+    sample of a walk (no flight), one foot alone in its single support."""
+    sag, found, spline, _ = subject01
+    t = np.arange(0.2, 2.3, 0.01)
+    fr = whole_body.foot_reactions(sag.kinematics, found, spline, t, (float(spline.x[0]), float(spline.x[-1])), strike_delay=0.026)
+    np.testing.assert_allclose(fr.force["r"] + fr.force["l"], fr.total, atol=1e-9 * 72.6 * G)
+    alone = (fr.split["r"].own == 1) & (fr.split["r"].carried == 0)
+    assert alone.sum() > 50 and np.array_equal(fr.force["r"][alone], fr.total[alone]) and not fr.force["l"][alone].any()
