@@ -478,7 +478,7 @@ def _momentum(ik, osim, fit, in_degrees) -> tuple[dict, dict]:
     (`problems.momentum_grf`), printed."""
     from .problems import momentum_grf
 
-    prediction = momentum_grf.fit_momentum(ik, osim, fit.train, fit.heldout_measured, in_degrees=in_degrees)
+    prediction = momentum_grf.fit_momentum(momentum_grf.MomentumTrial.load(ik, osim, in_degrees=in_degrees), fit.train, fit.heldout_measured)
     entry = momentum_grf.report_entry(prediction)
     for tag in ("train", "heldout"):
         print(f"momentum balance, {'training' if tag == 'train' else 'held-out'} stance: vertical r {entry[f'{tag}_grf_vertical_r']:.3f}, "

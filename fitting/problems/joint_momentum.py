@@ -28,13 +28,9 @@ import numpy as np
 
 import jaxmbd
 from jaxmbd.biomech import whole_body
-from jaxmbd.biomech.legs import legs
-from jaxmbd.biomech.sagittal import SagittalModel
-from jaxmbd.datasets import read_osim
 
 from ..optimize import least_squares, resumable
 from . import foot_contact, knee_swing, knee_swing_models, momentum_grf
-from .foot_contact_data import coordinate_splines
 from .joint_gait import GRF_WEIGHT, KNEE_WEIGHT, JointFit, Stride, block_result, swing_block, weights
 from .foot_contact import Stance
 
@@ -68,24 +64,21 @@ class MomentumStance:
         return jnp.asarray(self.own)[:, None] * total[:n] + jnp.asarray(self.carried)[:, None] * total[n:]
 
 
-def momentum_stances(ik: str | os.PathLike[str], osim: str | os.PathLike[str], stances: dict[str, Stance], events: dict,
-                     shank_mass: float, foot_mass: float, in_degrees: bool | None = None) -> dict[str, MomentumStance]:  # fmt: skip
-    """{tag: `MomentumStance`} of the `stances` {tag: Stance} of the trial `ik` of `osim`, split
-    by the kinematic `events` ({side: GaitEvents}, with their delay); `shank_mass`, `foot_mass`
-    (kg) the swing model's priors of one leg."""
-    model = read_osim(osim)
-    sag = SagittalModel(model)
-    found = legs(sag)
-    spline = coordinate_splines(sag, ik, in_degrees=in_degrees, cutoff=whole_body.CUTOFF)
+def momentum_stances(trial: momentum_grf.MomentumTrial, stances: dict[str, Stance], events: dict, shank_mass: float,
+                     foot_mass: float) -> dict[str, MomentumStance]:  # fmt: skip
+    """{tag: `MomentumStance`} of the `stances` {tag: Stance} of `trial`, split by the kinematic
+    `events` ({side: GaitEvents}, with their delay); `shank_mass`, `foot_mass` (kg) the swing
+    model's priors of one leg."""
+    model, sag = trial.model, trial.sagittal
     members = lambda planar: sag.bodies[sag.names.index(planar)].members
-    shank = [b for leg in found.values() for b in members(leg.chain[1])]
-    foot = [b for leg in found.values() for planar in leg.chain[2:] for b in members(planar)]
+    shank = [b for leg in trial.legs.values() for b in members(leg.chain[1])]
+    foot = [b for leg in trial.legs.values() for planar in leg.chain[2:] for b in members(planar)]
     root = sag.kinematics.bodies[0]
     out = {}
     for tag, s in stances.items():
-        scale = s.body_weight / (model.total_mass * float(np.linalg.norm(model.gravity)))
+        scale = trial.scale(s)
         split = whole_body.support_split(s.time, events)[s.side]
-        a = whole_body.body_accelerations(sag.kinematics, spline, np.concatenate([s.time, split.strike]))
+        a = whole_body.body_accelerations(sag.kinematics, trial.spline, np.concatenate([s.time, split.strike]))
         term = lambda names: scale * np.sum([model.bodies[b].mass * a[b][:, :2] for b in names], axis=0)
         out[tag] = MomentumStance(split.own, split.carried, term(sag.kinematics.bodies), term(shank), term(foot), a[root][:, :2], shank_mass,
                                   foot_mass, scale * sum(model.bodies[b].mass for b in shank), scale * sum(model.bodies[b].mass for b in foot))  # fmt: skip
@@ -110,9 +103,10 @@ def fit_joint_momentum(
     `momentum_grf.MomentumFit` of the delay."""
     swings, refs, swing_params, prog, swing_args, knee_rows = swing_block(train.swing, heldout.swing, model_class, None)
     swing_residuals = lambda zs: prog.residuals(zs, *swing_args)
-    delay = momentum_grf.fit_momentum(ik, osim, train.stance, heldout.stance, in_degrees=in_degrees)
+    trial = momentum_grf.MomentumTrial.load(ik, osim, in_degrees=in_degrees)
+    delay = momentum_grf.fit_momentum(trial, train.stance, heldout.stance)
     stances = {"train": train.stance, "heldout": heldout.stance}
-    terms = momentum_stances(ik, osim, stances, delay.events, train.swing.shank.mass, train.swing.foot.mass, in_degrees)
+    terms = momentum_stances(trial, stances, delay.events, train.swing.shank.mass, train.swing.foot.mass)
 
     def masses(z):
         values = swing_params.values(z)

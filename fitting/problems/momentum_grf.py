@@ -40,46 +40,65 @@ class MomentumFit:
     events: dict[str, Any]
 
 
-def fit_momentum(ik: str | os.PathLike[str], osim: str | os.PathLike[str], train: Stance, heldout: Stance, *,
-                 in_degrees: bool | None = None, cutoff: float = whole_body.CUTOFF) -> MomentumFit:  # fmt: skip
-    """The momentum prediction of `train` and `heldout` (stances of the trial `ik` of model
-    `osim`) with the heel-strike delay fitted on `train` (see the module docstring); the model's
-    masses scaled to each stance's body weight."""
-    model = read_osim(osim)
-    sag = SagittalModel(model)
-    found = legs(sag)
-    spline = coordinate_splines(sag, ik, in_degrees=in_degrees, cutoff=cutoff)
-    span = (float(spline.x[0]), float(spline.x[-1]))
-    events = whole_body.kinematic_events(sag.kinematics, found, spline, *span)
+@dataclasses.dataclass(frozen=True)
+class MomentumTrial:
+    """An OpenSim trial read for the momentum balance: the `model` (`OsimModel`), its
+    `sagittal` model and `legs`, and the IK coordinate `spline` filtered at `cutoff` Hz."""
+
+    model: Any
+    sagittal: SagittalModel
+    legs: dict
+    spline: Any
+    cutoff: float
+
+    @classmethod
+    def load(cls, ik: str | os.PathLike[str], osim: str | os.PathLike[str], *, in_degrees: bool | None = None,
+             cutoff: float = whole_body.CUTOFF) -> "MomentumTrial":  # fmt: skip
+        """The trial `ik` of model `osim` (`in_degrees` overrides the file's angle unit)."""
+        model = read_osim(osim)
+        sag = SagittalModel(model)
+        return cls(model, sag, legs(sag), coordinate_splines(sag, ik, in_degrees=in_degrees, cutoff=cutoff), cutoff)
+
+    def scale(self, stance: Stance) -> float:
+        """The factor from the model's masses to `stance`'s body weight (a --mass other than the model's)."""
+        return stance.body_weight / (self.model.total_mass * float(np.linalg.norm(self.model.gravity)))
+
+    def total(self, t: np.ndarray) -> np.ndarray:
+        """`whole_body.momentum_ground_reaction` (n, 3) N at times t (n,) s, each distinct time evaluated once."""
+        unique, index = np.unique(t, return_inverse=True)
+        return whole_body.momentum_ground_reaction(self.sagittal.kinematics, self.spline, unique)[index]
+
+
+def fit_momentum(trial: MomentumTrial, train: Stance, heldout: Stance) -> MomentumFit:
+    """The momentum prediction of `train` and `heldout` (stances of `trial`) with the heel-strike
+    delay fitted on `train` (see the module docstring); the model's masses scaled to each
+    stance's body weight."""
+    kin, spline = trial.sagittal.kinematics, trial.spline
+    events = whole_body.kinematic_events(kin, trial.legs, spline, float(spline.x[0]), float(spline.x[-1]))
     stances = {"train": train, "heldout": heldout}
-    weight = lambda s: s.body_weight / (model.total_mass * float(np.linalg.norm(model.gravity)))  # a --mass other than the model's
-    totals = {tag: whole_body.momentum_ground_reaction(sag.kinematics, spline, s.time) for tag, s in stances.items()}
+    totals = {tag: trial.total(s.time) for tag, s in stances.items()}
     delayed = lambda delay: {k: dataclasses.replace(e, heel_strikes=e.heel_strikes + delay) for k, e in events.items()}
 
-    def total_at(times):  # the few distinct heel-strike times of a split, each evaluated once
-        unique, index = np.unique(times, return_inverse=True)
-        return whole_body.momentum_ground_reaction(sag.kinematics, spline, unique)[index]
-
     def predicted(tag, delay):
-        split = whole_body.support_split(stances[tag].time, delayed(delay))[stances[tag].side]
-        f = weight(stances[tag]) * split.apply(totals[tag], total_at(split.strike))
-        return f[:, 1], f[:, 0]
+        """((n, 3) N, {side: Split}) of stance `tag` with heel strikes delayed by `delay` s."""
+        split = whole_body.support_split(stances[tag].time, delayed(delay))
+        mine = split[stances[tag].side]
+        return trial.scale(stances[tag]) * mine.apply(totals[tag], trial.total(mine.strike)), split
 
     def cost(delay):
-        fy, fx = predicted("train", delay)
-        return float(np.sum((fy - train.fy) ** 2 + (fx - train.fx) ** 2))
+        f, _ = predicted("train", delay)
+        return float(np.sum((f[:, 1] - train.fy) ** 2 + (f[:, 0] - train.fx) ** 2))
 
     delay = float(DELAYS[int(np.argmin([cost(d) for d in DELAYS]))])
     curves, report = {}, {}
     for tag, s in stances.items():
-        fy, fx = predicted(tag, delay)
-        split = whole_body.support_split(s.time, delayed(delay))
-        cop = whole_body.centres_of_pressure(sag.kinematics, found, spline, s.time, split)[s.side]
-        curves[tag] = {"fy": fy, "fx": fx, "cop": cop}
+        f, split = predicted(tag, delay)
+        cop = whole_body.centres_of_pressure(kin, trial.legs, spline, s.time, split)[s.side]
+        curves[tag] = {"fy": f[:, 1], "fx": f[:, 0], "cop": cop}
         loaded = s.fy > 0.2 * s.body_weight
         cop_rms = math.nan if without_cop(s) else float(np.sqrt(np.mean((cop - s.cop)[loaded] ** 2)))
-        report[tag] = {"vertical": metrics(fy, s.fy, s.body_weight), "ap": metrics(fx, s.fx, s.body_weight), "cop_rms_m": cop_rms}
-    return MomentumFit(delay, cutoff, curves, report, delayed(delay))
+        report[tag] = {"vertical": metrics(f[:, 1], s.fy, s.body_weight), "ap": metrics(f[:, 0], s.fx, s.body_weight), "cop_rms_m": cop_rms}
+    return MomentumFit(delay, trial.cutoff, curves, report, delayed(delay))
 
 
 def report_entry(fit: MomentumFit) -> dict[str, Any]:

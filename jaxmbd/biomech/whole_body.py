@@ -39,16 +39,21 @@ EVENT_SPACING = 0.35
 EVENT_PROMINENCE = 0.05
 
 
+def _com_in_ground(kin: ModelKinematics, name: str, transform: tuple) -> np.ndarray:
+    """Body `name`'s centre of mass (..., 3) m in ground for its (R, origin) `transform`."""
+    r, p = transform
+    return p + np.einsum("...ij,j->...i", r, np.asarray(kin.osim.bodies[name].com, float))
+
+
 def centre_of_mass(kin: ModelKinematics, c: npt.ArrayLike) -> np.ndarray:
     """The whole-body centre of mass (..., 3) m in ground of coordinates c (..., ncoord)."""
     c = np.asarray(c, float)
     transforms = kin.transforms(c)
     total, moment = 0.0, np.zeros(c.shape[:-1] + (3,))
     for name in kin.bodies:
-        body = kin.osim.bodies[name]
-        r, p = transforms[name]
-        moment += body.mass * (p + np.einsum("...ij,j->...i", r, np.asarray(body.com, float)))
-        total += body.mass
+        mass = kin.osim.bodies[name].mass
+        moment += mass * _com_in_ground(kin, name, transforms[name])
+        total += mass
     if not total > 0:
         raise ValueError(f"{kin.osim.source}: the bodies have no mass")
     return moment / total
@@ -63,8 +68,7 @@ def body_accelerations(kin: ModelKinematics, spline: Callable[[np.ndarray], np.n
     gravity = np.asarray(kin.osim.gravity, float)
     out = {}
     for name in kin.bodies:
-        com = np.asarray(kin.osim.bodies[name].com, float)
-        x = [p + np.einsum("...ij,j->...i", r, com) for r, p in (f[name] for f in frames)]
+        x = [_com_in_ground(kin, name, f[name]) for f in frames]
         out[name] = (x[0] - 2 * x[1] + x[2]) / STEP**2 - gravity
     return out
 
@@ -80,8 +84,8 @@ def momentum_moment(kin: ModelKinematics, spline: Callable[[np.ndarray], np.ndar
     total = np.zeros((t.shape[0], 3))
     for name in kin.bodies:
         body = kin.osim.bodies[name]
-        com, inertia = np.asarray(body.com, float), np.asarray(body.inertia_matrix, float)
-        x = [p + np.einsum("...ij,j->...i", r, com) for r, p in (f[name] for f in frames)]
+        inertia = np.asarray(body.inertia_matrix, float)
+        x = [_com_in_ground(kin, name, f[name]) for f in frames]
         acceleration = (x[1] - 2 * x[2] + x[3]) / STEP**2
 
         def spin(k):  # H at frame k from the rotation's central difference

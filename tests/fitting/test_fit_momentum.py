@@ -34,7 +34,7 @@ def test_held_out_foot_of_subject01(stances):
     """Held-out vertical r 0.997 / 3.0 % BW, AP r 0.913 / 4.0 % BW, CoP 2.0 cm (train 3.6 cm),
     delay 26 ms when written (the contact fit: 0.915 / 17.7, 0.77 / 7.7, 7.7 cm); the issue's
     anchors are r >= 0.97, <= 8 % BW, r >= 0.85, <= 5 % BW and 3 cm."""
-    fit = momentum_grf.fit_momentum(IK, OSIM, stances["r"][0], stances["l"][0])
+    fit = momentum_grf.fit_momentum(momentum_grf.MomentumTrial.load(IK, OSIM), stances["r"][0], stances["l"][0])
     assert 0.01 < fit.strike_delay < 0.045
     held = fit.report["heldout"]
     assert held["vertical"]["r"] > 0.99 and held["vertical"]["rms_bw_pct"] < 4.0
@@ -51,8 +51,9 @@ def test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses(stances):
     train = stances["r"][0]
     sag = SagittalModel(read_osim(OSIM))
     leg = legs(sag)["r"]
-    events = momentum_grf.fit_momentum(IK, OSIM, train, stances["l"][0]).events
-    terms = joint_momentum.momentum_stances(IK, OSIM, {"train": train}, events, leg.shank.mass, leg.foot.mass)["train"]
+    trial = momentum_grf.MomentumTrial.load(IK, OSIM)
+    events = momentum_grf.fit_momentum(trial, train, stances["l"][0]).events
+    terms = joint_momentum.momentum_stances(trial, {"train": train}, events, leg.shank.mass, leg.foot.mass)["train"]
     ours = np.asarray(terms.forces(1.12 * leg.shank.mass, 0.93 * leg.foot.mass))
 
     model = read_osim(OSIM)
