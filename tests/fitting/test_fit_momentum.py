@@ -20,6 +20,8 @@ from jaxmbd.datasets import read_osim
 from jaxmbd.fitting.problems import foot_contact, joint_momentum, momentum_grf
 from jaxmbd.fitting.problems.foot_contact_data import coordinate_splines
 
+from helpers.interrupt import run_interrupted
+
 IK, OSIM = (SUBJECT01 / "subject01_walk_IK.mot", SUBJECT01 / "subject01.osim")
 
 
@@ -90,6 +92,22 @@ def test_cli_joint_momentum_fit_of_subject01(tmp_path):
     assert "shank and foot masses enter both signals" in report["coupling"]
     stderr = {p["name"]: p["stderr"] for p in report["fit"]["parameters"]}
     assert 0 < stderr["bodies.shank.mass"] < 0.2 and (out / "joint_fit.png").is_file()
+
+
+@pytest.mark.slow  # three runs of a short joint fit, about two minutes
+def test_cli_joint_momentum_fit_resumes_after_an_interrupt(tmp_path, monkeypatch):
+    """A momentum joint fit interrupted (Ctrl-C) after its second checkpoint write resumes to the
+    report of the uninterrupted fit: the same parameters, standard errors and held-out figures."""
+    files = ["--ik", str(IK), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"), "--model", str(OSIM)]
+    argv = ["fit", "--problem", "joint", *files, "--stance", "momentum", "--max-iter", "3", "--no-progress", "--out"]
+    assert cli.main([*argv, str(tmp_path / "full")]) == 0
+    assert run_interrupted([*argv, str(tmp_path / "cut")], monkeypatch, after_writes=2) == 130
+    assert not (tmp_path / "cut" / "fit_report.json").exists() and list((tmp_path / "cut").rglob("checkpoint.json"))
+    assert cli.main(["fit", "--resume", str(tmp_path / "cut"), "--no-progress"]) == 0
+    full, resumed = (json.loads((tmp_path / t / "fit_report.json").read_text()) for t in ("full", "cut"))
+    assert resumed["fit"] == full["fit"] and resumed["coupling"] == full["coupling"]
+    keys = [k for k in full if k.startswith(("heldout_", "train_")) or k == "strike_delay_s"]
+    assert len(keys) >= 13 and [resumed[k] for k in keys] == [full[k] for k in keys]
 
 
 def test_cli_refuses_the_momentum_stance_without_whole_body_motion(tmp_path, capsys):
