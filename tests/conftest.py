@@ -3,7 +3,14 @@
 JAX runs in double precision (the tolerances assume float64) and refuses implicit rank
 promotion, so a shape mistake raises instead of broadcasting silently. The command line's
 program caches (`$XDG_CACHE_HOME/jaxmbd`) go to a fresh folder of this run, never to the user's
-cache, so every run compiles from scratch as on a new machine. Helpers live in the
+cache, so every run compiles from scratch as on a new machine.
+
+The default suite (`-m 'not slow'`, the addopts) compiles with LLVM's optimisation level 0
+(`XLA_FLAGS=--xla_backend_optimization_level=0`, added here unless XLA_FLAGS already sets a
+level): the same XLA programs, cheaper machine code. Most of the suite's time is compilation, and
+this cuts its CPU time by about 40 %. Results differ from the default level by round-off only
+(`tests/engine/test_compile.py` checks it in a new process); the slow set and the benchmarks run at
+the default level. Helpers live in the
 `tests/helpers/` package (`helpers.paths`, `helpers.references`, `helpers.opensim_cases`,
 `helpers.oracle`); this folder is on `sys.path` so that `import helpers` works from any rootdir.
 """
@@ -28,6 +35,17 @@ sys.path.insert(0, os.path.dirname(__file__))
 from jaxmbd.models import ZOO
 from helpers.oracle import opensim_or_skip
 from helpers.paths import SHARED, SHARED_ABSENT
+
+
+FAST_COMPILE = "--xla_backend_optimization_level=0"
+
+
+def pytest_configure(config):
+    """The default suite compiles at LLVM level 0 (see the module docstring); set before any
+    test module is imported, so before JAX creates its CPU client."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if config.option.markexpr == "not slow" and "xla_backend_optimization_level" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {FAST_COMPILE}".strip()
 
 
 @pytest.fixture(scope="session")

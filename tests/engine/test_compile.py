@@ -1,6 +1,11 @@
 """jaxmbd.jit: jax.jit with jaxmbd's compile options at top level, an ordinary jitted function
 inside another trace; results equal to plain jax.jit's to round-off."""
 
+import os
+import subprocess
+import sys
+import textwrap
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,3 +42,29 @@ def test_top_level_nested_and_plain_jit_agree():
 def test_wraps_the_function():
     assert jaxmbd.smallest_singular_values.__doc__.startswith("Smallest singular value")
     assert jaxmbd.jit(_margins).__name__ == "_margins"
+
+
+RUNS = textwrap.dedent("""
+    import sys
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+    import jaxmbd
+    sol = jaxmbd.simulate(jaxmbd.models.double_pendulum(), 1.0, 1e-3)
+    kin = jaxmbd.kinematics(jaxmbd.models.four_bar(), 1.0, 1e-2)
+    np.savez(sys.argv[1], q=sol.q, reactions=sol.reactions, torque=kin.driver_reactions, kq=kin.q)
+""")
+
+
+def test_results_do_not_depend_on_the_backend_optimisation_level(tmp_path):
+    """The default suite compiles at LLVM level 0 (tests/conftest.py); the default level gives
+    the same pendulum motion and reactions and four-bar torque to round-off (measured 5e-14)."""
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    levels = {}
+    for name, flags in (("default", None), ("level 0", "--xla_backend_optimization_level=0")):
+        path = tmp_path / f"{name}.npz"
+        subprocess.run([sys.executable, "-c", RUNS, str(path)], env=env if flags is None else {**env, "XLA_FLAGS": flags}, check=True)
+        levels[name] = np.load(path)
+    for key in ("q", "reactions", "torque", "kq"):
+        a, b = levels["default"][key], levels["level 0"][key]
+        np.testing.assert_allclose(b, a, rtol=1e-11, atol=1e-11 * np.abs(a).max(), err_msg=key)
