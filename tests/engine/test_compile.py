@@ -1,6 +1,7 @@
 """jaxmbd.jit: jax.jit with jaxmbd's compile options at top level, an ordinary jitted function
 inside another trace; results equal to plain jax.jit's to round-off."""
 
+import functools
 import os
 import subprocess
 import sys
@@ -14,13 +15,20 @@ import jaxmbd
 from jaxmbd._compile import CPU_OPTIONS
 
 FOUR_BAR = jaxmbd.models.four_bar()
-SOLUTION = jaxmbd.kinematics(FOUR_BAR, 0.2, 1e-2)
+
+
+@functools.cache
+def _solution():
+    """The four-bar's kinematic run, made when a test first needs it (not at collection, which
+    every worker does for every file)."""
+    return jaxmbd.kinematics(FOUR_BAR, 0.2, 1e-2)
 
 
 def _margins(scale):
     """Smallest singular values (ns,) of Phi_q along the four-bar's motion, times `scale`: a
     jaxmbd.jit program of the engine (smallest_singular_values) inside the caller's trace."""
-    return scale * jaxmbd.smallest_singular_values(FOUR_BAR, SOLUTION.t, SOLUTION.q)
+    sol = _solution()
+    return scale * jaxmbd.smallest_singular_values(FOUR_BAR, sol.t, sol.q)
 
 
 def test_compiler_options_are_accepted_by_this_backend():
@@ -31,7 +39,8 @@ def test_compiler_options_are_accepted_by_this_backend():
 
 def test_top_level_nested_and_plain_jit_agree():
     scales = jnp.linspace(1.0, 2.0, 3)
-    top_level = np.asarray(jaxmbd.smallest_singular_values(FOUR_BAR, SOLUTION.t, SOLUTION.q))  # with the options
+    sol = _solution()
+    top_level = np.asarray(jaxmbd.smallest_singular_values(FOUR_BAR, sol.t, sol.q))  # with the options
     plain = np.asarray(jax.jit(jax.vmap(_margins))(scales))  # options cannot apply to the nested program
     tuned = np.asarray(jaxmbd.jit(jax.vmap(_margins))(scales))
     np.testing.assert_allclose(tuned, plain, rtol=1e-12, atol=1e-15)
