@@ -7,6 +7,7 @@ bookkeeping against a model whose masses are changed, and the fit on subject01's
 import dataclasses
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers.paths import SUBJECT01
@@ -17,12 +18,12 @@ from jaxmbd.biomech.legs import legs
 from jaxmbd.biomech.opensim_kinematics import ModelKinematics
 from jaxmbd.biomech.sagittal import SagittalModel
 from jaxmbd.datasets import read_osim
-from jaxmbd.fitting.problems import foot_contact, joint_momentum, momentum_grf
+from jaxmbd.fitting.problems import foot_contact, joint_gait, joint_momentum, knee_swing, knee_swing_models, momentum_grf
 from jaxmbd.fitting.problems.foot_contact_data import coordinate_splines
 
 from helpers.interrupt import run_interrupted
 
-IK, OSIM = (SUBJECT01 / "subject01_walk_IK.mot", SUBJECT01 / "subject01.osim")
+IK, GRF, OSIM = (SUBJECT01 / "subject01_walk_IK.mot", SUBJECT01 / "subject01_walk_grf.mot", SUBJECT01 / "subject01.osim")
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +84,7 @@ def test_cli_joint_momentum_fit_of_subject01(tmp_path):
     """One parameter vector: held-out stride knee RMSE 1.00 deg, held-out vertical GRF r 0.997 /
     3.0 % BW, CoP 2.0 cm when written; the report says how the signals are coupled."""
     out = tmp_path / "joint"
-    files = ["--ik", str(IK), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"), "--model", str(OSIM)]
+    files = ["--ik", str(IK), "--grf", str(GRF), "--model", str(OSIM)]
     assert cli.main(["fit", "--problem", "joint", *files, "--stance", "momentum", "--out", str(out), "--no-progress"]) == 0
     report = json.loads((out / "fit_report.json").read_text())
     assert report["heldout_knee_rmse_deg"] < 2.0 and report["heldout_knee_rmse_deg"] < report["swing"]["replay_heldout_rmse_deg"]
@@ -98,7 +99,7 @@ def test_cli_joint_momentum_fit_of_subject01(tmp_path):
 def test_cli_joint_momentum_fit_resumes_after_an_interrupt(tmp_path, monkeypatch):
     """A momentum joint fit interrupted (Ctrl-C) after its second checkpoint write resumes to the
     report of the uninterrupted fit: the same parameters, standard errors and held-out figures."""
-    files = ["--ik", str(IK), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"), "--model", str(OSIM)]
+    files = ["--ik", str(IK), "--grf", str(GRF), "--model", str(OSIM)]
     argv = ["fit", "--problem", "joint", *files, "--stance", "momentum", "--max-iter", "3", "--no-progress", "--out"]
     assert cli.main([*argv, str(tmp_path / "full")]) == 0
     assert run_interrupted([*argv, str(tmp_path / "cut")], monkeypatch, after_writes=2) == 130
@@ -108,6 +109,52 @@ def test_cli_joint_momentum_fit_resumes_after_an_interrupt(tmp_path, monkeypatch
     assert resumed["fit"] == full["fit"] and resumed["coupling"] == full["coupling"]
     keys = [k for k in full if k.startswith(("heldout_", "train_")) or k == "strike_delay_s"]
     assert len(keys) >= 13 and [resumed[k] for k in keys] == [full[k] for k in keys]
+
+
+@pytest.mark.slow  # one joint fit, about a minute
+def test_synthetic_recovery_of_the_momentum_joint_fit(stances):
+    """subject01's right stride with its knee angles made by the engine (linear class, shank mass
+    +10 % and foot mass -10 % of their priors) and its stance's ground reaction from the momentum
+    balance with those masses and the real stance's heel-strike delay, 0.5 deg and 2 % BW noise.
+    The delay comes back within 2 ms, and every parameter is within 3 standard errors of its
+    truth or named in a weakly determined combination of the report. When written, the masses came
+    back 2.6 standard errors off (shank 3.61 kg for 3.94, foot 1.51 for 1.36; c 2.9, theta0 2.0
+    off) and the report named them, with k, c, theta0 and the inertias, in weak combinations: on
+    one swing the masses are not identified, and the GRF rows, at their weights, add almost
+    nothing (docs/fitting.md). (`test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses`
+    checks the momentum balance itself.)"""
+    strides = joint_gait.opensim_strides(IK, GRF, OSIM)
+    train, heldout = strides["r"][0], strides["l"][0]
+    linear = knee_swing_models.MODEL_CLASSES["linear"]
+    swings, _, params, prog, args, knee_rows = joint_gait.swing_block(train.swing, heldout.swing, linear, None)
+    truth = np.array(knee_swing.grid_start(params, lambda z: prog.residuals(z, *args)))
+    for name, factor in (("bodies.shank.mass", 1.1), ("bodies.foot.mass", 0.9)):
+        truth[params.names.index(name)] += np.log(factor)  # log-transformed
+    rng = np.random.default_rng(3)
+    knee, status = knee_swing.simulate_knee(params.apply(None, jnp.asarray(truth)), swings[0])
+    assert int(status) == 0
+    exact = dataclasses.replace(train.swing, knee=np.asarray(knee)[: len(train.swing.time)])
+    _, _, _, prog_exact, args_exact, _ = joint_gait.swing_block(exact, heldout.swing, linear, None)
+    assert np.abs(np.asarray(prog_exact.residuals(jnp.asarray(truth), *args_exact))[:knee_rows]).max() < 1e-9  # data = the fit's model
+    noise = np.concatenate([[0.0], np.deg2rad(0.5) * rng.standard_normal(len(exact.time) - 1)])
+    swing = dataclasses.replace(exact, knee=exact.knee + noise)
+
+    trial = momentum_grf.MomentumTrial.load(IK, OSIM)
+    real = momentum_grf.fit_momentum(trial, train.stance, heldout.stance)
+    terms = joint_momentum.momentum_stances(trial, {"train": train.stance}, real.events, train.swing.shank.mass, train.swing.foot.mass)["train"]
+    values = {name: float(v) for name, v in params.values(jnp.asarray(truth)).items()}
+    f = np.asarray(terms.forces(values["bodies.shank.mass"], values["bodies.foot.mass"]))
+    bw, n = train.stance.body_weight, len(train.stance.time)
+    stance = dataclasses.replace(train.stance, fy=f[:, 1] + 0.02 * bw * rng.standard_normal(n), fx=f[:, 0] + 0.02 * bw * rng.standard_normal(n))
+
+    fit = joint_momentum.fit_joint_momentum(joint_gait.Stride(stance, swing), heldout, IK, OSIM, model_class=linear, progress=False)
+    result = fit.result
+    assert abs(fit.report["strike_delay_s"] - real.strike_delay) <= 0.002
+    flagged = {name for w in result.identifiability if "weakly determined" in w for name in params.names if name in w.split()}
+    for name in params.names:
+        off = abs(result.values[name] - values[name]) / result.stderr[name]
+        assert name in flagged or off <= 3.0, (name, result.values[name], values[name], result.stderr[name])
+    assert {"bodies.shank.mass", "bodies.foot.mass"} <= flagged, result.identifiability  # not called identifiable
 
 
 def test_cli_refuses_the_momentum_stance_without_whole_body_motion(tmp_path, capsys):
