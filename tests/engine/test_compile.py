@@ -1,5 +1,6 @@
 """jaxmbd.jit: jax.jit with jaxmbd's compile options at top level, an ordinary jitted function
-inside another trace; results equal to plain jax.jit's to round-off."""
+inside another trace; results equal to plain jax.jit's to round-off, and equal at LLVM's default
+optimisation level and at level 0 (at which the default suite compiles)."""
 
 import functools
 import os
