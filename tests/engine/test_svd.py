@@ -8,8 +8,9 @@ import pytest
 
 import jaxmbd
 from jaxmbd._svd import svd_jacobi
-from jaxmbd._system import constraint_system
 from jaxmbd.fitting.sweep import Design, Variable
+
+from helpers import constraint_jacobians
 
 
 @pytest.mark.parametrize("shape", [(2, 2), (3, 3), (5, 4), (7, 7), (15, 15), (16, 9)])
@@ -49,14 +50,8 @@ def test_smallest_singular_value_derivative_against_central_differences():
 # ---- singularity margin along a run --------------------------------------------------------------
 def _numpy_sigma_min(model, sol):
     """Smallest singular value of Phi_q at every saved time by numpy.linalg.svd (LAPACK)."""
-    jacs = np.asarray(_jacobians(model.prepared(), sol.t, sol.q))
+    jacs = np.asarray(constraint_jacobians(model, sol.t, sol.q))
     return np.array([np.linalg.svd(j, compute_uv=False)[-1] for j in jacs])
-
-
-@jax.jit
-def _jacobians(prepared, ts, qs):
-    """Phi_q (ns, m, n) at the saved times: one compiled call, not eager per-sample dispatch."""
-    return jax.vmap(lambda t, q: constraint_system(prepared, q, jnp.zeros_like(q), t).jac)(ts, qs)
 
 
 KNEE_DESIGNS = {  # (lever, guide offset) m, as examples/slider-knee-sweep.toml; (0.03, 0.03) nearly locks

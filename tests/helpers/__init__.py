@@ -3,6 +3,8 @@
 import importlib.util
 import sys
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 import jaxmbd
@@ -62,6 +64,13 @@ def mechanical_energy_rate(model, sol):
     qd, qdd = np.asarray(sol.qd), np.asarray(sol.qdd)
     kinetic = np.sum(m * np.sum(qd[..., :2] * qdd[..., :2], -1) + J * qd[..., 2] * qdd[..., 2], -1)
     return kinetic - np.sum(m * (qd[..., :2] @ g), -1)
+
+
+@jax.jit
+def constraint_jacobians(model, ts, qs):
+    """Phi_q (ns, m, n) of `model` at the saved times `ts` (ns,) and coordinates `qs` (ns, nbody, 3):
+    one compiled call, not eager per-sample dispatch (seconds per call)."""
+    return jax.vmap(lambda t, q: jaxmbd.constraint_system(model, q, jnp.zeros_like(q), t).jac)(ts, qs)
 
 
 def load_script(relative_path, name):

@@ -18,6 +18,7 @@ from jaxmbd.fitting.sweep.config import load_config
 
 import jaxmbd
 
+from helpers import constraint_jacobians
 from helpers.paths import ROOT
 # slider-crank (zoo defaults): crank 0.1 m about the origin, rod 0.3 m, zero offset,
 # theta = 0.3 + 2 pi t. The crank-pin sits PIN0 past the crank's centre: crank = 0.05 + pin.
@@ -28,12 +29,6 @@ KIN = Analysis("kinematics", t1=1.0, dt=0.01)  # one crank turn
 
 def _crank_design(n):
     return Design([Variable(PIN, 0.0, 0.4, n=n, name="pin", unit="m")])
-
-
-@jax.jit
-def _jacobians(model, ts, qs):
-    """Phi_q (ns, m, n) at the saved times: one compiled call, not eager per-sample dispatch."""
-    return jax.vmap(lambda t, q: jaxmbd.constraint_system(model, q, 0 * q, t).jac)(ts, qs)
 
 
 def _same(a, b):
@@ -105,7 +100,7 @@ def test_slider_crank_sweep_range_and_locking_against_closed_form(tmp_path):
     k = 2
     model = design.parameter_set(jaxmbd.models.slider_crank()).apply(None, values[k])
     sol = jaxmbd.kinematics(model, KIN.t1, KIN.dt)
-    jacs = _jacobians(model, sol.t, sol.q)
+    jacs = constraint_jacobians(model, sol.t, sol.q)
     smin = np.linalg.svd(np.asarray(jacs), compute_uv=False)[:, -1].min()
     np.testing.assert_allclose(table["singularity_margin"][k], smin, rtol=1e-8)
     units = json.loads((tmp_path / "units.json").read_text())
@@ -289,7 +284,7 @@ def locking_run():
     model, design, _, _, _, _ = load_config(KNEE_CONFIG)
     m = design.parameter_set(model).apply(None, np.array(LOCKING))
     sol = jaxmbd.kinematics(m, LOCKING_RUN["t1"], LOCKING_RUN["dt"], throw=False)
-    jacs = _jacobians(m, sol.t, sol.q)
+    jacs = constraint_jacobians(m, sol.t, sol.q)
     smin = np.linalg.svd(np.asarray(jacs), compute_uv=False)[:, -1]
     jump = np.abs(np.diff(np.asarray(sol.q), axis=0)).max(axis=(1, 2))
     return model, design, np.asarray(sol.t), smin, jump, int(sol.status)
