@@ -16,7 +16,7 @@ from jaxmbd.fitting import Parameter, ParameterSet
 from jaxmbd.fitting.params import to_unconstrained
 from jaxmbd.fitting.problems import foot_contact
 
-from helpers import load_script
+from helpers import load_script, weakly_determined
 from helpers.paths import SUBJECT01, needs_shared
 
 DATA = str(SUBJECT01)
@@ -154,7 +154,7 @@ def test_synthetic_bristle_parameters_recovered_within_three_standard_errors(tri
     fit = foot_contact.fit_grf(synthetic, synthetic, start={}, free=free, max_iter=200, levelled=False)
     result = fit.result
     assert result.status == "converged", result.message
-    flagged = {n for w in result.identifiability if "weakly determined" in w for n in free if n in w.split()}
+    flagged = weakly_determined(result, free)
     checked = [n for n in free if n not in flagged]
     assert {"heel.y", "forefoot.y", "toe.y", "contact.mu", "contact.tangential_stiffness"} <= set(checked), result.identifiability
     for n in checked:

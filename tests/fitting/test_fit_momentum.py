@@ -21,6 +21,7 @@ from jaxmbd.datasets import read_osim
 from jaxmbd.fitting.problems import foot_contact, joint_gait, joint_momentum, knee_swing, knee_swing_models, momentum_grf
 from jaxmbd.fitting.problems.foot_contact_data import coordinate_splines
 
+from helpers import weakly_determined
 from helpers.interrupt import run_interrupted
 
 IK, GRF, OSIM = (SUBJECT01 / "subject01_walk_IK.mot", SUBJECT01 / "subject01_walk_grf.mot", SUBJECT01 / "subject01.osim")
@@ -150,7 +151,7 @@ def test_synthetic_recovery_of_the_momentum_joint_fit(stances):
     fit = joint_momentum.fit_joint_momentum(joint_gait.Stride(stance, swing), heldout, IK, OSIM, model_class=linear, progress=False)
     result = fit.result
     assert abs(fit.report["strike_delay_s"] - real.strike_delay) <= 0.002
-    flagged = {name for w in result.identifiability if "weakly determined" in w for name in params.names if name in w.split()}
+    flagged = weakly_determined(result, params.names)
     for name in params.names:
         off = abs(result.values[name] - values[name]) / result.stderr[name]
         assert name in flagged or off <= 3.0, (name, result.values[name], values[name], result.stderr[name])

@@ -14,6 +14,8 @@ import jaxmbd
 from jaxmbd.fitting import Parameter, ParameterSet
 from jaxmbd.fitting.problems import passive_knee, knee_swing, knee_swing_data, knee_swing_models
 
+from helpers import weakly_determined
+
 
 @pytest.fixture(scope="module")
 def swings():
@@ -178,7 +180,7 @@ def test_synthetic_recovery_of_the_passive_knee(swings):
     fit = knee_swing_models.fit_swings(data, c, free=free, max_iter=60, progress=False)
     result = fit.result
     # whole names: forces.knee.k is not flagged by a combination of forces.knee.k3 and k4
-    flagged = {n for w in result.identifiability if "weakly determined" in w for n in free if n in w.split()}
+    flagged = weakly_determined(result, free)
     checked = [n for n in free if n not in flagged]
     assert "forces.knee.theta0" in checked, result.identifiability
     for n in checked:

@@ -73,6 +73,12 @@ def constraint_jacobians(model, ts, qs):
     return jax.vmap(lambda t, q: jaxmbd.constraint_system(model, q, jnp.zeros_like(q), t).jac)(ts, qs)
 
 
+def weakly_determined(result, names):
+    """The `names` that a fit's report puts in a weakly determined combination (its
+    `identifiability` warnings, whole names only): the parameters it does not call identifiable."""
+    return {n for w in result.identifiability if "weakly determined" in w for n in names if n in w.split()}
+
+
 def load_script(relative_path, name):
     """Import a script of the repository (`examples/x.py`, `benchmarks/x.py`) as module `name`,
     registered in sys.modules so that its dataclasses work."""
