@@ -9,7 +9,7 @@ The default suite (`-m 'not slow'`, the addopts) compiles with LLVM's optimisati
 (`XLA_FLAGS=--xla_backend_optimization_level=0`, added here unless XLA_FLAGS already sets a
 level): the same XLA programs, cheaper machine code. Most of the suite's time is compilation;
 docs/architecture.md gives the measured saving. Results differ from the default level by round-off
-only (`tests/engine/test_compile.py` checks it in new processes); the slow set and the benchmarks
+only (a slow test in `tests/engine/test_compile.py` checks it in new processes); the slow set and the benchmarks
 run at the default level. Helpers live in the
 `tests/helpers/` package (`helpers.paths`, `helpers.references`, `helpers.opensim_cases`,
 `helpers.oracle`); this folder is on `sys.path` so that `import helpers` works from any rootdir.

@@ -11,6 +11,7 @@ import textwrap
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxmbd
 from jaxmbd._compile import CPU_OPTIONS
@@ -66,9 +67,12 @@ RUNS = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # two new processes (20 s); the default suite itself runs at level 0, the slow set at the default level
 def test_results_do_not_depend_on_the_backend_optimisation_level(tmp_path):
     """The default suite compiles at LLVM level 0 (tests/conftest.py); the default level gives
-    the same pendulum motion and reactions and four-bar torque to round-off (measured 5e-14)."""
+    the same pendulum motion and reactions and four-bar torque to round-off (measured 5e-14). Slow (two new processes); the default
+    `test_top_level_nested_and_plain_jit_agree` keeps the check that compile options change
+    results by round-off only."""
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     levels = {}
     for name, flags in (("default", None), ("level 0", "--xla_backend_optimization_level=0")):

@@ -86,7 +86,7 @@ def test_simulated_target_matches_small_angle_closed_form(tmp_path):
     np.testing.assert_allclose(np.asarray(fitted), expected, atol=CLOSED_FORM_TOL, err_msg="rod angle (rad)")
 
 
-@pytest.mark.slow  # a study (17 s): the CLI example below checks k and c within 3 standard errors on its own data
+@pytest.mark.slow  # a study (17 s)
 def test_synthetic_recovery_within_three_standard_errors(tmp_path):
     """Engine data with k = 2 N m/rad, c = 0.1 N m s/rad and 0.5 deg of noise (another seed than
     the example's): the fit from 30 % below recovers both within 3 standard errors, with the
@@ -105,29 +105,49 @@ def test_synthetic_recovery_within_three_standard_errors(tmp_path):
     assert report["targets"]["rod_angle"]["train_rmse_deg"] == pytest.approx(0.5, abs=0.1)
 
 
-def test_cli_fits_the_example_and_writes_the_report(tmp_path, capsys):
-    """`jaxmbd fit examples/pendulum-fit.toml`: exit 0, the report keys (RMSE per target with
-    its unit, parameters with standard errors, warnings, the config echoed), the fit's files and
-    the example's known k and c within 3 standard errors."""
-    out = tmp_path / "out"
-    assert main(["fit", str(EXAMPLE), "--out", str(out), "--no-progress"]) == 0
+def test_cli_writes_the_report_and_files_of_a_config_fit(tmp_path, capsys):
+    """`jaxmbd fit CONFIG.toml` on the example with measured window starts (fewer programs to
+    compile than its fitted starts; the example as shipped is the slow test below): exit 0, the
+    report's keys (RMSE per target with its unit, parameters with standard errors, warnings, the
+    config echoed), the fit's files and the printed summary."""
+    text = EXAMPLE.read_text().replace('initial = "fitted"', 'initial = "measured"')
+    text = text.replace('file = "data/', f'file = "{EXAMPLE.parent.as_posix()}/data/')
+    config, out = tmp_path / "fit.toml", tmp_path / "out"
+    config.write_text(text)
+    assert main(["fit", str(config), "--out", str(out), "--no-progress"]) == 0
     report = json.loads((out / "fit_report.json").read_text())
     assert report["problem"] == "config"
-    assert report["config"] == tomllib.loads(EXAMPLE.read_text())
+    assert report["config"] == tomllib.loads(text)
     target = report["targets"]["rod_angle"]
-    assert target["unit"] == "deg"
-    assert target["train_rmse_deg"] == pytest.approx(0.5, abs=0.1)
-    assert target["heldout_rmse_deg"] < 1.0
+    assert target["unit"] == "deg" and 0 < target["train_rmse_deg"] < 5 and 0 < target["heldout_rmse_deg"] < 5
     assert [w["set"] for w in report["windows"]] == ["train", "heldout"]
     assert all(w["status"] == "successful" for w in report["windows"])
     assert isinstance(report["warnings"], list)
     fitted = {p["name"]: p for p in report["fit"]["parameters"]}
-    for name, truth in (("forces.hinge_spring.k", K), ("forces.hinge_spring.c", C)):
-        assert abs(fitted[name]["fitted"] - truth) < 3 * fitted[name]["stderr"]
+    assert set(fitted) == {"forces.hinge_spring.k", "forces.hinge_spring.c"}
+    assert all(p["stderr"] > 0 and p["unit"] for p in fitted.values())
     for name in ("fit_result.json", "parameters.csv", "history.csv", "fit_windows.png", "fit_config.json", "checkpoint.json"):
         assert (out / name).is_file(), name
-    assert json.loads((out / "fit_config.json").read_text())["config"] == str(EXAMPLE.resolve())
+    assert json.loads((out / "fit_config.json").read_text())["config"] == str(config.resolve())
     assert "rod_angle: train_rmse_deg" in capsys.readouterr().out
+
+
+@pytest.mark.slow  # a study (30 s): the report's keys and files are checked by the test above
+def test_cli_fits_the_example_within_three_standard_errors(tmp_path):
+    """`jaxmbd fit examples/pendulum-fit.toml` as shipped (window starts fitted): the training
+    RMSE at the data's 0.5 deg of noise, the held-out one below 1 deg and the example's known k
+    and c within 3 standard errors."""
+    out = tmp_path / "out"
+    assert main(["fit", str(EXAMPLE), "--out", str(out), "--no-progress"]) == 0
+    report = json.loads((out / "fit_report.json").read_text())
+    assert report["config"] == tomllib.loads(EXAMPLE.read_text())
+    target = report["targets"]["rod_angle"]
+    assert target["train_rmse_deg"] == pytest.approx(0.5, abs=0.1)
+    assert target["heldout_rmse_deg"] < 1.0
+    assert all(w["status"] == "successful" for w in report["windows"])
+    fitted = {p["name"]: p for p in report["fit"]["parameters"]}
+    for name, truth in (("forces.hinge_spring.k", K), ("forces.hinge_spring.c", C)):
+        assert abs(fitted[name]["fitted"] - truth) < 3 * fitted[name]["stderr"]
 
 
 BAD_CONFIGS = [

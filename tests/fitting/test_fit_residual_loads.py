@@ -139,11 +139,13 @@ def test_gradients_match_central_differences(synthetic):
         np.testing.assert_allclose(jac, fd, atol=1e-6 * np.max(np.abs(fd)), err_msg=method)
 
 
+@pytest.mark.slow  # a synthetic-recovery study (9 s); the residual's gradients and closed form stay in the default set
 def test_synthetic_recovery_and_identifiability(synthetic):
     """Start 30 % away (priors there too, weight 1e-4, only to hold what the data cannot see);
     the HAT mass comes back within 1 %, its centre of mass within 1 % of its arm; the left thigh
     and shank inertias, which turn with the HAT, are flagged as a combination the data cannot
-    separate, and nothing else is."""
+    separate, and nothing else is. Slow; the default set keeps the residual's gradients and its
+    closed-form centre-of-mass shift."""
     problem, true = synthetic
     free = ("hat.mass", "hat.com_x", "hat.com_y", "thigh_l.inertia", "shank_l.inertia")
     result, report = R.fit_problem(problem, free, prior_weight=1e-4, mass_sd=0.3, inertia_sd=0.3, com_sd=0.3, progress=False)

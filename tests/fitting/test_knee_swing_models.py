@@ -98,9 +98,12 @@ def test_passive_terms_off_is_the_linear_spring_damper(swings):
     np.testing.assert_allclose(np.asarray(b), np.asarray(a), atol=1e-12)
 
 
+@pytest.mark.slow  # a study (10 s): one swing simulated with every passive term on
 def test_energy_balance_holds_with_the_moving_rest_angle(swings):
     """The engine's energy balance (kinetic + potential - work of drivers, damper and the moving
-    rest angle) closes on a swing with every passive term on: status successful, not energy drift."""
+    rest angle) closes on a swing with every passive term on: status successful, not energy drift.
+    Slow; the default `test_moment_is_minus_the_potential_slope_and_acts_on_thigh_and_shank` keeps
+    the potential the balance rests on."""
     s = swings[0]
     model = passive_knee.with_passive_knee(knee_swing.swing_model(s, k=4.0, c=0.3, theta0=0.7), "foot", hip_ref=float(np.mean(s.thigh_angle)),
                                            ankle_ref=float(np.mean(s.ankle)))  # fmt: skip

@@ -74,10 +74,13 @@ def test_random_and_table_samplers(tmp_path):
 
 
 # physics -------------------------------------------------------------------------------------------
+@pytest.mark.slow  # a study (15 s); the default set keeps the locking knee's near-singular flag and the pendulum sweep's closed form
 def test_slider_crank_sweep_range_and_locking_against_closed_form(tmp_path):
     """Crank a < rod r, zero offset: the slider travels a + r to r - a, range 2a. Crank a > rod r:
     the rod cannot reach the slide line once a sin(theta) > r, so the design locks at
-    theta = asin(r / a) and is flagged there (first saved time after it), the others untouched."""
+    theta = asin(r / a) and is flagged there (first saved time after it), the others untouched.
+    Slow; the default set keeps `test_locking_knee_is_flagged_near_singular` (a failing design
+    flagged at its time, the other untouched) and test_vmap's slider closed form."""
     design = _crank_design(9)  # crank 0.05 ... 0.45 m in 0.05 m steps; 0.30 (= rod) left out below
     values = design.grid()
     table = sweep(jaxmbd.models.slider_crank(), design, values, KIN, Metrics(coordinate="slider.x"),
@@ -329,10 +332,13 @@ def _energy(model, sol):
     return np.asarray(e["kinetic"] + e["gravity"])
 
 
+@pytest.mark.slow  # a study (12 s); tracking and measured-motion inverse dynamics stay in the default set
 def test_slider_crank_motor_work_and_peak_power_against_energy_change(tmp_path):
     """Ideal joints, gravity and the motor only: over half a crank turn the motor's work equals
     the change of kinetic + potential energy and its peak power the largest rate of change of
-    that energy (central differences of the energy of the design's own kinematic run)."""
+    that energy (central differences of the energy of the design's own kinematic run). Slow; the
+    default set keeps the same balance in the engine (test_seed000's actuator work, test_inverse's
+    four-bar power)."""
     design, analysis = _crank_design(2), Analysis("kinematics", t1=0.5, dt=0.005)
     table = sweep(jaxmbd.models.slider_crank(), design, [[0.05], [0.15]], analysis, out=tmp_path, chunk=2, progress=False)
     for row, pin in enumerate((0.05, 0.15)):
