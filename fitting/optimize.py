@@ -36,7 +36,7 @@ from jaxmbd.files import write_atomic
 
 from .params import ParameterSet, to_unconstrained, transform_bounds
 from .result import FitResult
-from .uncertainty import uncertainty
+from .uncertainty import check_groups, uncertainty
 
 CHECKPOINT = "checkpoint.json"
 FORMAT, VERSION = "jaxmbd fit checkpoint", 2
@@ -223,14 +223,16 @@ def _physical_jacobian(params: ParameterSet, z, jac_z):
     return np.asarray(jac_z) / np.diagonal(dvdz)[None, :]
 
 
-def _result(params, z, history, status, message, residuals=None, jac_z=None, data_rows=None, jac_at=None, bounded=None) -> FitResult:
+def _result(params, z, history, status, message, residuals=None, jac_z=None, data_rows=None, jac_at=None, bounded=None,
+            groups=None) -> FitResult:  # fmt: skip
     """The `FitResult` at z; `jac_z` is d residuals / dz at `jac_at` (default z; see
-    `_sensitivity_point` for `bounded`, {name: bound}, the names where it is not z)."""
+    `_sensitivity_point` for `bounded`, {name: bound}, the names where it is not z); `groups`
+    the rows of each signal with its own residual variance (`uncertainty`)."""
     values = {k: float(v) for k, v in params.values(jnp.asarray(z)).items()}
     p = len(params)
     if jac_z is not None and residuals is not None:
         jac = _physical_jacobian(params, z if jac_at is None else jac_at, jac_z)
-        unc = uncertainty(jac, residuals, list(values.values()), params.names, data_rows, params.scales(jnp.asarray(z)))
+        unc = uncertainty(jac, residuals, list(values.values()), params.names, data_rows, params.scales(jnp.asarray(z)), groups)
         stderr, corr = dict(zip(params.names, map(float, unc.stderr))), unc.correlation
         warnings = unc.warnings + tuple(f"{n} ended at {bound:g}, a bound of its transform: the data push it further; its standard "
                                         "error and the others' are those of the fit with it free there" for n, bound in (bounded or {}).items())  # fmt: skip
@@ -300,7 +302,7 @@ def least_squares(
     residuals: Callable[..., jax.Array], params: ParameterSet, *, args: tuple = (), z0: ArrayLike | None = None,
     max_iter: int = 100, tol: float = 1e-10, out: str | os.PathLike[str] | None = None, resume: bool = False,
     progress: bool = True, jacobian: str | Callable[..., jax.Array] = "forward", data_rows: int | None = None,
-    blocks: Sequence[Block] | None = None,
+    blocks: Sequence[Block] | None = None, groups: Sequence[ArrayLike] | None = None,
 ) -> FitResult:
     """Minimise 0.5 |residuals(z)|^2 by Levenberg-Marquardt (Nielsen's damping update).
 
@@ -321,6 +323,10 @@ def least_squares(
       acceptance and stop test, so the fit takes every block exactly where fitting it alone
       would, while one residual and one Jacobian evaluation per iteration serve all of them.
       The history's damping is the largest of the blocks still iterating.
+    - `groups`: the rows of each signal (a partition of the rows, priors with the signal whose
+      problem they belong to), each with its own residual variance in the standard errors and
+      identifiability (`uncertainty`), so that they do not depend on the units the rows are
+      weighted in; default the blocks' rows, else one group.
 
     **Returns:** `FitResult` with standard errors and identifiability warnings from the
     Jacobian at the optimum.
@@ -355,6 +361,8 @@ def least_squares(
     loss = 0.5 * float(r @ r)
     if not math.isfinite(loss):
         return _result(params, z, history, "diverged", f"the loss is not finite at the start point ({loss})")
+    if groups is not None:
+        check_groups(groups, r.shape[0])
     J = np.asarray(jac_fn(jnp.asarray(z)))
     parts = [("", np.arange(r.shape[0]), np.arange(z.shape[0]))] if blocks is None else _check_blocks(blocks, r.shape[0], z.shape[0], J)
     for b, (_, rows, columns) in enumerate(parts):
@@ -420,7 +428,9 @@ def least_squares(
     jac_at, bounded = _sensitivity_point(params, z)
     if bounded:
         J = np.asarray(jac_fn(jnp.asarray(jac_at)))
-    return _result(params, z, history, status, message, r, J, data_rows, jac_at, bounded)
+    if groups is None and blocks is not None:
+        groups = [np.asarray(b.rows, int) for b in blocks]
+    return _result(params, z, history, status, message, r, J, data_rows, jac_at, bounded, groups)
 
 
 def _overall(parts, done: list) -> tuple[str, str]:

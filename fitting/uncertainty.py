@@ -1,7 +1,14 @@
 """Standard errors, correlations and identifiability from the residual Jacobian at an optimum.
 
 With residuals r (n,) and their Jacobian J (n, p) with respect to the physical parameters, the
-Gauss-Newton covariance is s^2 (J^T J)^+, s^2 = |r|^2 / (n - p). Which combinations the data
+Gauss-Newton covariance is s^2 (J^T J)^+, s^2 = |r|^2 / (n - p). Rows of several signals (knee
+angles in deg and forces in body weights, say) are weighted by choices of units, not by their
+noise, so one pooled s^2 would make the errors depend on those choices: given `groups`, each
+group g of rows has its own variance s_g^2 = |r_g|^2 / (n_g - p_g), p_g the leverage of its rows
+(the trace of the hat matrix J (J^T J)^+ J^T over them: p over all groups, a block's own
+parameter count when J is block diagonal), and the covariance is the sandwich
+(J^T J)^+ J^T diag(s_g^2) J (J^T J)^+ of the estimate the fit made. With one group that is
+s^2 (J^T J)^+; for independent blocks it is each block's fit alone. Which combinations the data
 cannot tell apart shows in the singular values of the *relative* sensitivity matrix
 J diag(|value|) (each column: the change of the residuals for a 100 % change of one parameter),
 normalised by the largest: a small one names a direction in parameter space along which the fit
@@ -42,32 +49,56 @@ def _combination(direction, names, limit=4):
     return " ".join(terms)
 
 
+def check_groups(groups: Sequence[npt.ArrayLike], n: int) -> None:
+    """**Raises** `ValueError` unless `groups` (row indices) take each of the n rows once."""
+    rows = np.concatenate([np.asarray(g, int).reshape(-1) for g in groups]) if groups else np.zeros(0, int)
+    if rows.size and (rows.min() < 0 or rows.max() >= n) or np.any(np.bincount(rows, minlength=n) != 1):
+        raise ValueError(f"groups must take each of the {n} residual rows once")
+
+
+def _row_variances(r, u_kept, groups) -> np.ndarray:
+    """Each row's residual variance (n,): its group's |r_g|^2 / (n_g - p_g), p_g the leverage
+    (hat-matrix diagonal, from the kept left singular vectors u_kept (n, k)) of the group's rows."""
+    n = r.shape[0]
+    if groups is not None:
+        check_groups(groups, n)
+    leverage = np.sum(u_kept**2, axis=1)
+    out = np.empty(n)
+    for rows in [np.arange(n)] if groups is None else groups:
+        rows = np.asarray(rows, int)
+        dof = max(rows.size - float(np.sum(leverage[rows])), 1.0)
+        out[rows] = float(r[rows] @ r[rows]) / dof
+    return out
+
+
 def uncertainty(
     jacobian: npt.ArrayLike, residuals: npt.ArrayLike, values: npt.ArrayLike, names: Sequence[str],
-    data_rows: int | None = None, scales: npt.ArrayLike | None = None,
+    data_rows: int | None = None, scales: npt.ArrayLike | None = None, groups: Sequence[npt.ArrayLike] | None = None,
 ) -> Uncertainty:
     """`Uncertainty` of a least-squares fit.
 
     **Arguments:** `jacobian` (n, p) d residuals / d physical values at the optimum,
     `residuals` (n,), `values` (p,) the fitted physical values, `names` (p,); `data_rows`: the
     first rows that are data (the rest priors); `scales` (p,): typical magnitudes of the
-    parameters for the relative sensitivities (default |value|, 1 where a value is 0). Standard errors use every row (the priors'
+    parameters for the relative sensitivities (default |value|, 1 where a value is 0); `groups`:
+    row indices of each signal with its own noise level, a partition of the rows (default: one
+    group). Standard errors use every row (the priors'
     information included); identifiability uses the data rows only, since a prior makes any
-    combination look determined.
+    combination look determined, each divided by its group's s_g so that signals count by their
+    residual scale, not their unit.
     """
     jac = np.asarray(jacobian, float)
     r = np.asarray(residuals, float)
     values = np.asarray(values, float)
     n, p = jac.shape
-    dof = max(n - p, 1)
-    s2 = float(r @ r) / dof
     if not np.all(np.isfinite(jac)):
         nan = np.full((p, p), np.nan)
         return Uncertainty(np.full(p, np.nan), nan, nan, np.full(p, np.nan), nan, ("the residual Jacobian is not finite: no standard errors",))
     u, s, vt = np.linalg.svd(jac, full_matrices=False)
     keep = s > s[0] * 1e-12 if s.size and s[0] > 0 else np.zeros_like(s, bool)
     inverse = (vt[keep].T / s[keep] ** 2) @ vt[keep]
-    cov = s2 * inverse
+    row_variance = _row_variances(r, u[:, keep], groups)
+    cov = inverse @ (jac.T * row_variance[None, :]) @ jac @ inverse
     stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     # a parameter taking part in a null direction of the whole Jacobian is not determined at all
     null = np.abs(vt[~keep]).max(axis=0) > 0.1 if (~keep).any() else np.zeros(p, bool)
@@ -76,7 +107,9 @@ def uncertainty(
     corr = cov / np.outer(scale, scale)
     np.fill_diagonal(corr, 1.0)
 
-    data = jac if data_rows is None else jac[:data_rows]
+    noise = np.sqrt(row_variance)
+    whitened = jac / np.where(noise > 0, noise, 1.0)[:, None]
+    data = whitened if data_rows is None else whitened[:data_rows]
     scales = np.where(values != 0, np.abs(values), 1.0) if scales is None else np.asarray(scales, float)
     scales = np.where(np.isfinite(scales) & (scales > 0), scales, 1.0)  # a value driven to infinity: no scale of its own
     relative = data * scales

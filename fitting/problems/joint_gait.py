@@ -21,7 +21,9 @@ correlations between the blocks are zero, and the optimum is the one the two pro
 apart. The Jacobian is assembled from the two blocks (`least_squares(jacobian=...)`), so neither
 block's derivatives are pushed through the other, and Levenberg-Marquardt runs the blocks with
 their own damping and stop tests (`least_squares(blocks=...)`), so that each takes the path of
-its problem fitted alone instead of a step scaled by the other block's progress. The held-out stance is first levelled to the
+its problem fitted alone instead of a step scaled by the other block's progress, and the
+standard errors, correlations and identifiability are each block's own (its residual variance
+from its own rows), as in its problem fitted alone. The held-out stance is first levelled to the
 training one from its kinematics alone (`foot_contact.level`); the held-out swing is simulated
 with its own drivers and initial state.
 """
@@ -286,9 +288,12 @@ def description(fit: JointFit) -> dict[str, Any]:
 
 
 def weights(priors: str) -> dict[str, str]:
-    """The report's `weights` of the knee and GRF rows, and what the `priors` are (text)."""
+    """The report's `weights` of the knee and GRF rows, what the `priors` are, and how the
+    standard errors treat the two signals (text)."""
     return {"knee_rows": f"{KNEE_WEIGHT:g} per deg of knee error at each sample",
-            "grf_rows": f"{GRF_WEIGHT:g} per body weight of force error / sqrt(samples), vertical and AP", "priors": priors}  # fmt: skip
+            "grf_rows": f"{GRF_WEIGHT:g} per body weight of force error / sqrt(samples), vertical and AP", "priors": priors,
+            "standard_errors": "the knee rows and the GRF rows (each with the priors of its problem) have their own residual "
+            "variances, so the standard errors do not depend on these weights"}  # fmt: skip
 
 
 def plot_joint(fit: JointFit, path: str | os.PathLike[str]) -> None:

@@ -12,7 +12,10 @@ the mass they gain or lose is taken from the root body (the pelvis), so that the
 weighed one. The shank and foot masses therefore enter both the swing dynamics and the momentum
 balance (through the difference of their accelerations from the pelvis's): the Jacobian is not
 block diagonal and the fit is one Levenberg-Marquardt problem. The residuals are [knee rows *
-`KNEE_WEIGHT`, GRF rows * `GRF_WEIGHT`, swing priors], as in `joint_gait`.
+`KNEE_WEIGHT`, GRF rows * `GRF_WEIGHT`, swing priors], as in `joint_gait`; the standard errors
+take the knee rows (with the priors) and the GRF rows as two signals, each with its own residual
+variance (`least_squares(groups=...)`), so that they are those of this estimate whatever units
+the two signals are weighted in.
 
 Needs an OpenSim trial (every body's motion). The centres of pressure are `momentum_grf`'s
 (the angular momentum balance with the model's masses, not the fitted shank and foot masses).
@@ -121,8 +124,10 @@ def fit_joint_momentum(
     again = resumable(folder, resume)
     z0 = None if again else knee_swing.grid_start(swing_params, swing_residuals)
     grf_rows = 2 * train.stance.time.shape[0]
+    priors = int(swing_params.prior_residuals(swing_params.z0).shape[0])
+    knee_and_priors = np.r_[np.arange(knee_rows), knee_rows + grf_rows + np.arange(priors)]
     result = least_squares(jaxmbd.jit(residuals), swing_params, z0=z0, max_iter=max_iter, out=folder, resume=again, progress=progress,
-                           data_rows=knee_rows + grf_rows)  # fmt: skip
+                           data_rows=knee_rows + grf_rows, groups=[knee_and_priors, knee_rows + np.arange(grf_rows)])  # fmt: skip
     z = np.asarray(result.z)
     swing_fit = knee_swing_models.MultiSwingFit(block_result(result, swing_params, z), swing_params, model_class, refs, tuple(swings[:1]), prog)
     knee_report, knee_curves = knee_swing_models.main_figures(swing_fit, swings[1])

@@ -104,6 +104,29 @@ def test_least_squares_by_blocks_takes_each_block_where_its_fit_alone_goes():
     assert len(shared.history) != len(joint.history)
 
 
+def test_block_standard_errors_are_each_block_fitted_alone():
+    """The second block's rows weighted by 100 (a unit change, as deg against body weights):
+    each block's standard errors, correlations and identifiability are those of that block
+    fitted alone, and the correlation between the blocks is zero. One pooled residual variance
+    would give the first block errors 100 times too large."""
+    from jaxmbd.fitting.optimize import Block
+
+    first, second, r1, r2 = _two_decays()
+    start = jnp.asarray([0.0, 3.0, 2.0, 0.01])
+    alone = [least_squares(r, p, z0=start[s], max_iter=200, progress=False) for r, p, s in ((r1, first, slice(0, 2)), (r2, second, slice(2, 4)))]
+    residuals = lambda z: jnp.concatenate([r1(z[:2]), 100.0 * r2(z[2:])])
+    blocks = [Block("one", range(40), [0, 1]), Block("two", range(40, 80), [2, 3])]
+    joint = least_squares(residuals, concatenated(first, second), z0=start, max_iter=200, progress=False, blocks=blocks)
+    for a in alone:
+        for name in a.names:
+            np.testing.assert_allclose(joint.stderr[name], a.stderr[name], rtol=1e-6)
+    corr = np.asarray(joint.correlation)
+    np.testing.assert_allclose(corr[:2, :2], alone[0].correlation, atol=1e-8)
+    np.testing.assert_allclose(corr[2:, 2:], alone[1].correlation, atol=1e-8)
+    np.testing.assert_allclose(corr[:2, 2:], 0.0, atol=1e-9)
+    assert joint.identifiability == ()
+
+
 def test_least_squares_refuses_blocks_that_are_not_independent(tmp_path):
     from jaxmbd.fitting.optimize import Block
 

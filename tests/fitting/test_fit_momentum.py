@@ -21,7 +21,6 @@ from jaxmbd.datasets import read_osim
 from jaxmbd.fitting.problems import foot_contact, joint_gait, joint_momentum, knee_swing, knee_swing_models, momentum_grf
 from jaxmbd.fitting.problems.foot_contact_data import coordinate_splines
 
-from helpers import weakly_determined
 from helpers.interrupt import run_interrupted
 
 IK, GRF, OSIM = (SUBJECT01 / "subject01_walk_IK.mot", SUBJECT01 / "subject01_walk_grf.mot", SUBJECT01 / "subject01.osim")
@@ -83,7 +82,9 @@ def test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses(stances):
 @pytest.mark.slow  # one joint fit, about a minute
 def test_cli_joint_momentum_fit_of_subject01(tmp_path):
     """One parameter vector: held-out stride knee RMSE 1.00 deg, held-out vertical GRF r 0.997 /
-    3.0 % BW, CoP 2.0 cm when written; the report says how the signals are coupled."""
+    3.0 % BW, CoP 2.0 cm when written; the report says how the signals are coupled. The shank
+    mass's standard error, with the knee and GRF rows each at their own residual variance, was
+    0.22 kg (3.50 kg fitted)."""
     out = tmp_path / "joint"
     files = ["--ik", str(IK), "--grf", str(GRF), "--model", str(OSIM)]
     assert cli.main(["fit", "--problem", "joint", *files, "--stance", "momentum", "--out", str(out), "--no-progress"]) == 0
@@ -93,7 +94,7 @@ def test_cli_joint_momentum_fit_of_subject01(tmp_path):
     assert report["heldout_cop_rms_m"] < 0.03 and "centre_of_pressure" in report
     assert "shank and foot masses enter both signals" in report["coupling"]
     stderr = {p["name"]: p["stderr"] for p in report["fit"]["parameters"]}
-    assert 0 < stderr["bodies.shank.mass"] < 0.2 and (out / "joint_fit.png").is_file()
+    assert 0.1 < stderr["bodies.shank.mass"] < 0.4 and (out / "joint_fit.png").is_file()
 
 
 @pytest.mark.slow  # three runs of a short joint fit, about two minutes
@@ -117,13 +118,14 @@ def test_synthetic_recovery_of_the_momentum_joint_fit(stances):
     """subject01's right stride with its knee angles made by the engine (linear class, shank mass
     +10 % and foot mass -10 % of their priors) and its stance's ground reaction from the momentum
     balance with those masses and the real stance's heel-strike delay, 0.5 deg and 2 % BW noise.
-    The delay comes back within 2 ms, and every parameter is within 3 standard errors of its
-    truth or named in a weakly determined combination of the report. When written, the masses came
-    back 2.6 standard errors off (shank 3.61 kg for 3.94, foot 1.51 for 1.36; c 2.9, theta0 2.0
-    off) and the report named them, with k, c, theta0 and the inertias, in weak combinations: on
-    one swing the masses are not identified, and the GRF rows, at their weights, add almost
-    nothing (docs/fitting.md). (`test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses`
-    checks the momentum balance itself.)"""
+    The delay comes back within 2 ms, and every parameter, those the report names in weakly
+    determined combinations included, is within 3 standard errors of its truth (the knee rows
+    and the GRF rows each with their own residual variance). Measured: shank 3.61 +- 0.51 kg for
+    3.94 and foot 1.51 +- 0.22 kg for 1.36, 0.64 and 0.65 standard errors off; no parameter more
+    than 0.73 off. With one pooled variance the errors were four times smaller and the masses 2.6
+    off: the GRF rows, small in their units, diluted it (docs/fitting.md).
+    (`test_scaled_masses_equal_the_momentum_of_a_model_with_those_masses` checks the momentum
+    balance itself.)"""
     strides = joint_gait.opensim_strides(IK, GRF, OSIM)
     train, heldout = strides["r"][0], strides["l"][0]
     linear = knee_swing_models.MODEL_CLASSES["linear"]
@@ -151,11 +153,9 @@ def test_synthetic_recovery_of_the_momentum_joint_fit(stances):
     fit = joint_momentum.fit_joint_momentum(joint_gait.Stride(stance, swing), heldout, IK, OSIM, model_class=linear, progress=False)
     result = fit.result
     assert abs(fit.report["strike_delay_s"] - real.strike_delay) <= 0.002
-    flagged = weakly_determined(result, params.names)
     for name in params.names:
         off = abs(result.values[name] - values[name]) / result.stderr[name]
-        assert name in flagged or off <= 3.0, (name, result.values[name], values[name], result.stderr[name])
-    assert {"bodies.shank.mass", "bodies.foot.mass"} <= flagged, result.identifiability  # not called identifiable
+        assert off <= 3.0, (name, result.values[name], values[name], result.stderr[name])
 
 
 def test_cli_refuses_the_momentum_stance_without_whole_body_motion(tmp_path, capsys):

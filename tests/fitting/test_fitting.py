@@ -120,6 +120,43 @@ def test_least_squares_matches_closed_form_with_textbook_errors():
     assert result.identifiability == ()
 
 
+def test_grouped_standard_errors_are_the_spread_of_the_estimate():
+    """Two signals of one line y = a + b x, 0.05 and 2.0 of noise, fitted with unit weights (the
+    rows in their units): over 4000 noise draws the estimates' spread is the grouped sandwich
+    error (each signal with its own variance) to Monte Carlo accuracy (measured within 2.5 %),
+    while one pooled s^2 is 36 % off; with the noisy signal's rows weighted by 100 (another
+    unit) the estimate's spread changes, the grouped errors follow it and the pooled ones are
+    55 % off."""
+    from jaxmbd.fitting.uncertainty import uncertainty
+
+    rng = np.random.default_rng(3)
+    x1, x2 = np.linspace(0.0, 1.0, 30), np.linspace(0.0, 2.0, 10)
+    X = np.vstack([np.column_stack([np.ones_like(x1), x1]), np.column_stack([np.ones_like(x2), x2])])
+    sd = np.r_[np.full(30, 0.05), np.full(10, 2.0)]
+    groups = [np.arange(30), np.arange(30, 40)]
+    for weight in (1.0, 100.0):
+        w = np.r_[np.ones(30), np.full(10, weight)]
+        Xw = X * w[:, None]
+        draws = X @ [1.5, 0.7] + sd[None, :] * rng.normal(size=(4000, 40))
+        coef = np.linalg.lstsq(Xw, (draws * w[None, :]).T, rcond=None)[0].T  # (4000, 2)
+        spread = coef.std(axis=0)
+        grouped, pooled = [], []
+        for y in draws[:200]:
+            c = np.linalg.lstsq(Xw, y * w, rcond=None)[0]
+            r = (Xw @ c - y * w)
+            grouped.append(uncertainty(Xw, r, c, ["a", "b"], groups=groups).stderr)
+            pooled.append(uncertainty(Xw, r, c, ["a", "b"]).stderr)
+        np.testing.assert_allclose(np.sqrt(np.mean(np.square(grouped), axis=0)), spread, rtol=0.08)
+        assert np.max(np.abs(np.sqrt(np.mean(np.square(pooled), axis=0)) / spread - 1)) > 0.3  # measured 0.36, 0.55
+
+
+def test_groups_must_partition_the_rows():
+    from jaxmbd.fitting.uncertainty import uncertainty
+
+    with pytest.raises(ValueError, match="each of the 4 residual rows once"):
+        uncertainty(np.eye(4)[:, :2], np.ones(4), [1.0, 1.0], ["a", "b"], groups=[[0, 1], [1, 2, 3]])
+
+
 @pytest.mark.parametrize("log_b0", [0.0, -800.0])  # b from 1, or from exp(-800) = 0 exactly (underflowed)
 def test_parameter_at_its_bound_keeps_its_sensitivity(log_b0):
     """A falling line y = a + b x fitted with b > 0 (log): b ends at 0, a at the mean of y, and
