@@ -18,7 +18,8 @@ A start of target values and rates is put in place by adding the targets as driv
 values and rates and assembling the state onto the constraints (`jaxmbd.assemble`); what the
 targets leave free keeps the model's q0, qd0 as nearly as the constraints allow. Residuals are
 sqrt(weight) (fitted - measured) in each target's config unit (deg, mm, ...), so the unit sets
-the scale of a term; priors follow.
+the scale of a term; priors follow. The standard errors give each target its own residual
+variance (`ConfigFit.groups`), so that they do not depend on those units.
 """
 
 import math
@@ -158,8 +159,11 @@ def _weighted(cfg: FitConfig, fitted, measured):
 
 class ConfigFit:
     """The fit of a `FitConfig`: `params` (the config's parameters, then, with initial =
-    "fitted", each training window's start values and rates), `residuals` z -> (n,) and `rows`
-    (its data rows); `starts(z)` the start of each training window."""
+    "fitted", each training window's start values and rates), `residuals` z -> (n,), `rows`
+    (its data rows) and `groups` (each target's rows over the training windows, the priors with
+    the first target's: each has its own residual variance in the standard errors, so that they
+    do not depend on the targets' units; None for one target); `starts(z)` the start of each
+    training window."""
 
     def __init__(self, cfg: FitConfig):
         self.cfg, self.windows = cfg, Windows(cfg)
@@ -171,6 +175,16 @@ class ConfigFit:
         self.params = ParameterSet(cfg.model, [*cfg.params.parameters, *extra], prior_weight=cfg.params.prior_weight) if extra else cfg.params
         measured = [[samples(t, w)[1] for t in cfg.targets] for w in cfg.train]
         self.rows = sum(len(m) for group in measured for m in group)
+        self.groups = None
+        if len(cfg.targets) > 1:
+            rows, start = [[] for _ in cfg.targets], 0
+            for group in measured:
+                for k, m in enumerate(group):
+                    rows[k].append(np.arange(start, start + len(m)))
+                    start += len(m)
+            priors = int(self.params.prior_residuals(self.params.z0).shape[0])
+            rows[0].append(self.rows + np.arange(priors))
+            self.groups = [np.concatenate(r) for r in rows]
 
         def residuals(z):
             model = self.params.apply(None, z)
@@ -195,9 +209,9 @@ class ConfigFit:
         cfg, steps = self.cfg, self.cfg.max_iter if max_iter is None else max_iter
         if cfg.method == "lm":
             return least_squares(self.residuals, self.params, max_iter=steps, tol=cfg.tol, out=out, resume=resume, progress=progress,
-                                 data_rows=self.rows)  # fmt: skip
+                                 data_rows=self.rows, groups=self.groups)  # fmt: skip
         return minimize(forward_mode_loss(self.residuals), self.params, optimizer=cfg.method, steps=steps, learning_rate=cfg.learning_rate, tol=cfg.tol,
-                        residuals=self.residuals, out=out, resume=resume, progress=progress)  # fmt: skip
+                        residuals=self.residuals, out=out, resume=resume, progress=progress, groups=self.groups)  # fmt: skip
 
     def heldout_start(self, model, w):
         """The start of held-out window `w` for `model`: with initial = "fitted", the start values

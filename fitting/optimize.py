@@ -458,13 +458,15 @@ def minimize(
     loss: Callable[[jax.Array], jax.Array], params: ParameterSet, *, optimizer: str = "adam", steps: int = 500,
     learning_rate: float = 1e-2, tol: float = 1e-12, residuals: Callable[[jax.Array], jax.Array] | None = None,
     z0: ArrayLike | None = None, out: str | os.PathLike[str] | None = None, resume: bool = False, progress: bool = True,
+    groups: Sequence[ArrayLike] | None = None,
 ) -> FitResult:
     """Minimise a scalar loss(z) with optax: "adam" (cosine-decayed learning rate) or "lbfgs"
     (with optax's zoom line search).
 
     Stops after `steps`, when the loss changes by less than `tol` (relative) over 10 iterations,
     or with status "diverged" on a non-finite or exploding loss, keeping the best point.
-    `residuals` (optional, z -> (n,)) gives standard errors and identifiability at the end.
+    `residuals` (optional, z -> (n,)) gives standard errors and identifiability at the end
+    (`groups` as in `least_squares`).
     Checkpoint and `resume` as in `least_squares`, the optimiser state included; Adam's
     learning-rate schedule depends on `steps`, so a resumed Adam fit needs the same `steps`.
     """
@@ -529,4 +531,4 @@ def minimize(
     if residuals is not None:
         r = np.asarray(jaxmbd.jit(residuals)(jnp.asarray(best_z)))
         jac = np.asarray(jaxmbd.jit(jax.jacfwd(residuals))(jnp.asarray(jac_at)))
-    return _result(params, best_z, history, status, message, r, jac, None, jac_at, bounded)
+    return _result(params, best_z, history, status, message, r, jac, None, jac_at, bounded, groups)

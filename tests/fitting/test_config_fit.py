@@ -86,6 +86,33 @@ def test_simulated_target_matches_small_angle_closed_form(tmp_path):
     np.testing.assert_allclose(np.asarray(fitted), expected, atol=CLOSED_FORM_TOL, err_msg="rod angle (rad)")
 
 
+def test_a_second_target_in_other_units_leaves_the_standard_errors(tmp_path):
+    """The rod angle fitted alone, then with a second target of 1e-6 weight (its rows all but
+    zero, as a signal weighted in an unsuited unit): the same parameters and, each target with
+    its own residual variance, the same standard errors to 1e-4. One pooled variance would make
+    them 1.4 times smaller (the second target's rows doubling the count)."""
+    data = load_script("examples/pendulum_fit_data.py", "pendulum_fit_data")
+    t, deg = data.measured(seed=7, t1=1.0)
+    _write_csv(tmp_path / "data.csv", t, deg)
+    second = """
+[[target]]
+name = "rod_angle_again"
+file = "data.csv"
+column = "rod_angle_deg"
+unit = "deg"
+coordinate = "rod.phi"
+weight = 1e-6
+"""
+    results = []
+    for extra in ("", second):
+        fit = config_fit.ConfigFit(load_fit_config(_config(tmp_path, "data.csv", train="[[0.0, 1.0]]", initial="measured", extra=extra)))
+        results.append(fit.run(progress=False, max_iter=8))
+    alone, both = results
+    for name in alone.names:
+        np.testing.assert_allclose(both.values[name], alone.values[name], rtol=1e-5)
+        np.testing.assert_allclose(both.stderr[name], alone.stderr[name], rtol=1e-4)
+
+
 @pytest.mark.slow  # a study (17 s)
 def test_synthetic_recovery_within_three_standard_errors(tmp_path):
     """Engine data with k = 2 N m/rad, c = 0.1 N m s/rad and 0.5 deg of noise (another seed than
