@@ -56,15 +56,17 @@ def check_groups(groups: Sequence[npt.ArrayLike], n: int) -> None:
         raise ValueError(f"groups must take each of the {n} residual rows once")
 
 
-def _row_variances(r, u_kept, groups) -> np.ndarray:
-    """Each row's residual variance (n,): its group's |r_g|^2 / (n_g - p_g), p_g the leverage
-    (hat-matrix diagonal, from the kept left singular vectors u_kept (n, k)) of the group's rows."""
+def _row_variances(r, u_kept, p, groups) -> np.ndarray:
+    """Each row's residual variance (n,): |r|^2 / (n - p) without `groups`, else its group's
+    |r_g|^2 / (n_g - p_g), p_g the leverage (hat-matrix diagonal, from the kept left singular
+    vectors u_kept (n, k)) of the group's rows."""
     n = r.shape[0]
-    if groups is not None:
-        check_groups(groups, n)
+    if groups is None:
+        return np.full(n, float(r @ r) / max(n - p, 1))
+    check_groups(groups, n)
     leverage = np.sum(u_kept**2, axis=1)
     out = np.empty(n)
-    for rows in [np.arange(n)] if groups is None else groups:
+    for rows in groups:
         rows = np.asarray(rows, int)
         dof = max(rows.size - float(np.sum(leverage[rows])), 1.0)
         out[rows] = float(r[rows] @ r[rows]) / dof
@@ -97,7 +99,7 @@ def uncertainty(
     u, s, vt = np.linalg.svd(jac, full_matrices=False)
     keep = s > s[0] * 1e-12 if s.size and s[0] > 0 else np.zeros_like(s, bool)
     inverse = (vt[keep].T / s[keep] ** 2) @ vt[keep]
-    row_variance = _row_variances(r, u[:, keep], groups)
+    row_variance = _row_variances(r, u[:, keep], p, groups)
     cov = inverse @ (jac.T * row_variance[None, :]) @ jac @ inverse
     stderr = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     # a parameter taking part in a null direction of the whole Jacobian is not determined at all
