@@ -182,8 +182,7 @@ class ConfigFit:
                 for k, m in enumerate(group):
                     rows[k].append(np.arange(start, start + len(m)))
                     start += len(m)
-            priors = int(self.params.prior_residuals(self.params.z0).shape[0])
-            rows[0].append(self.rows + np.arange(priors))
+            rows[0].append(self.rows + np.arange(self.params.nprior))
             self.groups = [np.concatenate(r) for r in rows]
 
         def residuals(z):

@@ -317,6 +317,11 @@ class ParameterSet:
         new = array.at[index].set(value) if index else jnp.broadcast_to(value, array.shape).astype(array.dtype)
         return eqx.tree_at(leaf.where, model, new)
 
+    @property
+    def nprior(self) -> int:
+        """How many rows `prior_residuals` has: the scalars with a prior."""
+        return sum(int(np.size(v)) for p, v in zip(self.parameters, self.split(jnp.asarray(self.z0))) if p.prior is not None)
+
     def prior_residuals(self, z: jax.Array) -> jax.Array:
         """(value - mean) / sd * sqrt(prior_weight) for every scalar with a prior, (nprior,)."""
         terms = []

@@ -203,8 +203,7 @@ def blocks(swing_params: ParameterSet, contact_params: ParameterSet, knee_rows: 
     """The swing and contact `Block`s of the joint residual vector [knee rows, GRF rows, swing
     priors, contact priors] over z = [swing, contact]: with their own Levenberg-Marquardt damping
     and stop test, each block takes the path of its problem fitted alone."""
-    swing_priors = int(swing_params.prior_residuals(swing_params.z0).shape[0])
-    contact_priors = int(contact_params.prior_residuals(contact_params.z0).shape[0])
+    swing_priors, contact_priors = swing_params.nprior, contact_params.nprior
     split = len(swing_params.z0)
     prior0 = knee_rows + grf_rows
     swing = Block("swing", [*range(knee_rows), *range(prior0, prior0 + swing_priors)], range(split))

@@ -124,8 +124,7 @@ def fit_joint_momentum(
     again = resumable(folder, resume)
     z0 = None if again else knee_swing.grid_start(swing_params, swing_residuals)
     grf_rows = 2 * train.stance.time.shape[0]
-    priors = int(swing_params.prior_residuals(swing_params.z0).shape[0])
-    knee_and_priors = np.r_[np.arange(knee_rows), knee_rows + grf_rows + np.arange(priors)]
+    knee_and_priors = np.r_[np.arange(knee_rows), knee_rows + grf_rows + np.arange(swing_params.nprior)]
     result = least_squares(jaxmbd.jit(residuals), swing_params, z0=z0, max_iter=max_iter, out=folder, resume=again, progress=progress,
                            data_rows=knee_rows + grf_rows, groups=[knee_and_priors, knee_rows + np.arange(grf_rows)])  # fmt: skip
     z = np.asarray(result.z)

@@ -334,7 +334,7 @@ def fit_problem(problem: ResidualProblem, free: Sequence[str] = DEFAULT_FREE, *,
     rows = 3 * len(problem.time)  # identifiability from the pelvis residuals alone
     # each residual component (tx, ty, tilt: rows interleaved) its own variance in the errors;
     # the total-mass row and the priors with tx's
-    extra = rows + np.arange(1 + int(params.prior_residuals(params.z0).shape[0]))
+    extra = rows + np.arange(1 + params.nprior)
     groups = [np.r_[np.arange(0, rows, 3), extra], np.arange(1, rows, 3), np.arange(2, rows, 3)]
     result = least_squares(residuals, params, max_iter=max_iter, tol=tol, out=out, resume=resume, progress=progress, data_rows=rows,
                            groups=groups)  # fmt: skip
