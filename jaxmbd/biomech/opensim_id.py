@@ -313,10 +313,8 @@ def _finish(p: _Prepared, reactions, engine: dict) -> InverseDynamicsResult:
     """The generalized forces of a prepared trial from its driver reactions (n, ndriver), checked
     and reported (`engine`: the compile and solve times of its batch)."""
     sag, osim, ts, loads, notes = p.sag, p.osim, p.ts, p.loads, p.notes
-    forces = sag.generalized_forces(reactions, p.engine_model.driver_names, p.jacobian)
-    index = [sag.coordinates.index(name) for name in sag.in_plane]
+    values = sag.generalized_forces(reactions, p.engine_model.driver_names, p.jacobian)  # (n, len(in_plane))
     columns = tuple(name + ("_moment" if osim.coordinates[name].motion_type == ROTATIONAL else "_force") for name in sag.in_plane)
-    values = forces[:, index]
 
     body_mass = osim.total_mass if p.mass is None else float(p.mass)
     notes += _guards(sag, ts, columns, values, loads, body_mass)

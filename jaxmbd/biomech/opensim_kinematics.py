@@ -13,6 +13,7 @@ milliseconds (tests/biomechanics/test_opensim_model.py checks it against OpenSim
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -112,14 +113,42 @@ class ModelKinematics:
         p = link.parent_origin + (translation - back) @ link.parent_rotation.T
         return r, p
 
+    def driven_by(self, k: int) -> tuple[str, ...]:
+        """The child bodies of the joints with an axis driven by coordinate `k` (file order)."""
+        return tuple(link.child for link in self._links if any(index == k for _, _, index, _ in link.axes))
+
+    def moved_by(self, k: int) -> frozenset[str]:
+        """The bodies whose pose depends on coordinate `k`: the subtrees of `driven_by(k)`."""
+        moved, driven = set(), self.driven_by(k)
+        for link in self._links:  # parents come first
+            if link.parent in moved or link.child in driven:
+                moved.add(link.child)
+        return frozenset(moved)
+
+    def relative_transforms(self, c: np.ndarray, children: Sequence[str] | None = None) -> dict[str, tuple]:
+        """{child body: (R (..., 3, 3), p (..., 3))} of each joint (or of the joints of
+        `children`) in its parent body for coordinates c (..., ncoord)."""
+        c = np.asarray(c, dtype=float)
+        return {link.child: self.joint_transform(link, c) for link in self._links if children is None or link.child in children}
+
+    def compose(self, relative: dict[str, tuple], base: dict[str, tuple] | None = None, moved: frozenset[str] = frozenset()) -> dict[str, tuple]:
+        """{body: (R (..., 3, 3), origin (..., 3))} in the ground frame from the joints'
+        `relative_transforms`. With `base` (an earlier `compose`), only the bodies in `moved`
+        are composed; the others are `base`'s entries (all shapes broadcast)."""
+        out = {"ground": (np.eye(3), np.zeros(3))}
+        for link in self._links:
+            if base is not None and link.child not in moved:
+                out[link.child] = base[link.child]
+                continue
+            (rp, pp), (r, p) = out[link.parent], relative[link.child]
+            out[link.child] = (rp @ r, pp + np.einsum("...ij,...j->...i", rp, p))
+        return out
+
     def transforms(self, c: np.ndarray) -> dict[str, tuple]:
         """{body: (R (..., 3, 3), origin (..., 3))} in the ground frame for coordinates c
         (..., ncoord)."""
         c = np.asarray(c, dtype=float)
         batch = c.shape[:-1]
-        out = {"ground": (np.broadcast_to(np.eye(3), batch + (3, 3)), np.zeros(batch + (3,)))}
-        for link in self._links:
-            rp, pp = out[link.parent]
-            r, p = self.joint_transform(link, c)
-            out[link.child] = (rp @ r, pp + np.einsum("...ij,...j->...i", rp, p))
+        out = self.compose(self.relative_transforms(c))
+        out["ground"] = (np.broadcast_to(np.eye(3), batch + (3, 3)), np.zeros(batch + (3,)))
         return out

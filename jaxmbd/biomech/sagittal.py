@@ -162,26 +162,31 @@ class SagittalModel:
     def pose(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(g (..., njoint, 3), q (..., nbody, 3)) for coordinates c (..., ncoord): the driven
         joint quantities [x m, y m, angle rad] and the planar body coordinates."""
-        transforms = self.kinematics.transforms(c)
-        batch = np.shape(c)[:-1]
-        phi, origin = {"ground": np.zeros(batch)}, {"ground": np.zeros(batch + (2,))}
-        turn = {"ground": np.broadcast_to(np.eye(3), batch + (3, 3))}
+        g, q, _ = self._planar(self.kinematics.transforms(c), np.shape(c)[:-1], range(len(self.bodies)), {})
+        return g, q
+
+    def _planar(self, transforms: dict, batch: tuple, rows: Sequence[int], known: dict) -> tuple[np.ndarray, np.ndarray, dict]:
+        """(g (..., len(rows), 3), q (..., len(rows), 3), {body: phi (...,)}) of the planar bodies
+        `rows` (parents first) from OpenSim body `transforms` (`ModelKinematics.transforms`);
+        the angle of a parent outside `rows` comes from `known` {body: phi (...,)}."""
+        phi = {"ground": np.zeros(batch)} | known
         g, q = [], []
-        for body in self.bodies:
-            r, p = transforms[body.name]
-            turn[body.name] = r @ self.default_pose[body.name][0].T
-            relative = np.swapaxes(turn[body.parent], -1, -2) @ turn[body.name]
-            angle = np.arctan2(relative[..., 1, 0], relative[..., 0, 0])
+        for j in rows:
+            body = self.bodies[j]
+            (r, p), (rp, pp) = transforms[body.name], transforms[body.parent]
+            # the body's x axis in its parent's planar frame: the turn from the default pose, R R_default^T
+            x_axis = r @ self.default_pose[body.name][0][0]
+            cos_sin = np.einsum("...ij,...i->...j", rp @ self.default_pose[body.parent][0][:2].T, x_axis)
+            angle = np.arctan2(cos_sin[..., 1], cos_sin[..., 0])
             phi[body.name] = phi[body.parent] + angle
-            origin[body.name] = p[..., :2]
-            offset = rotate(-phi[body.parent], origin[body.name] - origin[body.parent])
+            offset = rotate(-phi[body.parent], p[..., :2] - pp[..., :2])
             g.append(np.concatenate([offset, angle[..., None]], axis=-1))
-            centre = origin[body.name] + rotate(phi[body.name], np.broadcast_to(body.com, batch + (2,)))
+            centre = p[..., :2] + rotate(phi[body.name], np.broadcast_to(body.com, batch + (2,)))
             q.append(np.concatenate([centre, phi[body.name][..., None]], axis=-1))
-        return np.stack(g, axis=-2), np.stack(q, axis=-2)
+        return np.stack(g, axis=-2), np.stack(q, axis=-2), phi
 
     def states(self, spline: Callable[[np.ndarray], np.ndarray], times: npt.ArrayLike) -> tuple[PlanarStates, np.ndarray]:
-        """(`PlanarStates`, d g / d c (n, njoint, 3, ncoord)) along the coordinate trajectory
+        """(`PlanarStates`, d g / d c (n, njoint, 3, len(in_plane))) along the coordinate trajectory
         `spline` (a callable t (n,) -> c (n, ncoord), such as `jaxmbd.datasets.natural_spline`)
         at `times` (n,) s.
 
@@ -210,14 +215,29 @@ class SagittalModel:
             start += ti.size
         return out
 
-    def joint_jacobian(self, c: np.ndarray) -> np.ndarray:
-        """d g / d c (n, njoint, 3, ncoord) at coordinates c (n, ncoord), central differences."""
+    def joint_jacobian(self, c: np.ndarray, coordinates: Sequence[str] | None = None) -> np.ndarray:
+        """d g / d c (n, njoint, 3, len(coordinates)) at coordinates c (n, ncoord) by central
+        differences, for the named `coordinates` (default `in_plane`). Moving a coordinate
+        recomputes only its own joints' transforms and the poses of the bodies below them; no
+        other joint's g depends on it."""
         c = np.asarray(c, dtype=float)
-        n, m = c.shape
-        delta = COORDINATE_STEP * np.eye(m)
-        moved = np.concatenate([c[:, None, :] + delta, c[:, None, :] - delta], axis=1)  # (n, 2m, m)
-        g = self.pose(moved)[0]
-        return np.moveaxis((g[:, :m] - g[:, m:]) / (2 * COORDINATE_STEP), 1, -1)
+        kin, names = self.kinematics, self.in_plane if coordinates is None else tuple(coordinates)
+        relative = kin.relative_transforms(c)
+        base = kin.compose(relative)
+        phi = self._planar(base, c.shape[:-1], range(len(self.bodies)), {})[2]
+        out = np.zeros(c.shape[:1] + (len(self.bodies), 3, len(names)))
+        for column, name in enumerate(names):
+            k = self.coordinates.index(name)
+            moved = kin.moved_by(k)
+            rows = [j for j, body in enumerate(self.bodies) if body.name in moved]
+            if not rows:
+                continue
+            shifted = c + np.array([COORDINATE_STEP, -COORDINATE_STEP])[:, None, None] * np.eye(c.shape[1])[k]  # (2, n, ncoord)
+            transforms = kin.compose(relative | kin.relative_transforms(shifted, kin.driven_by(k)), base, moved)
+            known = {body.name: phi[body.name] for body in self.bodies if body.name not in moved}
+            g = self._planar(transforms, shifted.shape[:-1], rows, known)[0]
+            out[..., column][:, rows] = (g[0] - g[1]) / (2 * COORDINATE_STEP)
+        return out
 
     # the engine model --------------------------------------------------------------------------
     def driver_names(self, body: PlanarBody) -> tuple[str, str, str]:
@@ -256,9 +276,9 @@ class SagittalModel:
         return mb.build()
 
     def generalized_forces(self, driver_reactions: npt.ArrayLike, driver_names: Sequence[str], jacobian: np.ndarray) -> np.ndarray:
-        """Q (n, ncoord): the generalized force of every OpenSim coordinate, N m or N, from the
-        engine's driver reactions (n, ndriver) named `driver_names` and the Jacobian d g / d c
-        (n, njoint, 3, ncoord) of `states`."""
+        """Q (n, ncolumn): the generalized force, N m or N, of each coordinate that the Jacobian
+        d g / d c (n, njoint, 3, ncolumn) of `states` holds (`in_plane`), from the engine's
+        driver reactions (n, ndriver) named `driver_names`."""
         where = {name: k for k, name in enumerate(driver_names)}
         r = np.stack([np.asarray(driver_reactions)[:, [where[n] for n in self.driver_names(b)]] for b in self.bodies], axis=1)
         return np.einsum("njk,njkc->nc", r, jacobian)

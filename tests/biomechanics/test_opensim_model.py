@@ -167,3 +167,23 @@ def test_a_model_whose_knee_lost_its_place_is_refused(tmp_path):
     target.write_text(text)
     with pytest.raises(PlausibilityError, match="thigh 'femur_r'.* 0.0"):
         check_segments(SagittalModel(read_osim(target)))
+
+
+@needs_models
+@pytest.mark.parametrize("model", ALL)
+def test_joint_jacobian_equals_central_differences_of_the_whole_pose(model):
+    """The Jacobian that moves only the bodies below each coordinate's joint equals central
+    differences of every joint quantity over the whole model, column by column, and the rows it
+    skips are the ones those differences leave at zero."""
+    sag = SagittalModel(read_osim(os.path.join(MODELS, model)))
+    c = sag.kinematics.default + np.random.default_rng(5).uniform(-0.4, 0.4, (6, len(sag.coordinates)))
+    step = 1e-6
+    whole = np.stack([(sag.pose(c + step * e)[0] - sag.pose(c - step * e)[0]) / (2 * step) for e in np.eye(len(sag.coordinates))], axis=-1)
+    scale = np.abs(whole).max()
+    np.testing.assert_allclose(sag.joint_jacobian(c, sag.coordinates), whole, rtol=0, atol=1e-8 * scale)
+    index = [sag.coordinates.index(name) for name in sag.in_plane]
+    np.testing.assert_allclose(sag.joint_jacobian(c), whole[..., index], rtol=0, atol=1e-8 * scale)
+    for k, name in enumerate(sag.coordinates):
+        moved = sag.kinematics.moved_by(k)
+        still = [j for j, body in enumerate(sag.bodies) if body.name not in moved]
+        assert np.all(whole[:, still, :, k] == 0.0), name
