@@ -25,7 +25,6 @@ import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-import equinox as eqx
 import numpy as np
 
 from jaxmbd import Model, PiecewiseLinear, Spline
@@ -48,7 +47,7 @@ from jaxmbd.datasets.osim import ROTATIONAL
 from jaxmbd.files import open_atomic
 
 from . import checks
-from .batched import SMALLEST_LENGTH, bucket, driver_reactions, pad_knots, pad_rows, pad_samples, unpad_functions
+from .batched import SMALLEST_LENGTH, bucket, driver_reactions, pad_knots, pad_rows, pad_samples, unpad_functions, with_samples
 from .external_loads import STANCE_FORCE, applied_loads, loads_by_nearest_body
 from .sagittal import PlanarStates, SagittalModel
 
@@ -286,7 +285,7 @@ def _template(kind):
 def _host_function(kind, t, values):
     """A `Spline` or `PiecewiseLinear` through host arrays t, values (n,): the builder stacks the
     functions of a driver family before they go to the device, so no array goes there alone."""
-    return eqx.tree_at(lambda f: (f.t, f.values), _template(kind), (np.asarray(t, float), np.asarray(values, float)))
+    return with_samples(_template(kind), np.asarray(t, float), np.asarray(values, float))
 
 
 def _build(p: _Prepared, states, jacobian) -> None:
