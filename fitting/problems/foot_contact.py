@@ -246,6 +246,13 @@ def grf_residuals(model: Model, stance: Stance, ap_weight: float = 1.0) -> Float
     return jnp.concatenate([(p["fy"] - stance.fy) / scale, ap_weight * (p["fx"] - stance.fx) / scale])
 
 
+def grf_groups(n: int, offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The rows (vertical, anterior-posterior) of `grf_residuals` of n samples placed from row
+    `offset`: two signals, each with its own residual variance in the standard errors. Both are
+    in body weights, but the models miss them by different amounts."""
+    return offset + np.arange(n), offset + n + np.arange(n)
+
+
 def level(stance: Stance, reference: Stance, model: Model, rotate: bool = False) -> Stance:
     """`stance` with its foot raised by the mean difference (m) of the contacts' deepest
     penetration in stance between it and `reference`: the foot height calibrated from the
@@ -346,8 +353,10 @@ def fit_grf(
 
         folder = None if out is None else start_folder(out, k)
         again = resumable(folder, resume)
-        result = least_squares(jaxmbd.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * train.time.shape[0],
-                               out=folder, resume=again)  # fmt: skip
+        n = train.time.shape[0]
+        vertical, ap = grf_groups(n)
+        result = least_squares(jaxmbd.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * n,
+                               out=folder, resume=again, groups=[np.r_[vertical, 2 * n + np.arange(params.nprior)], ap])  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:
             best = (cost, result, params)

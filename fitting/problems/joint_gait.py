@@ -183,9 +183,10 @@ def fit_joint(
             zs0 = knee_swing.grid_start(swing_params, swing_residuals)
         z0 = None if again else jnp.concatenate([jnp.asarray(zs0), contact_params.z0])
         grf_rows = 2 * train.stance.time.shape[0]
+        swing, contact = blocks(swing_params, contact_params, knee_rows, grf_rows)
         result = least_squares(residuals, joint, z0=z0, max_iter=max_iter, out=folder, resume=again, progress=progress,
-                               jacobian=jacobian, data_rows=knee_rows + grf_rows,
-                               blocks=blocks(swing_params, contact_params, knee_rows, grf_rows))  # fmt: skip
+                               jacobian=jacobian, data_rows=knee_rows + grf_rows, blocks=(swing, contact),
+                               groups=groups(swing, contact, knee_rows, grf_rows))  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:
             best = (cost, result, joint, base)
@@ -210,6 +211,13 @@ def blocks(swing_params: ParameterSet, contact_params: ParameterSet, knee_rows: 
     contact = Block("contact", [*range(knee_rows, prior0), *range(prior0 + swing_priors, prior0 + swing_priors + contact_priors)],
                     range(split, split + len(contact_params.z0)))  # fmt: skip
     return swing, contact
+
+
+def groups(swing: Block, contact: Block, knee_rows: int, grf_rows: int) -> list[np.ndarray]:
+    """The rows of each signal for the standard errors: the swing block's, the contact block's
+    vertical GRF rows with its priors, and its anterior-posterior GRF rows."""
+    _, ap = foot_contact.grf_groups(grf_rows // 2, knee_rows)
+    return [np.asarray(swing.rows, int), np.setdiff1d(np.asarray(contact.rows, int), ap), ap]
 
 
 def joint_residuals(
@@ -291,8 +299,9 @@ def weights(priors: str) -> dict[str, str]:
     standard errors treat the two signals (text)."""
     return {"knee_rows": f"{KNEE_WEIGHT:g} per deg of knee error at each sample",
             "grf_rows": f"{GRF_WEIGHT:g} per body weight of force error / sqrt(samples), vertical and AP", "priors": priors,
-            "standard_errors": "the knee rows and the GRF rows (each with the priors of its problem) have their own residual "
-            "variances, so the standard errors do not depend on these weights"}  # fmt: skip
+            "standard_errors": "the knee rows, the vertical GRF rows and the AP GRF rows (the priors with the knee rows and "
+            "the vertical rows of their problems) have their own residual variances, so the standard errors do not depend "
+            "on these weights"}  # fmt: skip
 
 
 def plot_joint(fit: JointFit, path: str | os.PathLike[str]) -> None:

@@ -126,7 +126,7 @@ def fit_joint_momentum(
     grf_rows = 2 * train.stance.time.shape[0]
     knee_and_priors = np.r_[np.arange(knee_rows), knee_rows + grf_rows + np.arange(swing_params.nprior)]
     result = least_squares(jaxmbd.jit(residuals), swing_params, z0=z0, max_iter=max_iter, out=folder, resume=again, progress=progress,
-                           data_rows=knee_rows + grf_rows, groups=[knee_and_priors, knee_rows + np.arange(grf_rows)])  # fmt: skip
+                           data_rows=knee_rows + grf_rows, groups=[knee_and_priors, *foot_contact.grf_groups(grf_rows // 2, knee_rows)])  # fmt: skip
     z = np.asarray(result.z)
     swing_fit = knee_swing_models.MultiSwingFit(block_result(result, swing_params, z), swing_params, model_class, refs, tuple(swings[:1]), prog)
     knee_report, knee_curves = knee_swing_models.main_figures(swing_fit, swings[1])

@@ -104,6 +104,18 @@ def test_least_squares_by_blocks_takes_each_block_where_its_fit_alone_goes():
     assert len(shared.history) != len(joint.history)
 
 
+def test_standard_error_groups_follow_the_joint_row_layout():
+    """Rows [knee (5), vertical GRF (3), AP GRF (3), swing priors (2), contact priors (4)]: the
+    swing block's rows, the vertical rows with the contact priors, and the AP rows alone."""
+    from jaxmbd.fitting.optimize import Block
+
+    swing = Block("swing", [*range(5), 11, 12], range(3))
+    contact = Block("contact", [*range(5, 11), *range(13, 17)], range(3, 7))
+    found = joint_gait.groups(swing, contact, knee_rows=5, grf_rows=6)
+    expected = [[0, 1, 2, 3, 4, 11, 12], [5, 6, 7, 13, 14, 15, 16], [8, 9, 10]]
+    assert [list(map(int, g)) for g in found] == expected
+
+
 def test_block_standard_errors_are_each_block_fitted_alone():
     """The second block's rows weighted by 100 (a unit change, as deg against body weights):
     each block's standard errors, correlations and identifiability are those of that block
