@@ -19,7 +19,14 @@ run the report's engine times give compilation apart from the solve. Agreement: 
 RMS difference (fraction of OpenSim's peak) of every column against OpenSim's output.
 
     python benchmarks/bench_inverse_dynamics.py [--quick] [--repeats R] [--strides N] [--data DIR]
-        [--baseline SRC]   # also time `python -m jaxmbd` of another source tree on `walk`
+        [--baseline-python PYTHON]
+
+`--baseline-python` names the interpreter of another environment with another jaxmbd installed
+(e.g. `python -m venv old && old/bin/pip install -e OLD_TREE`). Its runs (`baseline_cold`,
+`baseline_warm`) are interleaved with this environment's on every trial, and the report names
+the files its `jaxmbd`, `jaxmbd.datasets` and `jaxmbd.fitting` were imported from (refused when
+they are this environment's). Every jaxmbd run starts in the scratch folder, so that no source
+tree in the working folder shadows the installed package.
 """
 
 from __future__ import annotations
@@ -147,22 +154,44 @@ def build_trials(scratch: pathlib.Path, cycles: list[int], strides: int) -> dict
     return trials
 
 
-def _wall(command, env=None) -> tuple[float, str]:
+def _wall(command, env=None, cwd=None) -> tuple[float, str]:
     """(wall seconds, stdout) of a command in a new process; raises with its stderr on failure."""
     start = time.perf_counter()
-    done = subprocess.run(command, capture_output=True, text=True, env=env)
+    done = subprocess.run(command, capture_output=True, text=True, env=env, cwd=cwd)
     wall = time.perf_counter() - start
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(map(str, command))} failed ({done.returncode}):\n{done.stderr[-3000:]}")
     return wall, done.stdout
 
 
-def _jaxmbd_env(cache: pathlib.Path, pythonpath=None) -> dict:
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+def _jaxmbd_env(cache: pathlib.Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_COMPILATION_CACHE_DIR", "PYTHONPATH")}
     env["XDG_CACHE_HOME"] = str(cache)
-    if pythonpath:
-        env["PYTHONPATH"] = str(pythonpath)
     return env
+
+
+WHERE = ("import json, jaxmbd, jaxmbd.datasets, jaxmbd.fitting; "
+         "print(json.dumps({m.__name__: m.__file__ for m in (jaxmbd, jaxmbd.datasets, jaxmbd.fitting)}))")  # fmt: skip
+
+
+def imported_from(python: str, scratch: pathlib.Path) -> dict:
+    """{module: file} of the jaxmbd packages that `python` imports when started in `scratch`."""
+    return json.loads(_wall([python, "-c", WHERE], env=_jaxmbd_env(scratch / "cache" / "where"), cwd=scratch)[1].strip().splitlines()[-1])
+
+
+def _cold_warm(command, scratch, cache, read) -> list[dict]:
+    """A jaxmbd command run from `scratch` with an empty cache folder (cold), then again (warm):
+    {"wall_s": ..., **read(stdout)} of each run."""
+    shutil.rmtree(cache, ignore_errors=True)
+    runs = []
+    for _ in range(2):
+        wall, out = _wall(command, env=_jaxmbd_env(cache), cwd=scratch)
+        runs.append({"wall_s": wall, **read(out)})
+    return runs
+
+
+def _last_json(out: str) -> dict:
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def _agreement(ours_paths, theirs_paths) -> dict:
@@ -182,56 +211,48 @@ def _agreement(ours_paths, theirs_paths) -> dict:
     return {"worst_r": worst_r, "worst_rms_over_peak": worst_rms}
 
 
-def _single(name, setup, scratch, repeats, baseline) -> dict:
-    """OpenSim, then jaxmbd cold and warm (and the baseline source tree), each in new processes."""
-    python = sys.executable
-    jaxmbd = [python, "-m", "jaxmbd", "inverse-dynamics", "--setup", str(setup)]
-    opensim, cold, warm = [], [], []
+def _single(name, setup, scratch, repeats, pythons) -> dict:
+    """OpenSim, then jaxmbd cold and warm in each environment of `pythons` {label: interpreter},
+    each in new processes."""
+    row: dict = {"samples": len(_storage(setup.parent / "ik.mot").time), "opensim": []}
     for r in range(repeats):
-        wall, out = _wall([python, "-c", OPENSIM_RUNNER, str(setup)])
-        opensim.append({"wall_s": wall, **json.loads(out.strip().splitlines()[-1])})
-        cache = scratch / "cache" / f"{name}-{r}"
-        shutil.rmtree(cache, ignore_errors=True)
-        for runs in (cold, warm):
-            out_dir = setup.parent / "jaxmbd"
-            wall, _ = _wall([*jaxmbd, "--out", str(out_dir)], env=_jaxmbd_env(cache))
-            report = json.loads((out_dir / "report.json").read_text())
-            runs.append({"wall_s": wall, "engine_compile_s": report["engine"]["compile_s"], "engine_solve_s": report["engine"]["solve_s"],
-                         "padded_samples": report["engine"]["padded_samples"]})  # fmt: skip
-    row = {
-        "samples": len(_storage(setup.parent / "ik.mot").time),
-        "opensim": opensim, "jaxmbd_cold": cold, "jaxmbd_warm": warm,
-        "agreement": _agreement([setup.parent / "jaxmbd" / "inverse_dynamics.sto"], [setup.parent / "opensim_id.sto"]),
-    }  # fmt: skip
-    if baseline:
-        row["baseline_cold"] = [{"wall_s": _wall([*jaxmbd, "--out", str(setup.parent / "baseline")],
-                                                 env=_jaxmbd_env(scratch / "cache" / "baseline", baseline))[0]} for _ in range(repeats)]  # fmt: skip
+        wall, out = _wall([sys.executable, "-c", OPENSIM_RUNNER, str(setup)])
+        row["opensim"].append({"wall_s": wall, **_last_json(out)})
+        for label, python in pythons.items():
+            out_dir = setup.parent / label
+            command = [python, "-m", "jaxmbd", "inverse-dynamics", "--setup", str(setup), "--out", str(out_dir)]
+
+            def engine(_, out_dir=out_dir):
+                report = json.loads((out_dir / "report.json").read_text())["engine"]
+                return {"engine_compile_s": report["compile_s"], "engine_solve_s": report["solve_s"], "padded_samples": report["padded_samples"]}
+
+            for kind, run in zip(("cold", "warm"), _cold_warm(command, scratch, scratch / "cache" / f"{name}-{label}-{r}", engine)):
+                row.setdefault(f"{label}_{kind}", []).append(run)
+    row["agreement"] = _agreement([setup.parent / "jaxmbd" / "inverse_dynamics.sto"], [setup.parent / "opensim_id.sto"])
     best = lambda runs: min(x["wall_s"] for x in runs)
-    row["warm_over_opensim"] = best(warm) / best(opensim)
-    row["cold_over_opensim"] = best(cold) / best(opensim)
+    row["warm_over_opensim"] = best(row["jaxmbd_warm"]) / best(row["opensim"])
+    row["cold_over_opensim"] = best(row["jaxmbd_cold"]) / best(row["opensim"])
     return row
 
 
-def _batch(setups, scratch, repeats) -> dict:
-    """OpenSim's loop over the strides against jaxmbd's one batch, cold then warm."""
-    python = sys.executable
-    opensim, cold, warm = [], [], []
+def _batch(setups, scratch, repeats, pythons) -> dict:
+    """OpenSim's loop over the strides against jaxmbd's one batch (cold, then warm) in each
+    environment of `pythons`."""
+    row: dict = {"strides": len(setups), "samples": [len(_storage(s.parent / "ik.mot").time) for s in (setups[0], setups[-1])],
+                 "opensim_loop": []}  # fmt: skip
     for r in range(repeats):
-        wall, out = _wall([python, "-c", OPENSIM_RUNNER, *map(str, setups)])
-        opensim.append({"wall_s": wall, **json.loads(out.strip().splitlines()[-1])})
-        cache = scratch / "cache" / f"strides-{r}"
-        shutil.rmtree(cache, ignore_errors=True)
-        for runs in (cold, warm):
-            wall, out = _wall([python, "-c", JAXMBD_BATCH_RUNNER, str(scratch / "strides-jaxmbd"), *map(str, setups)], env=_jaxmbd_env(cache))
-            runs.append({"wall_s": wall, **json.loads(out.strip().splitlines()[-1])})
-    ours = [scratch / "strides-jaxmbd" / f"{k:03d}" / "inverse_dynamics.sto" for k in range(len(setups))]
+        wall, out = _wall([sys.executable, "-c", OPENSIM_RUNNER, *map(str, setups)])
+        row["opensim_loop"].append({"wall_s": wall, **_last_json(out)})
+        for label, python in pythons.items():
+            command = [python, "-c", JAXMBD_BATCH_RUNNER, str(scratch / f"strides-{label}"), *map(str, setups)]
+            for kind, run in zip(("cold", "warm"), _cold_warm(command, scratch, scratch / "cache" / f"strides-{label}-{r}", _last_json)):
+                row.setdefault(f"{label}_batch_{kind}", []).append(run)
     best = lambda runs: min(x["wall_s"] for x in runs)
-    return {
-        "strides": len(setups), "samples": [len(_storage(s.parent / "ik.mot").time) for s in (setups[0], setups[-1])],
-        "opensim_loop": opensim, "jaxmbd_batch_cold": cold, "jaxmbd_batch_warm": warm,
-        "opensim_over_warm": best(opensim) / best(warm), "opensim_over_cold": best(opensim) / best(cold),
-        "agreement": _agreement(ours, [s.parent / "opensim_id.sto" for s in setups]),
-    }  # fmt: skip
+    row["opensim_over_warm"] = best(row["opensim_loop"]) / best(row["jaxmbd_batch_warm"])
+    row["opensim_over_cold"] = best(row["opensim_loop"]) / best(row["jaxmbd_batch_cold"])
+    ours = [scratch / "strides-jaxmbd" / f"{k:03d}" / "inverse_dynamics.sto" for k in range(len(setups))]
+    row["agreement"] = _agreement(ours, [s.parent / "opensim_id.sto" for s in setups])
+    return row
 
 
 def main():
@@ -240,7 +261,7 @@ def main():
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--strides", type=int, default=100)
     parser.add_argument("--data", type=pathlib.Path, help="the opensim-subject01 folder (default ../shared/datasets/opensim-subject01)")
-    parser.add_argument("--baseline", type=pathlib.Path, help="another jaxmbd source tree (run as PYTHONPATH) timed on `walk`")
+    parser.add_argument("--baseline-python", help="the interpreter of another environment with another jaxmbd installed, timed beside this one")
     parser.add_argument("--keep", type=pathlib.Path, help="write the trials here and keep them (default: a temporary folder)")
     args = parser.parse_args()
     global DATA
@@ -250,12 +271,17 @@ def main():
     trials = build_trials(scratch, cycles, strides)
     import jax
 
-    report = {
-        "machine": {"cpus": os.cpu_count(), "load_average_before": os.getloadavg()[0], "jax": jax.__version__, "python": sys.version.split()[0]},
-        "trials": {name: _single(name, setups[0], scratch, repeats, args.baseline if name == "walk" else None)
-                   for name, setups in trials.items() if name != "strides"},
-        "strides": _batch(trials["strides"], scratch, repeats),
-    }  # fmt: skip
+    pythons = {"jaxmbd": sys.executable}
+    report: dict = {"machine": {"cpus": os.cpu_count(), "load_average_before": os.getloadavg()[0], "jax": jax.__version__,
+                                "python": sys.version.split()[0]}, "imported_from": {"jaxmbd": imported_from(sys.executable, scratch)}}  # fmt: skip
+    if args.baseline_python:
+        args.baseline_python = os.path.abspath(shutil.which(args.baseline_python) or args.baseline_python)  # the runs start in scratch
+        report["imported_from"]["baseline"] = imported_from(args.baseline_python, scratch)
+        if report["imported_from"]["baseline"] == report["imported_from"]["jaxmbd"]:
+            raise SystemExit(f"--baseline-python {args.baseline_python} imports the same jaxmbd files as this environment")
+        pythons["baseline"] = args.baseline_python
+    report["trials"] = {name: _single(name, setups[0], scratch, repeats, pythons) for name, setups in trials.items() if name != "strides"}
+    report["strides"] = _batch(trials["strides"], scratch, repeats, pythons)
     report["machine"]["load_average_after"] = os.getloadavg()[0]
     if args.keep is None:
         shutil.rmtree(scratch, ignore_errors=True)
