@@ -174,7 +174,8 @@ class SagittalModel:
         for j in rows:
             body = self.bodies[j]
             (r, p), (rp, pp) = transforms[body.name], transforms[body.parent]
-            # the body's x axis in its parent's planar frame: the turn from the default pose, R R_default^T
+            # cos, sin of the body's turn from the default pose (R R_default^T) relative to its parent's: the
+            # turned x axis in the parent's turned frame
             x_axis = r @ self.default_pose[body.name][0][0]
             cos_sin = np.einsum("...ij,...i->...j", rp @ self.default_pose[body.parent][0][:2].T, x_axis)
             angle = np.arctan2(cos_sin[..., 1], cos_sin[..., 0])
@@ -192,7 +193,7 @@ class SagittalModel:
 
         Rates and accelerations are fourth-order central differences in time over +-2 `TIME_STEP`
         (a quintic coordinate spline keeps them within about 1e-8 of the exact chain rule),
-        the Jacobian central differences over +-`COORDINATE_STEP` in each coordinate.
+        the Jacobian central differences over +-`COORDINATE_STEP` in each in-plane coordinate.
         """
         return self.states_of_trials([spline], [times])[0]
 
