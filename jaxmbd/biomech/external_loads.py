@@ -83,19 +83,27 @@ def applied_loads(sag: SagittalModel, data_path, forces: list[ExternalLoad], tim
             frames.update(_body_frames(sag, [b for f in active for b in (f.applied_to_body, f.force_expressed_in_body, f.point_expressed_in_body)], c))
         return frames[body]
 
-    def signal(identifier, what, f):
+    def columns(identifier, what, f):
+        """The three storage columns of `identifier` (None for no identifier), checked."""
         if not identifier:
             return None
         cols = identifier_columns(st.columns, identifier)
         if not cols:
             raise DataFormatError(st.source, parsed.label_line, identifier + "x",
                                   f"ExternalForce {f.name!r} ({source}): no three {what} columns start with {identifier!r}")  # fmt: skip
-        values = st.data[:, cols]
-        bad = np.argwhere(~np.isfinite(values))
+        bad = np.argwhere(~np.isfinite(st.data[:, cols]))
         if bad.size:
             i, k = bad[0]
             raise DataFormatError(st.source, st.row_lines[i], st.columns[cols[k]], f"NaN at t = {time[i]:.6g} s in a load column")
-        return _interpolate(time, values, times)
+        return cols
+
+    wanted = [[columns(f.force_identifier, "force", f), columns(f.torque_identifier, "torque", f), columns(f.point_identifier, "point", f)]
+              for f in active]  # fmt: skip
+    used = sorted({k for cols in wanted for c in cols if c is not None for k in c})
+    at_times = dict(zip(used, _interpolate(time, st.data[:, used], times).T)) if used else {}  # every used column in one spline
+
+    def signal(cols):
+        return None if cols is None else np.stack([at_times[k] for k in cols], axis=-1)
 
     def in_ground(vectors, body, point=False):
         if body == "ground":
@@ -105,10 +113,8 @@ def applied_loads(sag: SagittalModel, data_path, forces: list[ExternalLoad], tim
         return out + p if point else out
 
     out = []
-    for f in active:
-        force = signal(f.force_identifier, "force", f)
-        torque = signal(f.torque_identifier, "torque", f)
-        point = signal(f.point_identifier, "point", f)
+    for f, (force_cols, torque_cols, point_cols) in zip(active, wanted):
+        force, torque, point = signal(force_cols), signal(torque_cols), signal(point_cols)
         force = np.zeros((len(times), 3)) if force is None else in_ground(force, f.force_expressed_in_body)
         torque = np.zeros((len(times), 3)) if torque is None else in_ground(torque, f.force_expressed_in_body)
         if point is None:
