@@ -168,7 +168,8 @@ class SagittalModel:
     def _planar(self, transforms: dict, batch: tuple, rows: Sequence[int], known: dict) -> tuple[np.ndarray, np.ndarray, dict]:
         """(g (..., len(rows), 3), q (..., len(rows), 3), {body: phi (...,)}) of the planar bodies
         `rows` (parents first) from OpenSim body `transforms` (`ModelKinematics.transforms`);
-        the angle of a parent outside `rows` comes from `known` {body: phi (...,)}."""
+        the angle of a parent outside `rows` comes from `known` {body: phi (...,)}, which is
+        not changed."""
         phi = {"ground": np.zeros(batch)} | known
         g, q = [], []
         for j in rows:
@@ -235,8 +236,7 @@ class SagittalModel:
                 continue
             shifted = c + np.array([COORDINATE_STEP, -COORDINATE_STEP])[:, None, None] * np.eye(c.shape[1])[k]  # (2, n, ncoord)
             transforms = kin.compose(relative | kin.relative_transforms(shifted, kin.driven_by(k)), base, moved)
-            known = {body.name: phi[body.name] for body in self.bodies if body.name not in moved}
-            g = self._planar(transforms, shifted.shape[:-1], rows, known)[0]
+            g = self._planar(transforms, shifted.shape[:-1], rows, phi)[0]  # the moved rows' angles are computed anew
             out[..., column][:, rows] = (g[0] - g[1]) / (2 * COORDINATE_STEP)
         return out
 
