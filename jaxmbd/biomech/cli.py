@@ -21,7 +21,9 @@ sagittal multibody model of any OpenSim model (2.x, 3.x or 4.x XML), driven by t
 OpenSim's InverseDynamicsTool processes them; writes DIR/inverse_dynamics.sto (OpenSim's column
 names and signs), DIR/inverse_dynamics.csv (units in the column names) and DIR/report.json (the
 settings used, every warning, the deviation from the plane); --reference adds r and RMS per column
-and PNG plots. Cleveland State form (--trial csu): the driven thigh-shank-foot leg on the
+and PNG plots. Several setups (--setup A.xml B.xml ...) run in one batch (the engine compiled once
+per model structure and length bucket): each trial's files go to DIR/NNN_STEM/ (NNN its place on
+the command line, STEM its setup's file name) and DIR/report.json lists them. Cleveland State form (--trial csu): the driven thigh-shank-foot leg on the
 embedded trial (or --data FILE, with its --mass); writes DIR/inverse_dynamics_csu.csv,
 DIR/report.json and, with a reference table, r, RMS and a PNG plot."""
 
@@ -39,8 +41,8 @@ def yes_no(text: str) -> bool:
 def add_parser(commands):
     ids = commands.add_parser("inverse-dynamics", help="net joint moments of a gait trial (OpenSim files or a CSU trial)",
                               description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    ids.add_argument("--setup", metavar="SETUP.xml", help="an OpenSim InverseDynamicsTool setup: model, coordinates, loads, time range, "
-                     "cut-off (its paths are relative to its folder); the options below override it")  # fmt: skip
+    ids.add_argument("--setup", metavar="SETUP.xml", nargs="+", help="an OpenSim InverseDynamicsTool setup: model, coordinates, loads, "
+                     "time range, cut-off (its paths are relative to its folder); the options below override it. Several: one batch")  # fmt: skip
     ids.add_argument("--ik", metavar="FILE.mot", help="OpenSim coordinates: IK .mot or states .sto")
     ids.add_argument("--grf", metavar="FILE.mot", help="ground reactions; without --external-loads each force group goes to the "
                      "body nearest its centre of pressure")  # fmt: skip
@@ -151,9 +153,12 @@ def _opensim(args, out):
 
     from .opensim_id import opensim_inverse_dynamics
 
+    if args.setup is not None and len(args.setup) > 1:
+        _opensim_batch(args, out)
+        return
     result = opensim_inverse_dynamics(
-        args.model, args.ik, external_loads=args.external_loads, grf=args.grf, setup=args.setup, t0=args.t0, t1=args.t1,
-        cutoff=args.cutoff, in_degrees=args.in_degrees, mass=args.mass,
+        args.model, args.ik, external_loads=args.external_loads, grf=args.grf, setup=None if args.setup is None else args.setup[0],
+        t0=args.t0, t1=args.t1, cutoff=args.cutoff, in_degrees=args.in_degrees, mass=args.mass,
     )  # fmt: skip
     report = dict(result.report)
     report["outputs"] = result.write(out)
@@ -174,6 +179,31 @@ def _opensim(args, out):
     _write_json(out / "report.json", report)
     print(f"wrote {out / 'inverse_dynamics.sto'} ({len(result.time)} samples, {len(result.columns)} columns, "
           f"{len(result.warnings)} warning(s) in report.json)")  # fmt: skip
+
+
+def _opensim_batch(args, out):
+    """Several setups in one `opensim_inverse_dynamics_batch`: each trial's outputs and report in
+    its own folder, their list in `out`/report.json."""
+    from .opensim_id import opensim_inverse_dynamics_batch
+
+    one_trial = [f"--{k.replace('_', '-')}" for k in ("ik", "grf", "external_loads", "model", "reference") if getattr(args, k) is not None]
+    if one_trial:
+        raise ConfigurationError(f"inverse-dynamics: {', '.join(one_trial)} name(s) one trial's files; with several --setup files "
+                                 "each setup names its own")  # fmt: skip
+    settings = dict(t0=args.t0, t1=args.t1, cutoff=args.cutoff, in_degrees=args.in_degrees, mass=args.mass)
+    results = opensim_inverse_dynamics_batch([dict(setup=setup, **settings) for setup in args.setup])
+    trials = []
+    for k, (setup, result) in enumerate(zip(args.setup, results)):
+        folder = f"{k:03d}_{pathlib.Path(setup).stem}"
+        report = dict(result.report)
+        report["outputs"] = result.write(out / folder)
+        report.update(_environment())
+        _write_json(out / folder / "report.json", report)
+        trials.append({"setup": str(setup), "folder": folder, "samples": len(result.time), "warnings": len(result.warnings)})
+    _write_json(out / "report.json", {"analysis": "inverse-dynamics", "form": "opensim, several setups in one batch", "trials": trials,
+                                      **_environment()})  # fmt: skip
+    print(f"wrote {len(trials)} trials to {out}/NNN_<setup>/inverse_dynamics.sto ({sum(t['warnings'] for t in trials)} warning(s) "
+          "in their report.json files)")  # fmt: skip
 
 
 def _default_csu_reference():

@@ -100,3 +100,41 @@ def test_opensim_form_against_opensim_id(tmp_path):
     assert report["warnings"] == [] and report["angle_unit_from"] == "the header's inDegrees"
     for png in ("inverse_dynamics_moments.png", "inverse_dynamics_forces.png"):
         assert (out / png).stat().st_size > 1000
+
+
+def _walk_setup(path, t0, t1):
+    """An InverseDynamicsTool setup of OpenSim's subject01 walk over [t0, t1] s (absolute paths)."""
+    f = lambda name: os.path.join(OPENSIM, name)
+    path.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n<OpenSimDocument Version="40000"><InverseDynamicsTool name="id">'
+                    f"<model_file>{f('subject01.osim')}</model_file><time_range>{t0} {t1}</time_range>"
+                    f"<external_loads_file>{f('subject01_walk_grf.xml')}</external_loads_file>"
+                    f"<coordinates_file>{f('subject01_walk_IK.mot')}</coordinates_file>"
+                    "<forces_to_exclude>Muscles</forces_to_exclude>"
+                    "<lowpass_cutoff_frequency_for_coordinates>6</lowpass_cutoff_frequency_for_coordinates>"
+                    "</InverseDynamicsTool></OpenSimDocument>\n")  # fmt: skip
+    return str(path)
+
+
+@needs_shared
+def test_several_setups_run_in_one_batch_each_in_its_folder(tmp_path, capsys):
+    """Two windows of the walk (different lengths) from two setups in one command: each trial's
+    moments against OpenSim's own ID of the whole walk at the same samples, each in its own
+    folder with its own report, and a list of them in the top report."""
+    setups = [_walk_setup(tmp_path / "right.xml", 0.618, 1.853), _walk_setup(tmp_path / "early.xml", 0.3, 1.2)]
+    out = tmp_path / "id"
+    assert main(["inverse-dynamics", "--setup", *setups, "--out", str(out)]) == 0
+    top = json.loads((out / "report.json").read_text())
+    assert [t["folder"] for t in top["trials"]] == ["000_right", "001_early"] and [t["setup"] for t in top["trials"]] == setups
+    reference = read_storage(os.path.join(OPENSIM, "subject01_walk_ID.sto"))
+    for trial, (t0, t1) in zip(top["trials"], [(0.618, 1.853), (0.3, 1.2)]):
+        sto = read_storage(out / trial["folder"] / "inverse_dynamics.sto")
+        assert sto.time[0] <= t0 + 1e-9 and abs(sto.time[-1] - t1) < 0.02 and trial["samples"] == len(sto.time) and trial["warnings"] == 0
+        rows = np.argmin(np.abs(np.asarray(reference.time)[:, None] - np.asarray(sto.time)[None]), axis=0)
+        np.testing.assert_allclose(np.asarray(reference.time)[rows], sto.time, atol=1e-5)
+        for c in ("hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_l_moment", "pelvis_ty_force"):
+            ours, theirs = np.asarray(sto.column(c)), np.asarray(reference.column(c))[rows]
+            assert np.corrcoef(ours, theirs)[0, 1] > 0.9999 and np.sqrt(np.mean((ours - theirs) ** 2)) < 1e-3 * np.abs(theirs).max(), c
+        assert json.loads((out / trial["folder"] / "report.json").read_text())["engine"]["batch"] >= 1
+    assert "wrote 2 trials" in capsys.readouterr().out
+    code, err = _error(capsys, ["inverse-dynamics", "--setup", *setups, "--ik", "x.mot", "--out", str(tmp_path / "bad")])
+    assert code == 2 and "--ik name(s) one trial's files; with several --setup files each setup names its own" in err
