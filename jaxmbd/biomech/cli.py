@@ -23,9 +23,10 @@ names and signs), DIR/inverse_dynamics.csv (units in the column names) and DIR/r
 settings used, every warning, the deviation from the plane); --reference adds r and RMS per column
 and PNG plots. Several setups (--setup A.xml B.xml ...) run in one batch (the engine compiled once
 per model structure and length bucket): each trial's files go to DIR/NNN_STEM/ (NNN its place on
-the command line, STEM its setup's file name) and DIR/report.json lists them. Cleveland State form (--trial csu): the driven thigh-shank-foot leg on the
-embedded trial (or --data FILE, with its --mass); writes DIR/inverse_dynamics_csu.csv,
-DIR/report.json and, with a reference table, r, RMS and a PNG plot."""
+the command line, STEM its setup's file name) and DIR/report.json lists them. Cleveland State
+form (--trial csu): the driven thigh-shank-foot leg on the embedded trial (or --data FILE, with
+its --mass); writes DIR/inverse_dynamics_csu.csv, DIR/report.json and, with a reference table,
+r, RMS and a PNG plot."""
 
 
 def yes_no(text: str) -> bool:
@@ -192,16 +193,15 @@ def _opensim_batch(args, out):
                                  "each setup names its own")  # fmt: skip
     settings = dict(t0=args.t0, t1=args.t1, cutoff=args.cutoff, in_degrees=args.in_degrees, mass=args.mass)
     results = opensim_inverse_dynamics_batch([dict(setup=setup, **settings) for setup in args.setup])
-    trials = []
+    environment, trials = _environment(), []
     for k, (setup, result) in enumerate(zip(args.setup, results)):
         folder = f"{k:03d}_{pathlib.Path(setup).stem}"
         report = dict(result.report)
         report["outputs"] = result.write(out / folder)
-        report.update(_environment())
-        _write_json(out / folder / "report.json", report)
+        _write_json(out / folder / "report.json", report | environment)
         trials.append({"setup": str(setup), "folder": folder, "samples": len(result.time), "warnings": len(result.warnings)})
     _write_json(out / "report.json", {"analysis": "inverse-dynamics", "form": "opensim, several setups in one batch", "trials": trials,
-                                      **_environment()})  # fmt: skip
+                                      **environment})  # fmt: skip
     print(f"wrote {len(trials)} trials to {out}/NNN_<setup>/inverse_dynamics.sto ({sum(t['warnings'] for t in trials)} warning(s) "
           "in their report.json files)")  # fmt: skip
 
