@@ -4,8 +4,9 @@
 
 The foot motion of OpenSim's subject01 walk is prescribed from its IK (jaxmbd.fitting.problems.foot_contact);
 heel, forefoot and toe spheres (jaxmbd GroundContact, Flores normal force, bristle friction; IK
-filtered at 12 Hz; two starts, the lower training cost kept) are fitted to the right stance's
-vertical and anterior-posterior GRF and evaluated on the left stance. Writes
+filtered at 12 Hz; two starts, the lower training cost kept), and the delay of the foot's motion
+behind the force plate (`foot_contact.fit_grf_delays`; `--delay S` fixes it), are fitted to the
+right stance's vertical and anterior-posterior GRF and evaluated on the left stance. Writes
 grf_train.png, grf_heldout.png (measured against predicted vertical and AP GRF and centre of
 pressure), contact-fit.toml (the foot model with the fitted contacts) and fit.json, and prints
 Pearson r and RMS (% body weight) per stance.
@@ -63,17 +64,27 @@ def main(argv=None):
     parser.add_argument("--cutoff", type=float, default=foot_contact.CUTOFF, help="IK low-pass cutoff (Hz)")
     parser.add_argument("--shared-stiffness", action="store_true", help="one stiffness for all spheres")
     parser.add_argument("--train", default="r", choices=("r", "l"), help="foot whose stance is fitted")
+    parser.add_argument("--delay", type=float, help="the foot's motion read DELAY s later than the force (default: fitted)")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
-    trial = foot_contact.load_trial(args.data, cutoff=args.cutoff)
     held = "l" if args.train == "r" else "r"
-    fit = foot_contact.fit_grf(trial[args.train][0], trial[held][0], law=args.law, shared_stiffness=args.shared_stiffness)
+
+    def stances(delay):
+        trial = foot_contact.load_trial(args.data, cutoff=args.cutoff, delay=delay)
+        return (trial[args.train][0], trial[held][0]) if trial[args.train] and trial[held] else None
+
+    options = {"law": args.law, "shared_stiffness": args.shared_stiffness}
+    if args.delay is None:
+        delayed = foot_contact.fit_grf_delays(stances, **options)
+    else:
+        delayed = foot_contact.DelayedFit(foot_contact.fit_grf(*stances(args.delay), **options), args.delay, [])
+    fit = delayed.fit
     for tag, stance in (("train", fit.train), ("heldout", fit.heldout)):
         name = f"{'training' if tag == 'train' else 'held-out'} stance ({stance.side})"
         plot_stance(stance, fit.curves[tag], fit.report[tag], name, os.path.join(args.out, f"grf_{tag}.png"), [c.name for c in foot_contact.contacts(fit.model)])
     with open(os.path.join(args.out, "contact-fit.toml"), "w") as fh:
         fh.write(jaxmbd.dump_model(fit.model, name="foot with contacts fitted to subject01 GRF"))
-    summary = {"law": args.law, "cutoff_hz": args.cutoff, "report": fit.report, "values": fit.result.values, "status": fit.result.status, "iterations": len(fit.result.history)}
+    summary = {"law": args.law, "cutoff_hz": args.cutoff, "kinematic_delay_s": delayed.delay, "delay_scan": delayed.scan, "report": fit.report, "values": fit.result.values, "status": fit.result.status, "iterations": len(fit.result.history)}
     with open(os.path.join(args.out, "fit.json"), "w") as fh:
         json.dump(summary, fh, indent=2)
     print(json.dumps(summary, indent=2))

@@ -96,6 +96,8 @@ def add_parser(commands):
                      "(one training swing, no cross-validation)")  # fmt: skip
     fit.add_argument("--friction", choices=("bristle", "tanh"), help="contact and joint problems: the contacts' friction law, "
                      "bristle (Dahl, one tangential stiffness for all contacts; default) or tanh (smooth Coulomb, one smoothing velocity)")  # fmt: skip
+    fit.add_argument("--delay", type=float, metavar="SECONDS", help="contact problem: the foot's motion read SECONDS later than "
+                     "the force plate, fixed (default: fitted on the training stance, see docs/contact-fitting.md; 0: as recorded)")  # fmt: skip
     fit.add_argument("--stance", choices=("contact", "momentum"), help="joint problem: the stance's ground reaction from contact "
                      "spheres on the foot (default) or from the whole-body momentum balance shared by kinematic gait events (OpenSim "
                      "trials; couples the two signals through the shank and foot masses)")  # fmt: skip
@@ -111,9 +113,9 @@ def add_parser(commands):
 
 
 OPTIONS = ("problem", "trial", "ik", "grf", "model", "setup", "in_degrees", "mass", "side", "train", "heldout", "t0", "t1", "free",
-           "swing_model", "swing_ablation", "offset_torque", "friction", "stance", "optimizer", "max_iter")  # fmt: skip
+           "swing_model", "swing_ablation", "offset_torque", "friction", "stance", "optimizer", "max_iter", "delay")  # fmt: skip
 #: Options added since fit_config.json was first written, with the value an older folder resumes with.
-ADDED_OPTIONS = {"friction": None, "stance": None}
+ADDED_OPTIONS = {"friction": None, "stance": None, "delay": 0.0}
 #: What fit_config.json holds for a fit from a config file.
 CONFIG_OPTIONS = ("config", "max_iter")
 #: The built-in problems' option values when not given (all others: None).
@@ -155,6 +157,8 @@ def run(args):
     started = time.perf_counter()
     if config is None and args.friction is not None and args.problem not in ("contact", "joint"):
         raise ConfigurationError(f"--friction applies to the contact and joint problems, not to the {args.problem} problem")
+    if config is None and args.delay is not None and args.problem != "contact":
+        raise ConfigurationError(f"--delay applies to the contact problem, not to the {args.problem} problem")
     if config is None and args.stance is not None and args.problem != "joint":
         raise ConfigurationError(f"--stance applies to the joint problem, not to the {args.problem} problem")
     if config is not None:
@@ -174,7 +178,7 @@ def run(args):
 
 #: The folders in which a built-in problem keeps the checkpoints of its fits besides the main one:
 #: contact starts, swing class candidates, leave-one-swing-out folds, ablation classes.
-CHECKPOINT_FOLDERS = ("start-", "select-", "fold-", "ablation-")
+CHECKPOINT_FOLDERS = ("start-", "select-", "fold-", "ablation-", "delay")
 
 
 def checkpoints(out: pathlib.Path) -> list[pathlib.Path]:
@@ -417,17 +421,27 @@ def _contact(args, out):
     if args.ik or args.setup or args.trial == "opensim-subject01":
         ik, grf, osim, loads = _grf_files(args)
         side = args.side or "r"
-        found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads)
-        if args.mass is not None:
-            found = {k: [foot_contact.with_body_mass(s, args.mass) for s in v] for k, v in found.items()}
         other = "l" if side == "r" else "r"
+
+        def found_at(delay):
+            found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads, delay=delay)
+            if args.mass is not None:
+                found = {k: [foot_contact.with_body_mass(s, args.mass) for s in v] for k, v in found.items()}
+            return found
+
+        found = found_at(0.0)
         train = _stance(found.get(side, []), args.train, "--train", f"{grf}: {side} foot")
         heldout = _stance(found.get(other, []), args.heldout, "--heldout", f"{grf}: {other} foot")
         momentum = (ik, osim)
+
+        def stances(delay):
+            found = found_at(delay)
+            return _same_stances(found.get(side, []), found.get(other, []), train, heldout)
     else:
         _csu_options(args)
         data = None if args.trial == "csu" else args.trial
-        found = foot_contact.csu_stances(data, mass=67.2 if args.mass is None else args.mass)
+        mass = 67.2 if args.mass is None else args.mass
+        found = foot_contact.csu_stances(data, mass=mass)
         source = found[0].source if found else str(data or "the embedded CSU trial")
         if len(found) < 2 and not (args.train and args.heldout):
             raise ValueError(f"{source}: {len(found)} complete stance(s) found from the force plate above 20 N; the fit needs two")
@@ -435,9 +449,22 @@ def _contact(args, out):
         heldout = _stance(found, args.heldout, "--heldout", source, default=0)
         if train is heldout:
             raise ConfigurationError(f"--train and --heldout pick the same stance ({train.heel_strike:.3f}-{train.toe_off:.3f} s)")
+
+        def stances(delay):
+            found = foot_contact.csu_stances(data, mass=mass, delay=delay)
+            return _same_stances(found, found, train, heldout)
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
-    fit = foot_contact.fit_grf(train, heldout, free=free, friction=args.friction or foot_contact.FRICTION, max_iter=args.max_iter, out=out,
-                               resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
+    options = {"free": free, "friction": args.friction or foot_contact.FRICTION, "max_iter": args.max_iter, "out": out,
+               "resume": bool(args.resume), "progress": not args.no_progress}  # fmt: skip
+    if args.delay is None:
+        delayed = foot_contact.fit_grf_delays(stances, **options)
+    else:
+        pair = stances(args.delay)
+        if pair is None:
+            raise ConfigurationError(f"--delay {args.delay:g}: the stances {train.heel_strike:.3f}-{train.toe_off:.3f} and "
+                                     f"{heldout.heel_strike:.3f}-{heldout.toe_off:.3f} s read that much later leave the kinematics")  # fmt: skip
+        delayed = foot_contact.DelayedFit(foot_contact.fit_grf(*pair, **options), args.delay, [])
+    fit = delayed.fit
     result = fit.result
     result.write(out)
     entry, curves = (None, None) if momentum is None else _momentum(*momentum, fit, args.in_degrees)
@@ -463,11 +490,15 @@ def _contact(args, out):
         "foot whose motion is prescribed",
         "signals": "measured: vertical and anterior-posterior ground reaction (N) and centre of pressure (m) of each stance, the "
         "training stance's forces the target; prescribed: the foot's pose and velocity from the filtered markers (CSU) or IK "
-        "(OpenSim), in the frame of the treadmill belt; the held-out foot levelled to the training one from its kinematics alone",
+        f"(OpenSim), in the frame of the treadmill belt, read {1000 * delayed.delay:+.0f} ms later than the force "
+        f"({'fitted on the training stance' if args.delay is None else 'given by --delay'}); the held-out foot levelled to the "
+        "training one from its kinematics alone",
+        "kinematic_delay_s": delayed.delay,
+        "delay_scan": delayed.scan,
         "train": _stance_entry(fit.train),
         "heldout": _stance_entry(fit.heldout),
         **figures,
-        "warnings": foot_contact.plausibility(fit),
+        "warnings": foot_contact.plausibility(fit) + foot_contact.delay_warnings(delayed),
         **({} if entry is None else {"momentum": entry}),
         "fit": result.to_dict(),
     }
@@ -486,6 +517,14 @@ def _momentum(ik, osim, fit, in_degrees) -> tuple[dict, dict]:
               f"RMS {entry[f'{tag}_grf_ap_rms_pct_bw']:.1f} % BW; CoP RMS {100 * entry[f'{tag}_cop_rms_m']:.1f} cm (heel-strike delay "
               f"{1000 * entry['strike_delay_s']:.0f} ms)")  # fmt: skip
     return entry, prediction.curves
+
+
+def _same_stances(trains, heldouts, train, heldout):
+    """The stances of `trains` and `heldouts` with the heel strikes of `train` and `heldout`, or
+    None when either is missing (its window read later or earlier leaves the kinematics)."""
+    pick = lambda found, s: next((f for f in found if abs(f.heel_strike - s.heel_strike) < 1e-9 and f.side == s.side), None)
+    a, b = pick(trains, train), pick(heldouts, heldout)
+    return None if a is None or b is None else (a, b)
 
 
 def _stance(stances, window, option, source, default=0):

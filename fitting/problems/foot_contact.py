@@ -18,13 +18,19 @@ Pearson r and RMS (% body weight) on that stance and on a held-out stance (the o
 OpenSim data), never seen by the fit. Inverse kinematics places the two feet at heights that differ by millimetres, which a
 stiff contact turns into large forces: the held-out foot is first levelled (`level`) from its
 kinematics alone.
+
+`fit_grf_delays` also fits the kinematic delay, one number: the foot's motion at time t is read
+from the kinematics at t + delay, the delay of lowest training cost on a grid (`DELAYS`, then
+halfway to the best one's neighbours). It takes up whatever makes the contacts' force lead or lag
+the plate's: the synchronisation of markers and force plate, the heel pad's and shoe's
+compression before the rigid foot reaches the ground, the kinematics' smoothing.
 """
 
 import dataclasses
 import math
 import os
 import pathlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import equinox as eqx
@@ -88,11 +94,12 @@ SHARED = ("exponent", "damping", "mu", "smoothing", "ground_height")
 SHARED_BRISTLE = ("exponent", "damping", "mu", "tangential_stiffness", "ground_height")
 
 
-def load_trial(folder: str | os.PathLike[str], *, cutoff: float = CUTOFF) -> dict[str, list[Stance]]:
+def load_trial(folder: str | os.PathLike[str], *, cutoff: float = CUTOFF, delay: float = 0.0) -> dict[str, list[Stance]]:
     """The complete stances of both feet in OpenSim's subject01 walk (or a folder with the same
-    files): `opensim_stances` of subject01_walk_IK.mot, subject01_walk_grf.mot, subject01.osim."""
+    files): `opensim_stances` of subject01_walk_IK.mot, subject01_walk_grf.mot, subject01.osim,
+    the foot's motion `delay` s later than the force."""
     files = ("subject01_walk_IK.mot", "subject01_walk_grf.mot", "subject01.osim")
-    return opensim_stances(*(os.path.join(folder, f) for f in files), cutoff=cutoff)
+    return opensim_stances(*(os.path.join(folder, f) for f in files), cutoff=cutoff, delay=delay)
 
 
 def contacts(model: Model) -> list[GroundContact]:
@@ -367,6 +374,100 @@ def fit_grf(
     levelled_heldout = level(heldout, train, fitted, rotate) if levelled else heldout
     curves, report = evaluate(fitted, train, levelled_heldout)
     return GrfFit(result, params, fitted, train, levelled_heldout, curves, report, heldout)
+
+
+#: Kinematic delays (s) `fit_grf_delays` fits first (one start each, the first of the starts);
+#: then the two halfway between the best of them and its neighbours.
+DELAYS = (-0.08, -0.06, -0.04, -0.02, 0.0, 0.02, 0.04, 0.06, 0.08)
+#: A fitted delay larger than this (s) is reported: more than marker and force-plate
+#: synchronisation explains, so it also stands in for what the contact model misses.
+DELAY_WARNING = 0.05
+
+
+def delay_folder(out: str | os.PathLike[str], delay: float) -> pathlib.Path:
+    """The checkpoint folder of the scan's fit at `delay` s inside `out`."""
+    return pathlib.Path(out) / f"delay{round(1000 * delay):+d}ms"
+
+
+def training_cost(fit: GrfFit) -> float:
+    """The fit's cost: sum of squared residuals (GRF errors / BW / sqrt(n) and priors)."""
+    return float(np.sum(np.asarray(fit.result.residuals) ** 2))
+
+
+@dataclasses.dataclass
+class DelayedFit:
+    """`fit` (`GrfFit`) at the fitted kinematic `delay` s; `scan`: [{"delay_s", "training_cost"}]
+    of every delay tried, in order of delay (cost None where a stance's window with that delay
+    leaves the kinematics)."""
+
+    fit: GrfFit
+    delay: float
+    scan: list[dict[str, Any]]
+
+
+def fit_grf_delays(
+    stances: Callable[[float], tuple[Stance, Stance] | None],
+    *,
+    delays: Sequence[float] = DELAYS,
+    start: dict[str, float] | Sequence[Mapping[str, float]] | None = None,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    progress: bool = False,
+    **options: Any,
+) -> DelayedFit:
+    """`fit_grf` with the kinematic delay fitted too. `stances(delay)` gives the (train,
+    heldout) stances with the foot's motion `delay` s later than the force (e.g.
+    `opensim_stances(..., delay=delay)`), or None where that moves a window out of the
+    kinematics. Each delay of `delays`, then the two halfway between the best and its
+    neighbours, is fitted from the first start alone; the delay of lowest training cost is then
+    fitted from every start (`start`, default `STARTS`). The held-out stance plays no part in
+    the choice. `out`: the scan's checkpoints go to `delay_folder(out, delay)`, the final fit's
+    as `fit_grf`'s; `resume` continues them. `options` go to `fit_grf`."""
+    starts = STARTS if start is None else [start] if isinstance(start, dict) else list(start)
+    if not starts:
+        raise ValueError("fit_grf_delays: no start values (start=[])")
+    grid = sorted({round(float(d), 6) for d in delays})
+    costs: dict[float, float | None] = {}
+
+    def scan(delay: float) -> None:
+        if delay in costs:
+            return
+        pair = stances(delay)
+        folder = None if out is None else delay_folder(out, delay)
+        costs[delay] = None if pair is None else training_cost(fit_grf(*pair, start=[starts[0]], out=folder, resume=resume, progress=progress, **options))
+
+    for delay in grid:
+        scan(delay)
+    best = _best(costs)
+    k = grid.index(best)
+    for neighbour in grid[max(k - 1, 0) : k] + grid[k + 1 : k + 2]:
+        scan(round((best + neighbour) / 2, 6))
+    best = _best(costs)
+    pair = stances(best)
+    assert pair is not None  # a delay with a cost has stances
+    fit = fit_grf(*pair, start=starts, out=out, resume=resume, progress=progress, **options)
+    return DelayedFit(fit, best, [{"delay_s": d, "training_cost": costs[d]} for d in sorted(costs)])
+
+
+def _best(costs: Mapping[float, float | None]) -> float:
+    valid = {d: c for d, c in costs.items() if c is not None}
+    if not valid:
+        raise ValueError(f"fit_grf_delays: no delay of {sorted(costs)} s keeps the stances inside the kinematics")
+    return min(valid, key=lambda d: (valid[d], abs(d)))
+
+
+def delay_warnings(delayed: DelayedFit) -> list[str]:
+    """Warnings for a fitted delay at an end of the scan or larger than `DELAY_WARNING`."""
+    tried = [e["delay_s"] for e in delayed.scan if e["training_cost"] is not None]
+    notes = []
+    if len(tried) > 1 and delayed.delay in (min(tried), max(tried)):
+        notes.append(f"the fitted kinematic delay {1000 * delayed.delay:+.0f} ms is at the end of the delays tried "
+                     f"({1000 * min(tried):+.0f} to {1000 * max(tried):+.0f} ms): the best one may lie beyond")  # fmt: skip
+    if abs(delayed.delay) > DELAY_WARNING:
+        notes.append(f"the fitted kinematic delay {1000 * delayed.delay:+.0f} ms is more than marker and force-plate synchronisation "
+                     "explains: it also stands in for what the contact model misses (e.g. a predicted force that rises before "
+                     "the plate's); the figures hold for this delay only")  # fmt: skip
+    return notes
 
 
 #: A training vertical r below this, or a held-out foot levelled by more than `LEVEL_WARNING` m,

@@ -69,7 +69,8 @@ class Stance:
     time[0]; `heel_strike`, `toe_off` s; `body_weight` N; `side` "r"/"l"; `foot` the foot's
     `Segment` (mass, inertia, centre of mass in its segment frame); `layout` the start sphere
     centres {name: (x, y) m, segment frame} the data suggest (None: `foot_contact.SPHERES`);
-    `source` where it came from."""
+    `source` where it came from; `delay` s: the foot's motion at time t is the kinematics' at t +
+    `delay` (a lag of the kinematics behind the force plate, fitted by `foot_contact.fit_grf_delays`)."""
 
     side: str
     time: np.ndarray
@@ -85,6 +86,7 @@ class Stance:
     foot: Segment
     layout: Spheres | None = None
     source: str = ""
+    delay: float = 0.0
 
     @property
     def com(self) -> np.ndarray:
@@ -123,6 +125,15 @@ def complete_stances(time: npt.ArrayLike, fy: npt.ArrayLike, t0: float, t1: floa
     return out
 
 
+def _later(t: np.ndarray, x: np.ndarray, tk: np.ndarray, delay: float) -> np.ndarray:
+    """Samples x (n, ...) at times t (n,) s read at tk + `delay` (m,) s: the rows themselves when
+    `delay` is 0, else linear interpolation."""
+    if delay == 0.0:
+        return x[np.searchsorted(t, tk)]
+    flat = x.reshape(len(t), -1)
+    return np.column_stack([np.interp(tk + delay, t, c) for c in flat.T]).reshape((len(tk),) + x.shape[1:])
+
+
 # ---------------------------------------------------------------------------------------------
 # Cleveland State trial
 
@@ -145,11 +156,13 @@ def csu_layout(kin: csu_leg.LegKinematics) -> dict[str, tuple[float, float]]:
             "toe": (float(mt5[0] + TOE_AHEAD), float(mt5[1] - RADIUS))}  # fmt: skip
 
 
-def csu_stances(trial: PlanarGaitTrial | str | os.PathLike[str] | None = None, mass: float = 67.2, cutoff: float = CUTOFF, *, margin: float = MARGIN) -> list[Stance]:
+def csu_stances(trial: PlanarGaitTrial | str | os.PathLike[str] | None = None, mass: float = 67.2, cutoff: float = CUTOFF, *,
+                margin: float = MARGIN, delay: float = 0.0) -> list[Stance]:  # fmt: skip
     """The complete stances of a CSU trial (path, loaded `PlanarGaitTrial`, or None for the
     embedded one), each from heel strike - `margin` to toe-off + `margin` at the trial's samples:
     markers filtered at `cutoff` Hz (`csu_leg.leg_kinematics`), Winter's foot of `mass` kg, side
-    "r" (the trial's markers are the right leg's). **Raises:** ValueError for a mass <= 0,
+    "r" (the trial's markers are the right leg's); the foot's motion `delay` s later than the
+    force (linear interpolation between marker samples; see `Stance`). **Raises:** ValueError for a mass <= 0,
     `DataFormatError` for a trial without the CSU markers."""
     if not mass > 0:
         raise ValueError(f"body mass must be positive, got {mass}")
@@ -166,11 +179,13 @@ def csu_stances(trial: PlanarGaitTrial | str | os.PathLike[str] | None = None, m
     cop = np.divide(np.asarray(trial.moment, float), fy, out=np.zeros_like(fy), where=loaded)
     layout = csu_layout(kin)
     out = []
-    for hs, to in complete_stances(t, fy, t[0], t[-1], margin):
+    ankle_vx = kin.marker("RLM", 1)[:, 0]
+    for hs, to in complete_stances(t, fy, t[0] - min(delay, 0.0), t[-1] - max(delay, 0.0), margin):
         rows = (t >= hs - margin - 1e-9) & (t <= to + margin + 1e-9)
         tk = t[rows]
-        qk, qdk, belt = _in_belt_frame(tk, q[rows], qd[rows], kin.marker("RLM", 1)[rows, 0], (tk >= hs) & (tk <= to))
-        out.append(Stance("r", tk, fy[rows], fx[rows], cop[rows], qk, qdk, belt, hs, to, mass * G, foot, layout, trial.source))
+        qk, qdk, vk = (_later(t, x, tk, delay) for x in (q, qd, ankle_vx))
+        qk, qdk, belt = _in_belt_frame(tk, qk, qdk, vk, (tk >= hs) & (tk <= to))
+        out.append(Stance("r", tk, fy[rows], fx[rows], cop[rows], qk, qdk, belt, hs, to, mass * G, foot, layout, trial.source, delay))
     return out
 
 
@@ -246,12 +261,14 @@ def foot_forces(sag: SagittalModel, found: Mapping[str, Leg], grf_path: str | os
 def opensim_stances(
     ik: str | os.PathLike[str], grf: str | os.PathLike[str], osim: str | os.PathLike[str], *, in_degrees: bool | None = None,
     cutoff: float = CUTOFF, external_loads: str | os.PathLike[str] | None = None, rate: float = RATE, margin: float = MARGIN,
+    delay: float = 0.0,
 ) -> dict[str, list[Stance]]:  # fmt: skip
     """The complete stances of both feet of an OpenSim gait trial {"r": [Stance, ...], "l": [...]}
     (a side without a matched force group or without a complete stance gets []), each from heel
     strike - `margin` to toe-off + `margin` at `rate` Hz; GRF signals interpolated linearly.
     `in_degrees` overrides the IK file's angle unit; `external_loads` an ExternalLoads xml that
-    maps the GRF columns to bodies. **Raises:** `DataFormatError` naming the file and column
+    maps the GRF columns to bodies; the foot's motion `delay` s later than the force (see
+    `Stance`). **Raises:** `DataFormatError` naming the file and column
     (see `read_coordinates`, `read_grf`, `foot_forces`), ValueError for a model without legs."""
     model = read_osim(osim)
     sag = SagittalModel(model)
@@ -265,11 +282,11 @@ def opensim_stances(
         if side not in forces:
             continue
         t_grf, f = forces[side]
-        for hs, to in complete_stances(t_grf, f[:, 1], float(spline.x[0]), float(spline.x[-1]), margin):
+        for hs, to in complete_stances(t_grf, f[:, 1], float(spline.x[0]) - min(delay, 0.0), float(spline.x[-1]) - max(delay, 0.0), margin):
             t = np.arange(hs - margin, to + margin, 1.0 / rate)
-            q, qd = foot_state(sag, leg, spline, t)
+            q, qd = foot_state(sag, leg, spline, t + delay)
             ankle_vx = qd[:, 0] + qd[:, 2] * rotate(q[:, 2], np.asarray(leg.foot.com)[None])[:, 1]
             q, qd, belt = _in_belt_frame(t, q, qd, ankle_vx, (t >= hs) & (t <= to))
             fx, fy, px = (np.interp(t, t_grf, f[:, k]) for k in range(3))
-            out[side].append(Stance(side, t, fy, fx, px, q, qd, belt, hs, to, weight, leg.foot, None, os.fspath(ik)))
+            out[side].append(Stance(side, t, fy, fx, px, q, qd, belt, hs, to, weight, leg.foot, None, os.fspath(ik), delay))
     return out

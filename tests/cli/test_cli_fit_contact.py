@@ -51,16 +51,23 @@ def test_default_contact_fit_report(tmp_path, capsys):
     for name in ("heel", "forefoot", "toe"):
         assert heel - 0.03 <= fitted[f"{name}.x"] <= mt5 + 0.09, name
     assert "held-out stance (r) 7.200-7.986 s: vertical r" in capsys.readouterr().out
+    # docs/contact-fitting.md: the scan fits the markers 60 ms ahead of the plate, flagged as more
+    # than synchronisation explains; it lowers the training cost against the recorded timing
+    costs = {e["delay_s"]: e["training_cost"] for e in report["delay_scan"]}
+    assert report["kinematic_delay_s"] == pytest.approx(-0.06) and costs[-0.06] < 0.8 * costs[0.0]
+    assert any("kinematic delay -60 ms is more than" in w for w in report["warnings"])
 
 
-@pytest.mark.slow  # three runs of a short fit
+@pytest.mark.slow  # three runs of a short fit's delay scan
 def test_contact_resume_continues_to_the_same_numbers(tmp_path, monkeypatch):
-    """A fit interrupted (Ctrl-C) in its second start (after the 8th checkpoint write: start 0's 5
-    iterations, then 3 of start 1's) and resumed gives the report of the uninterrupted fit."""
+    """A fit interrupted (Ctrl-C) in the second fit of its delay scan (after the 8th checkpoint
+    write: the first delay's 5 iterations, then 3 of the second's) and resumed gives the report
+    of the uninterrupted fit, and the first delay's fit is not run again."""
     argv = ["fit", "--problem", "contact", "--max-iter", "5", "--no-progress", "--out"]
     assert cli.main([*argv, str(tmp_path / "full")]) == 0
     assert run_interrupted([*argv, str(tmp_path / "cut")], monkeypatch, after_writes=8) == 130
-    assert json.loads((tmp_path / "cut" / "start-1" / "checkpoint.json").read_text())["payload"]["iteration"] == 3
+    first, second = (foot_contact.delay_folder(tmp_path / "cut", d) for d in foot_contact.DELAYS[:2])
+    assert json.loads((second / "start-0" / "checkpoint.json").read_text())["payload"]["iteration"] == 3
     real, checkpoints = optimize.write_atomic, []
 
     def counted(path, data):
@@ -70,23 +77,35 @@ def test_contact_resume_continues_to_the_same_numbers(tmp_path, monkeypatch):
     with monkeypatch.context() as m:
         m.setattr(optimize, "write_atomic", counted)
         assert cli.main(["fit", "--resume", str(tmp_path / "cut"), "--no-progress"]) == 0
-    assert [p.parent.name for p in checkpoints] == ["start-1", "start-1"]  # start 0 done, start 1 continued: iterations 4 and 5
+    assert [p.parent for p in checkpoints[:2]] == [second / "start-0"] * 2  # its iterations 4 and 5
+    assert not any(first in p.parents for p in checkpoints)
     full, resumed = _report(tmp_path / "full"), _report(tmp_path / "cut")
-    assert resumed["fit"] == full["fit"]
+    assert resumed["fit"] == full["fit"] and resumed["delay_scan"] == full["delay_scan"]
     assert [resumed[k] for k in FIGURES] == [full[k] for k in FIGURES]
     assert (tmp_path / "cut" / "history.csv").read_text() == (tmp_path / "full" / "history.csv").read_text()
 
 
-@pytest.mark.slow  # one start of a short fit
+@pytest.mark.slow  # two starts of a short fit
 def test_friction_option_sets_the_contacts_law(tmp_path):
     """`--friction tanh`: the fitted foot (contact-fit.toml) and the report carry smooth Coulomb
-    friction with its smoothing velocity fitted, not the default bristle."""
+    friction with its smoothing velocity fitted, not the default bristle; `--delay` fixes the
+    kinematic delay (no scan) and is saved for `--resume`."""
     out = tmp_path / "fit"
-    assert cli.main(["fit", "--problem", "contact", "--friction", "tanh", "--max-iter", "2", "--out", str(out), "--no-progress"]) == 0
+    argv = ["fit", "--problem", "contact", "--friction", "tanh", "--delay", "0.01", "--max-iter", "2", "--out", str(out), "--no-progress"]
+    assert cli.main(argv) == 0
     report, toml = _report(out), (out / "contact-fit.toml").read_text()
+    assert report["kinematic_delay_s"] == 0.01 and report["delay_scan"] == [] and "+10 ms later" in report["signals"]
+    assert json.loads((out / "fit_config.json").read_text())["delay"] == 0.01
     assert "smooth Coulomb friction (tanh)" in report["model_class"] and 'friction = "tanh"' in toml
     assert "contact.smoothing" in {p["name"] for p in report["fit"]["parameters"]}
     assert json.loads((out / "fit_config.json").read_text())["friction"] == "tanh"
+
+
+def test_delay_option_is_refused_by_the_swing_problem_and_beyond_the_markers(tmp_path, capsys):
+    assert cli.main(["fit", "--delay", "0.02", "--out", str(tmp_path), "--no-progress"]) == 2
+    assert "--delay applies to the contact problem" in capsys.readouterr().err
+    assert cli.main(["fit", "--problem", "contact", "--delay", "100", "--out", str(tmp_path), "--no-progress"]) == 2
+    assert "--delay 100: the stances 8.404-9.173 and 7.200-7.986 s read that much later leave the kinematics" in capsys.readouterr().err
 
 
 def test_friction_option_is_refused_by_the_swing_problem(tmp_path, capsys):
@@ -133,16 +152,18 @@ def test_contact_grf_file_it_cannot_read(tmp_path, capsys):
 @pytest.mark.slow  # two starts of the fit on subject01
 def test_contact_fit_of_opensim_files(tmp_path):
     """Any OpenSim trial by its three files: trained on the right foot, held out on the left, the
-    numbers of docs/contact-fitting.md with the default bristle friction (train vertical r 0.975,
-    held out 0.915; AP r 0.79 / 0.77; CoP 5.5 / 7.7 cm), and the momentum predictor's section."""
+    numbers of docs/contact-fitting.md with the default bristle friction and the fitted kinematic
+    delay of 30 ms (train vertical r 0.992, held out 0.927; AP r 0.76 / 0.86; CoP 6.0 / 6.8 cm),
+    and the momentum predictor's section."""
     files = ["--ik", str(SUBJECT01 / "subject01_walk_IK.mot"), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"),
              "--model", str(SUBJECT01 / "subject01.osim")]  # fmt: skip
     assert cli.main(["fit", "--problem", "contact", *files, "--out", str(tmp_path), "--no-progress"]) == 0
     report = _report(tmp_path)
     assert (report["train"]["side"], report["heldout"]["side"]) == ("r", "l")
-    assert report["train_grf_vertical_r"] > 0.97 and report["heldout_grf_vertical_r"] > 0.905
-    assert report["train_grf_ap_r"] > 0.75 and report["heldout_grf_ap_r"] > 0.7
-    assert report["train_cop_rms_m"] < 0.065 and report["heldout_cop_rms_m"] < 0.085
+    assert report["kinematic_delay_s"] == pytest.approx(0.03)
+    assert report["train_grf_vertical_r"] > 0.985 and report["heldout_grf_vertical_r"] > 0.92
+    assert report["train_grf_ap_r"] > 0.74 and report["heldout_grf_ap_r"] > 0.84
+    assert report["train_cop_rms_m"] < 0.065 and report["heldout_cop_rms_m"] < 0.075
     assert np.isfinite([report[k] for k in FIGURES]).all()
     momentum = report["momentum"]  # the whole-body momentum predictor on the same stances
     assert momentum["heldout_grf_vertical_r"] > 0.99 and momentum["heldout_grf_vertical_rms_pct_bw"] < 4.0

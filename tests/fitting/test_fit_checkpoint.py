@@ -283,4 +283,4 @@ def test_cli_resume_with_a_corrupt_config_is_one_line(tmp_path, capsys):
     _one_line_error(capsys, tmp_path / "fit_config.json")
     (tmp_path / "fit_config.json").write_text('{"problem": "swing"}')
     assert cli.main(["fit", "--resume", str(tmp_path), "--no-progress"]) == 2
-    assert "missing ['free'," in _one_line_error(capsys, tmp_path / "fit_config.json")
+    assert "missing ['delay', 'free'," in _one_line_error(capsys, tmp_path / "fit_config.json")

@@ -106,6 +106,33 @@ def test_trial_has_one_complete_stance_per_foot(trial):
     assert -1.2 < right.belt_velocity < -1.0 and abs(right.belt_velocity - left.belt_velocity) < 0.02
 
 
+@needs_data
+def test_delayed_stances_read_the_kinematics_later(trial):
+    """The foot's motion of a stance read 10 ms later is that of the same stance two samples
+    (200 Hz) on: y, angle and their rates, both feet; the forces and events stay as they are."""
+    later = foot_contact.load_trial(DATA, delay=0.01)
+    for side in "rl":
+        (now,), (late,) = trial[side], later[side]
+        assert (late.heel_strike, late.toe_off, late.delay) == (now.heel_strike, now.toe_off, 0.01)
+        np.testing.assert_array_equal(late.fy, now.fy)
+        np.testing.assert_allclose(late.q[:-2, 1:], now.q[2:, 1:], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(late.qd[:-2, 1:], now.qd[2:, 1:], rtol=0, atol=1e-6)
+
+
+def test_delayed_csu_stances_read_the_markers_later():
+    """The same for the Cleveland State trial, one marker sample later; no stance is complete
+    when the delay moves every window out of the markers."""
+    now = foot_contact.csu_stances()
+    step = float(np.median(np.diff(now[0].time)))
+    later = foot_contact.csu_stances(delay=step)
+    assert [s.heel_strike for s in later] == [s.heel_strike for s in now]
+    for a, b in zip(now, later):
+        np.testing.assert_array_equal(b.fx, a.fx)
+        np.testing.assert_allclose(b.q[:-1, 1:], a.q[1:, 1:], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(b.qd[:-1, 1:], a.qd[1:, 1:], rtol=0, atol=1e-9)
+    assert foot_contact.csu_stances(delay=1e3) == [] and foot_contact.csu_stances(delay=-1e3) == []
+
+
 def _synthetic(stance, law, friction, friction_parameter, noise_bw=0.0, seed=0):
     """GRF made by known contacts (`law`, `friction`) on the measured `stance`, with `noise_bw` x
     body weight of Gaussian noise on both components: (synthetic stance, free names, truth).
@@ -161,6 +188,28 @@ def test_synthetic_bristle_parameters_recovered_within_three_standard_errors(tri
         assert abs(result.values[n] - truth[n]) <= 3.0 * result.stderr[n], (n, result.values[n], truth[n], result.stderr[n])
     for component in ("vertical", "ap"):
         assert fit.report["train"][component]["rms_bw_pct"] == pytest.approx(2.0, abs=0.4), component
+
+
+@pytest.mark.slow  # seven fits of the scan (about a minute)
+@needs_data
+def test_synthetic_kinematic_delay_recovered():
+    """GRF made by known contacts (the default law) on the right foot's motion read 30 ms later,
+    2 % BW of noise: the scan (0 to 60 ms by 20 ms, then halfway to the best one's neighbours)
+    fits 30 ms, the contacts' residuals are the noise's, and 0 ms costs more."""
+    truth_delay = 0.03
+    synthetic, free, _ = _synthetic(foot_contact.load_trial(DATA, delay=truth_delay)["r"][0], foot_contact.LAW, foot_contact.FRICTION,
+                                    ("contact.tangential_stiffness", 5e3), noise_bw=0.02, seed=5)  # fmt: skip
+
+    def stances(delay):
+        right = dataclasses.replace(foot_contact.load_trial(DATA, delay=delay)["r"][0], fy=synthetic.fy, fx=synthetic.fx)
+        return right, right
+
+    delayed = foot_contact.fit_grf_delays(stances, delays=(0.0, 0.02, 0.04, 0.06), start={}, free=free, max_iter=200, levelled=False)
+    assert delayed.delay == truth_delay
+    costs = {e["delay_s"]: e["training_cost"] for e in delayed.scan}
+    assert set(costs) >= {0.0, 0.02, 0.03, 0.04, 0.06} and costs[0.0] > 2 * costs[truth_delay]
+    for component in ("vertical", "ap"):
+        assert delayed.fit.report["train"][component]["rms_bw_pct"] == pytest.approx(2.0, abs=0.4), component
 
 
 @pytest.fixture(scope="module")
