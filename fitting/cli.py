@@ -29,6 +29,7 @@ docs/fitting.md): the same files, with fit_windows.png (measured against fitted,
 window) in place of the swing figures and fit_config.json naming the config file.
 """
 
+import dataclasses
 import functools
 import json
 import pathlib
@@ -96,8 +97,9 @@ def add_parser(commands):
                      "(one training swing, no cross-validation)")  # fmt: skip
     fit.add_argument("--friction", choices=("bristle", "tanh"), help="contact and joint problems: the contacts' friction law, "
                      "bristle (Dahl, one tangential stiffness for all contacts; default) or tanh (smooth Coulomb, one smoothing velocity)")  # fmt: skip
-    fit.add_argument("--delay", type=float, metavar="SECONDS", help="contact problem: the foot's motion read SECONDS later than "
-                     "the force plate, fixed (default: fitted on the training stance, see docs/contact-fitting.md; 0: as recorded)")  # fmt: skip
+    fit.add_argument("--delay", type=float, metavar="SECONDS", help="contact and joint problems: the foot's motion read SECONDS "
+                     "later than the force plate, fixed (default: fitted on the training stance by the contact fit, see "
+                     "docs/contact-fitting.md; 0: as recorded)")  # fmt: skip
     fit.add_argument("--stance", choices=("contact", "momentum"), help="joint problem: the stance's ground reaction from contact "
                      "spheres on the foot (default) or from the whole-body momentum balance shared by kinematic gait events (OpenSim "
                      "trials; couples the two signals through the shank and foot masses)")  # fmt: skip
@@ -157,8 +159,8 @@ def run(args):
     started = time.perf_counter()
     if config is None and args.friction is not None and args.problem not in ("contact", "joint"):
         raise ConfigurationError(f"--friction applies to the contact and joint problems, not to the {args.problem} problem")
-    if config is None and args.delay is not None and args.problem != "contact":
-        raise ConfigurationError(f"--delay applies to the contact problem, not to the {args.problem} problem")
+    if config is None and args.delay is not None and args.problem not in ("contact", "joint"):
+        raise ConfigurationError(f"--delay applies to the contact and joint problems, not to the {args.problem} problem")
     if config is None and args.stance is not None and args.problem != "joint":
         raise ConfigurationError(f"--stance applies to the joint problem, not to the {args.problem} problem")
     if config is not None:
@@ -422,26 +424,16 @@ def _contact(args, out):
         ik, grf, osim, loads = _grf_files(args)
         side = args.side or "r"
         other = "l" if side == "r" else "r"
-
-        def found_at(delay):
-            found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads, delay=delay)
-            if args.mass is not None:
-                found = {k: [foot_contact.with_body_mass(s, args.mass) for s in v] for k, v in found.items()}
-            return found
-
-        found = found_at(0.0)
+        found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads)
+        if args.mass is not None:
+            found = {k: [foot_contact.with_body_mass(s, args.mass) for s in v] for k, v in found.items()}
         train = _stance(found.get(side, []), args.train, "--train", f"{grf}: {side} foot")
         heldout = _stance(found.get(other, []), args.heldout, "--heldout", f"{grf}: {other} foot")
         momentum = (ik, osim)
-
-        def stances(delay):
-            found = found_at(delay)
-            return _same_stances(found.get(side, []), found.get(other, []), train, heldout)
     else:
         _csu_options(args)
         data = None if args.trial == "csu" else args.trial
-        mass = 67.2 if args.mass is None else args.mass
-        found = foot_contact.csu_stances(data, mass=mass)
+        found = foot_contact.csu_stances(data, mass=67.2 if args.mass is None else args.mass)
         source = found[0].source if found else str(data or "the embedded CSU trial")
         if len(found) < 2 and not (args.train and args.heldout):
             raise ValueError(f"{source}: {len(found)} complete stance(s) found from the force plate above 20 N; the fit needs two")
@@ -449,21 +441,14 @@ def _contact(args, out):
         heldout = _stance(found, args.heldout, "--heldout", source, default=0)
         if train is heldout:
             raise ConfigurationError(f"--train and --heldout pick the same stance ({train.heel_strike:.3f}-{train.toe_off:.3f} s)")
-
-        def stances(delay):
-            found = foot_contact.csu_stances(data, mass=mass, delay=delay)
-            return _same_stances(found, found, train, heldout)
+    stances = _delayed_stances(args, train, heldout)
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
     options = {"free": free, "friction": args.friction or foot_contact.FRICTION, "max_iter": args.max_iter, "out": out,
                "resume": bool(args.resume), "progress": not args.no_progress}  # fmt: skip
     if args.delay is None:
         delayed = foot_contact.fit_grf_delays(stances, **options)
     else:
-        pair = stances(args.delay)
-        if pair is None:
-            raise ConfigurationError(f"--delay {args.delay:g}: the stances {train.heel_strike:.3f}-{train.toe_off:.3f} and "
-                                     f"{heldout.heel_strike:.3f}-{heldout.toe_off:.3f} s read that much later leave the kinematics")  # fmt: skip
-        delayed = foot_contact.DelayedFit(foot_contact.fit_grf(*pair, **options), args.delay, [])
+        delayed = foot_contact.DelayedFit(foot_contact.fit_grf(*_at_delay(stances, args.delay, train, heldout), **options), args.delay, [])
     fit = delayed.fit
     result = fit.result
     result.write(out)
@@ -498,7 +483,7 @@ def _contact(args, out):
         "train": _stance_entry(fit.train),
         "heldout": _stance_entry(fit.heldout),
         **figures,
-        "warnings": foot_contact.plausibility(fit) + foot_contact.delay_warnings(delayed),
+        "warnings": foot_contact.plausibility(fit) + foot_contact.delay_warnings(delayed.delay, delayed.scan),
         **({} if entry is None else {"momentum": entry}),
         "fit": result.to_dict(),
     }
@@ -519,12 +504,38 @@ def _momentum(ik, osim, fit, in_degrees) -> tuple[dict, dict]:
     return entry, prediction.curves
 
 
-def _same_stances(trains, heldouts, train, heldout):
-    """The stances of `trains` and `heldouts` with the heel strikes of `train` and `heldout`, or
-    None when either is missing (its window read later or earlier leaves the kinematics)."""
-    pick = lambda found, s: next((f for f in found if abs(f.heel_strike - s.heel_strike) < 1e-9 and f.side == s.side), None)
-    a, b = pick(trains, train), pick(heldouts, heldout)
-    return None if a is None or b is None else (a, b)
+def _delayed_stances(args, train, heldout):
+    """stances(delay): the stances `train` and `heldout` of the trial `args` name with the foot's
+    motion read `delay` s later (the same heel strikes), or None when either window then leaves
+    the kinematics (see `foot_contact.scan_delays`)."""
+    from .problems import foot_contact
+
+    if args.ik or args.setup or args.trial == "opensim-subject01":
+        ik, grf, osim, loads = _grf_files(args)
+
+        def found_at(delay):
+            found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads, delay=delay)
+            return [s if args.mass is None else foot_contact.with_body_mass(s, args.mass) for v in found.values() for s in v]
+    else:
+        data, mass = (None if args.trial == "csu" else args.trial), (67.2 if args.mass is None else args.mass)
+        found_at = lambda delay: foot_contact.csu_stances(data, mass=mass, delay=delay)
+
+    def stances(delay):
+        found = found_at(delay)
+        pick = lambda s: next((f for f in found if abs(f.heel_strike - s.heel_strike) < 1e-9 and f.side == s.side), None)
+        a, b = pick(train), pick(heldout)
+        return None if a is None or b is None else (a, b)
+
+    return stances
+
+
+def _at_delay(stances, delay, train, heldout):
+    """stances(delay), or a ConfigurationError (--delay) when they leave the kinematics."""
+    pair = stances(delay)
+    if pair is None:
+        raise ConfigurationError(f"--delay {delay:g}: the stances {train.heel_strike:.3f}-{train.toe_off:.3f} and "
+                                 f"{heldout.heel_strike:.3f}-{heldout.toe_off:.3f} s read that much later leave the kinematics")  # fmt: skip
+    return pair
 
 
 def _stance(stances, window, option, source, default=0):
@@ -582,6 +593,8 @@ def _joint(args, out):
     momentum = args.stance == "momentum"
     if momentum and args.friction is not None:
         raise ConfigurationError("--friction is the contact stance's; --stance momentum has no contacts")
+    if momentum and args.delay is not None:
+        raise ConfigurationError("--delay is the contact stance's; --stance momentum has no contacts")
     if args.ik or args.setup or args.trial == "opensim-subject01":
         ik, grf, osim, loads = _grf_files(args)
         by_side = joint_gait.opensim_strides(ik, grf, osim, in_degrees=args.in_degrees, mass=args.mass, external_loads=loads)
@@ -610,9 +623,19 @@ def _joint(args, out):
         about = joint_momentum.description(fit)
         notes = foot_contact.cop_warnings(train.stance, heldout.stance)
     else:
-        fit = joint_gait.fit_joint(train, heldout, model_class=model_class, friction=args.friction or foot_contact.FRICTION, max_iter=args.max_iter,
+        friction = args.friction or foot_contact.FRICTION
+        stances = _delayed_stances(args, train.stance, heldout.stance)
+        if args.delay is None:  # the contact fit's scan on the training stance
+            delay, scan = foot_contact.scan_delays(stances, friction=friction, out=out, resume=bool(args.resume), progress=not args.no_progress)
+        else:
+            delay, scan = args.delay, []
+        if delay != 0.0:
+            delayed = _at_delay(stances, delay, train.stance, heldout.stance)
+            train, heldout = (dataclasses.replace(stride, stance=s) for stride, s in zip((train, heldout), delayed))
+        fit = joint_gait.fit_joint(train, heldout, model_class=model_class, friction=friction, max_iter=args.max_iter,
                                    out=out, resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
-        about, notes = joint_gait.description(fit), foot_contact.cop_warnings(train.stance, heldout.stance)
+        about = {**joint_gait.description(fit), "kinematic_delay_s": delay, "delay_scan": scan}
+        notes = foot_contact.cop_warnings(train.stance, heldout.stance) + (foot_contact.delay_warnings(delay, scan) if scan else [])
     fit.result.write(out)
     joint_gait.plot_joint(fit, out / "joint_fit.png")
     _print_table(fit.result)

@@ -405,6 +405,44 @@ class DelayedFit:
     scan: list[dict[str, Any]]
 
 
+def scan_delays(
+    stances: Callable[[float], tuple[Stance, Stance] | None],
+    *,
+    delays: Sequence[float] = DELAYS,
+    start: Mapping[str, float] | None = None,
+    out: str | os.PathLike[str] | None = None,
+    resume: bool = False,
+    progress: bool = False,
+    **options: Any,
+) -> tuple[float, list[dict[str, Any]]]:
+    """The kinematic delay (s) of lowest training cost and the scan [{"delay_s",
+    "training_cost"}] in order of delay. `stances(delay)` gives the (train, heldout) stances
+    with the foot's motion `delay` s later than the force (e.g. `opensim_stances(...,
+    delay=delay)`), or None where that moves a window out of the kinematics (cost None). Each
+    delay of `delays`, then the two halfway between the best and its neighbours, is fitted by
+    `fit_grf` from `start` alone (default `STARTS[0]`); the held-out stance plays no part.
+    `out`: checkpoints in `delay_folder(out, delay)`, which `resume` continues. `options` go
+    to `fit_grf`."""
+    grid = sorted({round(float(d), 6) for d in delays})
+    costs: dict[float, float | None] = {}
+    first = dict(STARTS[0] if start is None else start)
+
+    def scan(delay: float) -> None:
+        if delay in costs:
+            return
+        pair = stances(delay)
+        folder = None if out is None else delay_folder(out, delay)
+        costs[delay] = None if pair is None else training_cost(fit_grf(*pair, start=[first], out=folder, resume=resume, progress=progress, **options))
+
+    for delay in grid:
+        scan(delay)
+    best = _best(costs)
+    k = grid.index(best)
+    for neighbour in grid[max(k - 1, 0) : k] + grid[k + 1 : k + 2]:
+        scan(round((best + neighbour) / 2, 6))
+    return _best(costs), [{"delay_s": d, "training_cost": costs[d]} for d in sorted(costs)]
+
+
 def fit_grf_delays(
     stances: Callable[[float], tuple[Stance, Stance] | None],
     *,
@@ -415,38 +453,16 @@ def fit_grf_delays(
     progress: bool = False,
     **options: Any,
 ) -> DelayedFit:
-    """`fit_grf` with the kinematic delay fitted too. `stances(delay)` gives the (train,
-    heldout) stances with the foot's motion `delay` s later than the force (e.g.
-    `opensim_stances(..., delay=delay)`), or None where that moves a window out of the
-    kinematics. Each delay of `delays`, then the two halfway between the best and its
-    neighbours, is fitted from the first start alone; the delay of lowest training cost is then
-    fitted from every start (`start`, default `STARTS`). The held-out stance plays no part in
-    the choice. `out`: the scan's checkpoints go to `delay_folder(out, delay)`, the final fit's
-    as `fit_grf`'s; `resume` continues them. `options` go to `fit_grf`."""
+    """`fit_grf` with the kinematic delay fitted too: `scan_delays` from the first start, then
+    the best delay fitted from every start (`start`, default `STARTS`) as `fit_grf` does, its
+    checkpoints in `out` as `fit_grf`'s."""
     starts = STARTS if start is None else [start] if isinstance(start, dict) else list(start)
     if not starts:
         raise ValueError("fit_grf_delays: no start values (start=[])")
-    grid = sorted({round(float(d), 6) for d in delays})
-    costs: dict[float, float | None] = {}
-
-    def scan(delay: float) -> None:
-        if delay in costs:
-            return
-        pair = stances(delay)
-        folder = None if out is None else delay_folder(out, delay)
-        costs[delay] = None if pair is None else training_cost(fit_grf(*pair, start=[starts[0]], out=folder, resume=resume, progress=progress, **options))
-
-    for delay in grid:
-        scan(delay)
-    best = _best(costs)
-    k = grid.index(best)
-    for neighbour in grid[max(k - 1, 0) : k] + grid[k + 1 : k + 2]:
-        scan(round((best + neighbour) / 2, 6))
-    best = _best(costs)
+    best, scan = scan_delays(stances, delays=delays, start=starts[0], out=out, resume=resume, progress=progress, **options)
     pair = stances(best)
     assert pair is not None  # a delay with a cost has stances
-    fit = fit_grf(*pair, start=starts, out=out, resume=resume, progress=progress, **options)
-    return DelayedFit(fit, best, [{"delay_s": d, "training_cost": costs[d]} for d in sorted(costs)])
+    return DelayedFit(fit_grf(*pair, start=starts, out=out, resume=resume, progress=progress, **options), best, scan)
 
 
 def _best(costs: Mapping[float, float | None]) -> float:
@@ -456,15 +472,16 @@ def _best(costs: Mapping[float, float | None]) -> float:
     return min(valid, key=lambda d: (valid[d], abs(d)))
 
 
-def delay_warnings(delayed: DelayedFit) -> list[str]:
-    """Warnings for a fitted delay at an end of the scan or larger than `DELAY_WARNING`."""
-    tried = [e["delay_s"] for e in delayed.scan if e["training_cost"] is not None]
+def delay_warnings(delay: float, scan: Sequence[Mapping[str, Any]]) -> list[str]:
+    """Warnings for a fitted `delay` (s) at an end of its `scan` (see `scan_delays`) or larger
+    than `DELAY_WARNING`."""
+    tried = [e["delay_s"] for e in scan if e["training_cost"] is not None]
     notes = []
-    if len(tried) > 1 and delayed.delay in (min(tried), max(tried)):
-        notes.append(f"the fitted kinematic delay {1000 * delayed.delay:+.0f} ms is at the end of the delays tried "
+    if len(tried) > 1 and delay in (min(tried), max(tried)):
+        notes.append(f"the fitted kinematic delay {1000 * delay:+.0f} ms is at the end of the delays tried "
                      f"({1000 * min(tried):+.0f} to {1000 * max(tried):+.0f} ms): the best one may lie beyond")  # fmt: skip
-    if abs(delayed.delay) > DELAY_WARNING:
-        notes.append(f"the fitted kinematic delay {1000 * delayed.delay:+.0f} ms is more than marker and force-plate synchronisation "
+    if abs(delay) > DELAY_WARNING:
+        notes.append(f"the fitted kinematic delay {1000 * delay:+.0f} ms is more than marker and force-plate synchronisation "
                      "explains: it also stands in for what the contact model misses (e.g. a predicted force that rises before "
                      "the plate's); the figures hold for this delay only")  # fmt: skip
     return notes

@@ -103,7 +103,7 @@ def test_friction_option_sets_the_contacts_law(tmp_path):
 
 def test_delay_option_is_refused_by_the_swing_problem_and_beyond_the_markers(tmp_path, capsys):
     assert cli.main(["fit", "--delay", "0.02", "--out", str(tmp_path), "--no-progress"]) == 2
-    assert "--delay applies to the contact problem" in capsys.readouterr().err
+    assert "--delay applies to the contact and joint problems" in capsys.readouterr().err
     assert cli.main(["fit", "--problem", "contact", "--delay", "100", "--out", str(tmp_path), "--no-progress"]) == 2
     assert "--delay 100: the stances 8.404-9.173 and 7.200-7.986 s read that much later leave the kinematics" in capsys.readouterr().err
 

@@ -205,7 +205,8 @@ def test_csu_strides_are_the_trials_two_gait_cycles():
 @pytest.mark.parametrize("option, message", [(["--free", "forces.knee.k"], "--free does not apply to the joint problem"),
                                              (["--side", "l"], "a CSU trial has the right leg only"),
                                              (["--model", "m.osim"], "--model applies to OpenSim trials"),
-                                             (["--optimizer", "adam"], "--optimizer does not apply to the joint problem")])  # fmt: skip
+                                             (["--optimizer", "adam"], "--optimizer does not apply to the joint problem"),
+                                             (["--stance", "momentum", "--delay", "0.01"], "--delay is the contact stance's")])  # fmt: skip
 def test_cli_joint_refuses_options_that_do_not_apply(tmp_path, capsys, option, message):
     from jaxmbd import cli
 
@@ -245,6 +246,9 @@ def test_cli_joint_fit_on_the_embedded_trial(tmp_path):
     assert report["heldout_knee_rmse_deg"] < min(report["swing"]["replay_heldout_rmse_deg"], report["swing"]["pendulum_heldout_rmse_deg"])
     assert report["train_grf_vertical_r"] > 0.9 and report["heldout_grf_vertical_r"] > 0.85
     assert (out / "joint_fit.png").stat().st_size > 10_000 and (out / "start-1").is_dir()
+    # the stance's kinematic delay: the contact fit's scan on the training stance (docs/fitting.md)
+    assert report["kinematic_delay_s"] == pytest.approx(-0.06) and len(report["delay_scan"]) == 11
+    assert (out / "delay-60ms" / "start-0").is_dir() and any("kinematic delay -60 ms" in w for w in report["warnings"])
 
 
 @pytest.mark.slow  # three runs of a short joint fit
@@ -254,7 +258,7 @@ def test_cli_joint_resume_after_an_interrupt_in_the_first_start(tmp_path, monkey
     uninterrupted fit."""
     from jaxmbd import cli
 
-    argv = ["fit", "--problem", "joint", "--max-iter", "3", "--no-progress", "--out"]
+    argv = ["fit", "--problem", "joint", "--delay", "0", "--max-iter", "3", "--no-progress", "--out"]  # no scan: see the contact fit's test
     assert cli.main([*argv, str(tmp_path / "full")]) == 0
     assert run_interrupted([*argv, str(tmp_path / "cut")], monkeypatch, after_writes=2) == 130
     assert not (tmp_path / "cut" / "start-1").exists()
