@@ -376,11 +376,13 @@ def fit_grf(
     return GrfFit(result, params, fitted, train, levelled_heldout, curves, report, heldout)
 
 
-#: Kinematic delays (s) `fit_grf_delays` fits first (one start each, the first of the starts);
-#: then the two halfway between the best of them and its neighbours.
-DELAYS = (-0.08, -0.06, -0.04, -0.02, 0.0, 0.02, 0.04, 0.06, 0.08)
+#: Kinematic delays (s) `scan_delays` fits first (one start each, the first of the starts);
+#: then the two halfway between the best of them and its neighbours. Within +-`DELAY_WARNING`:
+#: larger delays fitted the training stance of subject01's left foot at a lower cost and predicted
+#: the other foot at 164 to 326 % BW RMS (docs/contact-fitting.md).
+DELAYS = (-0.05, -0.04, -0.03, -0.02, -0.01, 0.0, 0.01, 0.02, 0.03, 0.04, 0.05)
 #: A fitted delay larger than this (s) is reported: more than marker and force-plate
-#: synchronisation explains, so it also stands in for what the contact model misses.
+#: synchronisation and the heel pad's compression explain.
 DELAY_WARNING = 0.05
 
 
@@ -481,7 +483,7 @@ def delay_warnings(delay: float, scan: Sequence[Mapping[str, Any]]) -> list[str]
         notes.append(f"the fitted kinematic delay {1000 * delay:+.0f} ms is at the end of the delays tried "
                      f"({1000 * min(tried):+.0f} to {1000 * max(tried):+.0f} ms): the best one may lie beyond")  # fmt: skip
     if abs(delay) > DELAY_WARNING:
-        notes.append(f"the fitted kinematic delay {1000 * delay:+.0f} ms is more than marker and force-plate synchronisation "
+        notes.append(f"the kinematic delay {1000 * delay:+.0f} ms is more than marker and force-plate synchronisation "
                      "explains: it also stands in for what the contact model misses (e.g. a predicted force that rises before "
                      "the plate's); the figures hold for this delay only")  # fmt: skip
     return notes

@@ -51,11 +51,11 @@ def test_default_contact_fit_report(tmp_path, capsys):
     for name in ("heel", "forefoot", "toe"):
         assert heel - 0.03 <= fitted[f"{name}.x"] <= mt5 + 0.09, name
     assert "held-out stance (r) 7.200-7.986 s: vertical r" in capsys.readouterr().out
-    # docs/contact-fitting.md: the scan fits the markers 60 ms ahead of the plate, flagged as more
-    # than synchronisation explains; it lowers the training cost against the recorded timing
+    # docs/contact-fitting.md: the scan puts the markers 50 ms ahead of the plate, at the end of the
+    # delays it tries (flagged); it lowers the training cost against the recorded timing
     costs = {e["delay_s"]: e["training_cost"] for e in report["delay_scan"]}
-    assert report["kinematic_delay_s"] == pytest.approx(-0.06) and costs[-0.06] < 0.8 * costs[0.0]
-    assert any("kinematic delay -60 ms is more than" in w for w in report["warnings"])
+    assert report["kinematic_delay_s"] == pytest.approx(-0.05) and costs[-0.05] < 0.8 * costs[0.0]
+    assert any("kinematic delay -50 ms is at the end of the delays tried" in w for w in report["warnings"])
 
 
 @pytest.mark.slow  # three runs of a short fit's delay scan
@@ -153,16 +153,16 @@ def test_contact_grf_file_it_cannot_read(tmp_path, capsys):
 def test_contact_fit_of_opensim_files(tmp_path):
     """Any OpenSim trial by its three files: trained on the right foot, held out on the left, the
     numbers of docs/contact-fitting.md with the default bristle friction and the fitted kinematic
-    delay of 30 ms (train vertical r 0.992, held out 0.927; AP r 0.76 / 0.86; CoP 6.0 / 6.8 cm),
+    delay of 35 ms (train vertical r 0.994, held out 0.919; AP r 0.75 / 0.85; CoP 5.8 / 6.5 cm),
     and the momentum predictor's section."""
     files = ["--ik", str(SUBJECT01 / "subject01_walk_IK.mot"), "--grf", str(SUBJECT01 / "subject01_walk_grf.mot"),
              "--model", str(SUBJECT01 / "subject01.osim")]  # fmt: skip
     assert cli.main(["fit", "--problem", "contact", *files, "--out", str(tmp_path), "--no-progress"]) == 0
     report = _report(tmp_path)
     assert (report["train"]["side"], report["heldout"]["side"]) == ("r", "l")
-    assert report["kinematic_delay_s"] == pytest.approx(0.03)
-    assert report["train_grf_vertical_r"] > 0.985 and report["heldout_grf_vertical_r"] > 0.92
-    assert report["train_grf_ap_r"] > 0.74 and report["heldout_grf_ap_r"] > 0.84
+    assert report["kinematic_delay_s"] == pytest.approx(0.035)
+    assert report["train_grf_vertical_r"] > 0.985 and report["heldout_grf_vertical_r"] > 0.91
+    assert report["train_grf_ap_r"] > 0.72 and report["heldout_grf_ap_r"] > 0.84
     assert report["train_cop_rms_m"] < 0.065 and report["heldout_cop_rms_m"] < 0.075
     assert np.isfinite([report[k] for k in FIGURES]).all()
     momentum = report["momentum"]  # the whole-body momentum predictor on the same stances

@@ -247,8 +247,8 @@ def test_cli_joint_fit_on_the_embedded_trial(tmp_path):
     assert report["train_grf_vertical_r"] > 0.9 and report["heldout_grf_vertical_r"] > 0.85
     assert (out / "joint_fit.png").stat().st_size > 10_000 and (out / "start-1").is_dir()
     # the stance's kinematic delay: the contact fit's scan on the training stance (docs/fitting.md)
-    assert report["kinematic_delay_s"] == pytest.approx(-0.06) and len(report["delay_scan"]) == 11
-    assert (out / "delay-60ms" / "start-0").is_dir() and any("kinematic delay -60 ms" in w for w in report["warnings"])
+    assert report["kinematic_delay_s"] == pytest.approx(-0.05) and len(report["delay_scan"]) == 12
+    assert (out / "delay-50ms" / "start-0").is_dir() and any("kinematic delay -50 ms" in w for w in report["warnings"])
 
 
 @pytest.mark.slow  # three runs of a short joint fit
