@@ -635,7 +635,7 @@ def _joint(args, out):
         fit = joint_gait.fit_joint(train, heldout, model_class=model_class, friction=friction, max_iter=args.max_iter,
                                    out=out, resume=bool(args.resume), progress=not args.no_progress)  # fmt: skip
         about = {**joint_gait.description(fit), "kinematic_delay_s": delay, "delay_scan": scan}
-        notes = foot_contact.cop_warnings(train.stance, heldout.stance) + (foot_contact.delay_warnings(delay, scan) if scan else [])
+        notes = foot_contact.cop_warnings(train.stance, heldout.stance) + foot_contact.delay_warnings(delay, scan)
     fit.result.write(out)
     joint_gait.plot_joint(fit, out / "joint_fit.png")
     _print_table(fit.result)
