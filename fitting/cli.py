@@ -419,9 +419,9 @@ def _contact(args, out):
                                  "stances that --train and --heldout pick)")  # fmt: skip
     if args.mass is not None and not args.mass > 0:
         raise ConfigurationError(f"--mass must be positive, got {args.mass}")
-    momentum = None
+    momentum, files = None, None
     if args.ik or args.setup or args.trial == "opensim-subject01":
-        ik, grf, osim, loads = _grf_files(args)
+        ik, grf, osim, loads = files = _grf_files(args)
         side = args.side or "r"
         other = "l" if side == "r" else "r"
         found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads)
@@ -441,7 +441,7 @@ def _contact(args, out):
         heldout = _stance(found, args.heldout, "--heldout", source, default=0)
         if train is heldout:
             raise ConfigurationError(f"--train and --heldout pick the same stance ({train.heel_strike:.3f}-{train.toe_off:.3f} s)")
-    stances = _delayed_stances(args, train, heldout)
+    stances = _delayed_stances(args, files, train, heldout)
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
     options = {"free": free, "friction": args.friction or foot_contact.FRICTION, "max_iter": args.max_iter, "out": out,
                "resume": bool(args.resume), "progress": not args.no_progress}  # fmt: skip
@@ -504,14 +504,15 @@ def _momentum(ik, osim, fit, in_degrees) -> tuple[dict, dict]:
     return entry, prediction.curves
 
 
-def _delayed_stances(args, train, heldout):
+def _delayed_stances(args, files, train, heldout):
     """stances(delay): the stances `train` and `heldout` of the trial `args` name with the foot's
     motion read `delay` s later (the same heel strikes), or None when either window then leaves
-    the kinematics (see `foot_contact.scan_delays`)."""
+    the kinematics (see `foot_contact.scan_delays`). `files`: the OpenSim trial's (ik, grf,
+    osim, loads) from `_grf_files`, None for a CSU trial."""
     from .problems import foot_contact
 
-    if args.ik or args.setup or args.trial == "opensim-subject01":
-        ik, grf, osim, loads = _grf_files(args)
+    if files is not None:
+        ik, grf, osim, loads = files
 
         def found_at(delay):
             found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads, delay=delay)
@@ -595,8 +596,9 @@ def _joint(args, out):
         raise ConfigurationError("--friction is the contact stance's; --stance momentum has no contacts")
     if momentum and args.delay is not None:
         raise ConfigurationError("--delay is the contact stance's; --stance momentum has no contacts")
+    files = None
     if args.ik or args.setup or args.trial == "opensim-subject01":
-        ik, grf, osim, loads = _grf_files(args)
+        ik, grf, osim, loads = files = _grf_files(args)
         by_side = joint_gait.opensim_strides(ik, grf, osim, in_degrees=args.in_degrees, mass=args.mass, external_loads=loads)
         side = args.side or "r"
         other = "l" if side == "r" else "r"
@@ -624,7 +626,7 @@ def _joint(args, out):
         notes = foot_contact.cop_warnings(train.stance, heldout.stance)
     else:
         friction = args.friction or foot_contact.FRICTION
-        stances = _delayed_stances(args, train.stance, heldout.stance)
+        stances = _delayed_stances(args, files, train.stance, heldout.stance)
         if args.delay is None:  # the contact fit's scan on the training stance
             delay, scan = foot_contact.scan_delays(stances, friction=friction, out=out, resume=bool(args.resume), progress=not args.no_progress)
         else:
