@@ -14,6 +14,7 @@ by hand. Paths name leaves the way users think of them:
 - a trailing `[i]` picks one component: `joints.knee.points_j[1]`.
 """
 
+import copy
 import dataclasses
 import math
 import re
@@ -343,6 +344,51 @@ class ParameterSet:
             out.append(np.maximum(v, sd))
         scales = np.concatenate(out)
         return np.where(scales > 0, scales, 1.0)
+
+    def structure(self) -> tuple | None:
+        """What `apply` and `prior_residuals` depend on besides `constants()`, hashable: the
+        parameters' labels, paths, transform kinds, setters and shapes, which have priors, the
+        total mass, the prior weight, and the base model's tree structure with its arrays'
+        shapes and dtypes. Sets of equal structure can share one compiled program that takes
+        `constants()` as an argument (see `with_constants`); None if the model holds an
+        unhashable non-array leaf."""
+        specs = tuple((p.label, p.path, _kind(p.transform), p.setter, p.prior is not None, shape)
+                      for p, shape in zip(self.parameters, self._shapes))  # fmt: skip
+        leaves, treedef = jax.tree.flatten(self.model)
+        described = []
+        for leaf in leaves:
+            if isinstance(leaf, (jax.Array, np.ndarray)):
+                described.append((np.shape(leaf), np.dtype(leaf.dtype).str))
+            else:
+                try:
+                    hash(leaf)
+                except TypeError:
+                    return None
+                described.append(("static", leaf))
+        return specs, self.total_mass, self.prior_weight, treedef, tuple(described)
+
+    def constants(self) -> dict:
+        """The numbers `apply` and `prior_residuals` use besides z, as a pytree of arrays:
+        `model` (the base model's arrays, None elsewhere), `boxes` ((lo, hi) of each box
+        transform, None for the others) and `priors` ((mean, sd) or None), one entry per
+        parameter."""
+        boxes = [(jnp.asarray(p.transform[1], float), jnp.asarray(p.transform[2], float)) if _kind(p.transform) == "box" else None
+                 for p in self.parameters]  # fmt: skip
+        priors = [None if p.prior is None else (jnp.asarray(p.prior[0], float), jnp.asarray(p.prior[1], float)) for p in self.parameters]
+        return {"model": eqx.filter(self.model, eqx.is_array), "boxes": boxes, "priors": priors}
+
+    def with_constants(self, constants: dict) -> "ParameterSet":
+        """This set with the base model's arrays, boxes and priors of `constants` (as
+        `constants()` gives them; inside a trace, tracers): one compiled function of (z,
+        constants) then serves every set of the same `structure()`, e.g. the fits of one
+        problem to other data."""
+        out = copy.copy(self)
+        out.model = eqx.combine(constants["model"], eqx.filter(self.model, eqx.is_array, inverse=True))
+        out.parameters = tuple(
+            dataclasses.replace(p, transform=p.transform if box is None else ("box", *box), prior=None if prior is None else tuple(prior))
+            for p, box, prior in zip(self.parameters, constants["boxes"], constants["priors"])
+        )
+        return out
 
     def initial_values(self) -> dict:
         """{scalar name: physical start value} as floats."""

@@ -26,7 +26,9 @@ the plate's: the synchronisation of markers and force plate, the heel pad's and 
 compression before the rigid foot reaches the ground, the kinematics' smoothing.
 """
 
+import collections
 import dataclasses
+import functools
 import math
 import os
 import pathlib
@@ -118,7 +120,11 @@ def _along(method, q, qd):
 
 def contact_states(model: Model, stance: Stance) -> list[Any]:
     """Per contact: `ContactKinematics` with (n,)-leading leaves along the prescribed motion."""
-    q, qd = jnp.asarray(stance.q), jnp.asarray(stance.qd)
+    return _states(model, jnp.asarray(stance.q), jnp.asarray(stance.qd))
+
+
+@jaxmbd.jit
+def _states(model, q, qd):
     return [_along(f.kinematics, q, qd) for f in contacts(model)]
 
 
@@ -175,15 +181,21 @@ def predict(model: Model, stance: Stance) -> dict[str, Array | np.ndarray]:
     where fy > 0) and `normal` (n, ncontact) N. LN and Flores contacts get the approach velocity
     of their first touch in the prescribed motion; bristle contacts their deflection along it
     (`jaxmbd.bristle_history` from 0 at the first sample)."""
-    q, qd = jnp.asarray(stance.q), jnp.asarray(stance.qd)
+    p = _forces(model, jnp.asarray(stance.q), jnp.asarray(stance.qd), jnp.asarray(stance.time))
+    return {**p, "cop": stance.lab_x(p["cop"])}
+
+
+@jaxmbd.jit
+def _forces(model, q, qd, time):
+    """`predict` along the motion q, qd (n, 3) at `time` (n,), its centre of pressure in the belt frame."""
     forces, points = [], []
-    for f, k in zip(contacts(model), contact_states(model, stance)):
+    for f, k in zip(contacts(model), _states(model, q, qd)):
         if f.needs_memory:
             f = eqx.tree_at(lambda e: e.approach_velocity, f, approach_velocity(k.depth, k.rate))
         if f.has_deflection:
             _, normal = _along(f.normal, q, qd)
             limit = jaxmbd.max_deflection(normal, f.mu, f.tangential_stiffness)
-            z = jaxmbd.bristle_history(jnp.asarray(stance.time), k.slip, limit)
+            z = jaxmbd.bristle_history(time, k.slip, limit)
             force, point = jax.vmap(lambda a, b, zi, f=f: eqx.tree_at(lambda e: e.deflection, f, zi).force_on_body(
                 _augmented(a), _augmented(b)))(q, qd, z)  # fmt: skip
         else:
@@ -193,9 +205,10 @@ def predict(model: Model, stance: Stance) -> dict[str, Array | np.ndarray]:
     force, point = jnp.stack(forces, 1), jnp.stack(points, 1)
     fy = jnp.sum(force[..., 1], axis=1)
     cop = jnp.sum(force[..., 1] * point[..., 0], axis=1) / jnp.maximum(fy, 1e-9)
-    return {"fy": fy, "fx": jnp.sum(force[..., 0], axis=1), "cop": stance.lab_x(cop), "normal": force[..., 1]}
+    return {"fy": fy, "fx": jnp.sum(force[..., 0], axis=1), "cop": cop, "normal": force[..., 1]}
 
 
+@functools.cache
 def _shared(field):
     def set_(model, value):
         n = len(contacts(model))
@@ -248,9 +261,47 @@ def metrics(predicted: npt.ArrayLike, measured: npt.ArrayLike, body_weight: floa
 
 def grf_residuals(model: Model, stance: Stance, ap_weight: float = 1.0) -> Float[Array, " 2n"]:
     """(2n,) vertical and weighted AP force errors / body weight / sqrt(n)."""
-    p = predict(model, stance)
-    scale = stance.body_weight * math.sqrt(stance.time.shape[0])
-    return jnp.concatenate([(p["fy"] - stance.fy) / scale, ap_weight * (p["fx"] - stance.fx) / scale])
+    return _grf_residuals(model, _fit_data(stance, ap_weight))
+
+
+def _fit_data(stance: Stance, ap_weight: float) -> dict[str, jax.Array]:
+    """The arrays of `stance` that `grf_residuals` reads, and the AP weight."""
+    names = ("q", "qd", "time", "fy", "fx", "body_weight")
+    return {**{k: jnp.asarray(getattr(stance, k), float) for k in names}, "ap_weight": jnp.asarray(ap_weight, float)}
+
+
+def _grf_residuals(model, data):
+    p = _forces(model, data["q"], data["qd"], data["time"])
+    scale = data["body_weight"] * math.sqrt(data["time"].shape[0])
+    return jnp.concatenate([(p["fy"] - data["fy"]) / scale, data["ap_weight"] * (p["fx"] - data["fx"]) / scale])
+
+
+# Compiled residuals of the fits, by `ParameterSet.structure()`: the fits of a delay scan and of
+# the starts differ only in numbers (stance arrays of the same length, base model, boxes, priors),
+# so they share one residual and one Jacobian program (compiling one took 5 of a CSU fit's 5.5 s).
+_PROGRAMS: collections.OrderedDict = collections.OrderedDict()
+_PROGRAMS_KEPT = 8
+
+
+def _fit_residuals(params: ParameterSet) -> Callable[..., jax.Array]:
+    """A jitted (z, constants, data) -> GRF and prior residuals for `params`'s structure, where
+    `constants` is `params.constants()` and `data` `_fit_data(...)`; compiled once per structure
+    and length of data."""
+    key = params.structure()
+    if key is None or key not in _PROGRAMS:
+        template = params
+
+        def residuals(z, constants, data):
+            p = template.with_constants(constants)
+            return jnp.concatenate([_grf_residuals(p.apply(None, z), data), p.prior_residuals(z)])
+
+        program = jaxmbd.jit(residuals)
+        if key is None:
+            return program
+        _PROGRAMS[key] = program
+        while len(_PROGRAMS) > _PROGRAMS_KEPT:
+            _PROGRAMS.popitem(last=False)
+    return _PROGRAMS[key]
 
 
 def grf_groups(n: int, offset: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -355,15 +406,13 @@ def fit_grf(
         model, touch = foot_model(train, spheres, radius=RADIUS if radius is None else radius, law=law, friction=friction, start=overrides)
         params = ParameterSet(model, default_parameters(model, touch, free, shared_stiffness))
 
-        def residuals(z, params=params):
-            return jnp.concatenate([grf_residuals(params.apply(None, z), train, ap_weight), params.prior_residuals(z)])
-
         folder = None if out is None else start_folder(out, k)
         again = resumable(folder, resume)
         n = train.time.shape[0]
         vertical, ap = grf_groups(n)
-        result = least_squares(jaxmbd.jit(residuals), params, max_iter=max_iter, progress=progress, data_rows=2 * n,
-                               out=folder, resume=again, groups=[np.r_[vertical, 2 * n + np.arange(params.nprior)], ap])  # fmt: skip
+        result = least_squares(_fit_residuals(params), params, args=(params.constants(), _fit_data(train, ap_weight)), max_iter=max_iter,
+                               progress=progress, data_rows=2 * n, out=folder, resume=again,
+                               groups=[np.r_[vertical, 2 * n + np.arange(params.nprior)], ap])  # fmt: skip
         cost = float(np.sum(np.asarray(result.residuals) ** 2))
         if best is None or cost < best[0]:
             best = (cost, result, params)

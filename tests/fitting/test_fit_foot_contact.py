@@ -133,6 +133,26 @@ def test_delayed_csu_stances_read_the_markers_later():
     assert foot_contact.csu_stances(delay=1e3) == [] and foot_contact.csu_stances(delay=-1e3) == []
 
 
+def test_fits_at_other_delays_and_starts_share_one_program():
+    """The residual program compiled for one CSU fit (delay 0, first start) is the one of the
+    fit at another delay and start, and gives that fit's own residuals: GRF errors of its
+    stance on its model, priors about its layout."""
+    step = float(np.median(np.diff(foot_contact.csu_stances()[1].time)))
+    sets = []
+    for delay, start in ((0.0, foot_contact.STARTS[0]), (2 * step, foot_contact.STARTS[1])):
+        train = foot_contact.csu_stances(delay=delay)[1]
+        model, touch = foot_contact.foot_model(train, start=start)
+        sets.append((train, ParameterSet(model, foot_contact.default_parameters(model, touch))))
+    (_, first), (train, other) = sets
+    program = foot_contact._fit_residuals(first)
+    assert foot_contact._fit_residuals(other) is program
+    z = other.z0 + 0.1 * jnp.sin(jnp.arange(len(other)))
+    own = jnp.concatenate([foot_contact.grf_residuals(other.apply(None, z), train, 0.5), other.prior_residuals(z)])
+    shared = program(z, other.constants(), foot_contact._fit_data(train, 0.5))
+    np.testing.assert_allclose(shared, own, rtol=1e-12, atol=1e-14)
+    assert not np.allclose(program(z, first.constants(), foot_contact._fit_data(train, 0.5)), own)
+
+
 def _synthetic(stance, law, friction, friction_parameter, noise_bw=0.0, seed=0):
     """GRF made by known contacts (`law`, `friction`) on the measured `stance`, with `noise_bw` x
     body weight of Gaussian noise on both components: (synthetic stance, free names, truth).

@@ -2,6 +2,7 @@
 closed-form least squares, standard errors against the textbook formula, identifiability,
 divergence, checkpoints and resume."""
 
+import dataclasses
 import json
 
 import jax
@@ -54,6 +55,38 @@ def test_paths_set_the_named_leaves_only():
     assert float(family.points_i[row, 0]) == float([g for g in model.joints if "B" in g.names][0].points_i[row, 0])
     assert float(fitted.drivers[0].function.rate[0]) == pytest.approx(3.0)
     assert jax.tree.structure(fitted) == jax.tree.structure(model)
+
+
+def _four_bar_set(mass, lo, hi, prior):
+    model = jaxmbd.models.four_bar(crank=0.08 + 0.01 * mass)  # base models that differ
+    return ParameterSet(model, [Parameter("bodies.coupler.mass", "log", mass, "kg", prior=prior),
+                                Parameter("joints.B.points_i[1]", ("box", lo, hi), 0.5 * (lo + hi))])  # fmt: skip
+
+
+def test_sets_of_one_structure_share_a_program():
+    """A set whose base model, boxes and priors are another's `constants()` maps every z as that
+    other set does: one program compiled from the first serves both (traced once); sets that
+    differ in a parameter's kind or label have another structure."""
+    a, b = _four_bar_set(2.0, -0.1, 0.1, (2.0, 0.5)), _four_bar_set(3.0, 0.0, 0.3, (2.5, 0.2))
+    assert a.structure() == b.structure()
+    traces = []
+
+    @jax.jit
+    def mapped(z, constants):
+        traces.append(1)
+        p = a.with_constants(constants)
+        return p.apply(None, z), p.prior_residuals(z), jnp.stack(list(p.values(z).values()))
+
+    z = jnp.asarray([0.7, -1.3])
+    for s in (a, b):
+        model, prior, values = mapped(z, s.constants())
+        assert jax.tree.all(jax.tree.map(lambda u, v: bool(jnp.array_equal(u, v)), model, s.apply(None, z)))
+        np.testing.assert_array_equal(prior, s.prior_residuals(z))
+        np.testing.assert_array_equal(values, jnp.stack(list(s.values(z).values())))
+    assert len(traces) == 1
+    other = ParameterSet(a.model, [Parameter("bodies.coupler.mass", "softplus", 2.0), a.parameters[1]])
+    renamed = ParameterSet(a.model, [a.parameters[0], dataclasses.replace(a.parameters[1], name="pivot")])
+    assert len({a.structure(), other.structure(), renamed.structure()}) == 3
 
 
 def test_centre_of_mass_shift_keeps_the_mechanism():
