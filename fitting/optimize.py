@@ -44,6 +44,8 @@ FORMAT, VERSION = "jaxmbd fit checkpoint", 2
 EXPLODING = 1e6
 # relative difference of the loss at a checkpoint's point, now and when written, that means other data
 LOSS_RTOL = 1e-8
+# the fingerprint's data digest of a fit without data arguments (sha256 of nothing)
+NO_DATA = hashlib.sha256().hexdigest()
 # a transformed parameter this close to a bound of its transform (fraction of its scale) has its
 # sensitivity, for the standard errors, taken this far inside the bound
 SATURATED = 1e-9
@@ -162,7 +164,12 @@ def _load(out, fingerprint: dict, loss_at) -> tuple[pathlib.Path, dict]:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no checkpoint to resume from")
     saved = _read(path)
-    changes = _changes(saved["fingerprint"], fingerprint)
+    recorded = saved["fingerprint"]
+    if recorded.get("data_sha256") == NO_DATA and fingerprint.get("data_sha256") != NO_DATA:
+        # written by a fit that closed over its data (e.g. a contact fit before jaxmbd passed the
+        # stance as an argument): the loss at the probe point below checks the data instead
+        recorded = {**recorded, "data_sha256": fingerprint["data_sha256"]}
+    changes = _changes(recorded, fingerprint)
     if changes:
         raise CheckpointError(f"{path}: cannot resume, the checkpoint is of another fit ({'; '.join(changes)})")
     p = len(fingerprint["names"])

@@ -235,6 +235,21 @@ def test_changed_adam_options_and_data_arrays_are_refused(tmp_path):
         least_squares(with_args, params, args=(jnp.asarray(Y) + 1.0,), out=tmp_path, resume=True, progress=False)
 
 
+def test_checkpoint_of_a_fit_that_closed_over_its_data_resumes_with_the_data_as_arguments(tmp_path):
+    """A checkpoint written with the data closed over (no data digest) resumes a fit that takes
+    the same data as arguments, as an uninterrupted fit ends; other data fail its loss check."""
+    params = _params()
+    with_args = lambda z, y: _residuals(params, y)(z)
+    full = least_squares(with_args, params, args=(jnp.asarray(Y),), progress=False)
+    least_squares(_residuals(params, Y), params, out=tmp_path, max_iter=2, progress=False)
+    resumed = least_squares(with_args, params, args=(jnp.asarray(Y),), out=tmp_path, resume=True, progress=False)
+    np.testing.assert_allclose(resumed.z, full.z, rtol=1e-10)
+    assert len(resumed.history) == len(full.history)
+    least_squares(_residuals(params, Y), params, out=tmp_path, max_iter=2, progress=False)
+    with pytest.raises(CheckpointError, match="the data or the model changed"):
+        least_squares(with_args, params, args=(jnp.asarray(Y) + 0.1,), out=tmp_path, resume=True, progress=False)
+
+
 def test_resume_without_checkpoint_names_the_file(tmp_path):
     with pytest.raises(FileNotFoundError, match=re.escape(str(tmp_path / CHECKPOINT))):
         _fits()["lm"](_params(), out=tmp_path, resume=True)
