@@ -127,6 +127,8 @@ SWING_MODEL = {"swing": "auto", "joint": "passive"}
 
 
 def run(args):
+    from jaxmbd.biomech.cli import use_compilation_cache
+
     from .optimize import check_checkpoint
 
     given = args.config
@@ -156,6 +158,7 @@ def run(args):
             args.max_iter = default if args.max_iter is None else args.max_iter
         keys = OPTIONS if config is None else CONFIG_OPTIONS
         write_atomic(out / CONFIG, json.dumps({k: getattr(args, k) for k in keys}, indent=2) + "\n")
+    use_compilation_cache()  # a later fit of the same structure loads its compiled programs
     started = time.perf_counter()
     if config is None and args.friction is not None and args.problem not in ("contact", "joint"):
         raise ConfigurationError(f"--friction applies to the contact and joint problems, not to the {args.problem} problem")

@@ -35,8 +35,11 @@ def run(args):
     from .optimize import OPTIMIZED_NAME, optimize_from_config  # optax and matplotlib only when a sweep runs
     from .plots import plot_sweep
 
+    from jaxmbd.biomech.cli import use_compilation_cache
+
     config = read_config(args.config)
     loaded = load_config(args.config)
+    use_compilation_cache()  # a later sweep of the same structure loads its compiled programs
     model, design, values, analysis, metrics, chunk = loaded
     out = pathlib.Path(args.out)
     progress = not getattr(args, "no_progress", False)

@@ -132,11 +132,16 @@ def test_synthetic_recovery_within_three_standard_errors(tmp_path):
     assert report["targets"]["rod_angle"]["train_rmse_deg"] == pytest.approx(0.5, abs=0.1)
 
 
-def test_cli_writes_the_report_and_files_of_a_config_fit(tmp_path, capsys):
+def test_cli_writes_the_report_and_files_of_a_config_fit(tmp_path, capsys, monkeypatch):
     """`jaxmbd fit CONFIG.toml` on the example with measured window starts (fewer programs to
     compile than its fitted starts; the example as shipped is the slow test below): exit 0, the
     report's keys (RMSE per target with its unit, parameters with standard errors, warnings, the
-    config echoed), the fit's files and the printed summary."""
+    config echoed), the fit's files and the printed summary; the command keeps its compiled
+    programs in the cache (`use_compilation_cache`, called once)."""
+    import jaxmbd.biomech.cli
+
+    cached = []
+    monkeypatch.setattr(jaxmbd.biomech.cli, "use_compilation_cache", lambda: cached.append(1))
     text = EXAMPLE.read_text().replace('initial = "fitted"', 'initial = "measured"')
     text = text.replace('file = "data/', f'file = "{EXAMPLE.parent.as_posix()}/data/')
     config, out = tmp_path / "fit.toml", tmp_path / "out"
@@ -157,6 +162,7 @@ def test_cli_writes_the_report_and_files_of_a_config_fit(tmp_path, capsys):
         assert (out / name).is_file(), name
     assert json.loads((out / "fit_config.json").read_text())["config"] == str(config.resolve())
     assert "rod_angle: train_rmse_deg" in capsys.readouterr().out
+    assert cached == [1]
 
 
 @pytest.mark.slow  # a study (30 s): the report's keys and files are checked by the test above
