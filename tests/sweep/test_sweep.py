@@ -202,7 +202,13 @@ def _parse(argv):
     return parser.parse_args(argv)
 
 
-def test_cli_config_runs_lhs_sweep_and_resumes(tmp_path, capsys):
+def test_cli_config_runs_lhs_sweep_and_resumes(tmp_path, capsys, monkeypatch):
+    """`jaxmbd sweep` of a Latin-hypercube config: the sampler's designs, the closed-form slider
+    range, resume; each run keeps its compiled programs in the cache (`use_compilation_cache`)."""
+    import jaxmbd.biomech.cli
+
+    cached = []
+    monkeypatch.setattr(jaxmbd.biomech.cli, "use_compilation_cache", lambda: cached.append(1))
     config = tmp_path / "crank-sweep.toml"
     config.write_text(textwrap.dedent(f"""
         model = "slider-crank"
@@ -233,6 +239,7 @@ def test_cli_config_runs_lhs_sweep_and_resumes(tmp_path, capsys):
     args = _parse(["sweep", str(config), "--out", str(tmp_path / "o"), "--resume", "--no-progress"])
     args.run(args)
     _same(table, read_table(tmp_path / "o" / "sweep.csv"))
+    assert cached == [1, 1]
     assert "6 designs, 0 failed" in capsys.readouterr().out
 
 

@@ -115,33 +115,6 @@ def test_cli_resume_with_a_changed_range_is_one_error_line(full, tmp_path, capsy
     assert (out / "sweep.csv").read_bytes() == full[1]
 
 
-def test_cli_sweep_keeps_its_programs_in_the_cache_and_writes_the_same_table(full, tmp_path, monkeypatch):
-    """`jaxmbd sweep` calls `use_compilation_cache` once and writes the table `sweep()` wrote."""
-    import jaxmbd.biomech.cli
-    from jaxmbd.cli import main
-
-    cached = []
-    monkeypatch.setattr(jaxmbd.biomech.cli, "use_compilation_cache", lambda: cached.append(1))
-    config = tmp_path / "crank.toml"
-    config.write_text(textwrap.dedent(f"""
-        model = "slider-crank"
-        [analysis]
-        type = "kinematics"
-        t1 = 1.0
-        dt = 0.01
-        [[design]]
-        path = "{PIN}"
-        name = "pin"
-        unit = "m"
-        min = 0.0
-        max = 0.4
-        n = 7
-    """))
-    assert main(["sweep", str(config), "--out", str(tmp_path / "out"), "--no-progress"]) == 0
-    assert cached == [1]
-    assert (tmp_path / "out" / "sweep.csv").read_bytes() == full[1]
-
-
 # two sweeps into one folder --------------------------------------------------------------------------
 def test_a_second_sweep_of_another_configuration_is_refused(full, tmp_path):
     out = _copy(full, tmp_path, rows=3)  # partial or complete: both refused
