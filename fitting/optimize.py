@@ -226,8 +226,7 @@ def _sensitivity_point(params: ParameterSet, z) -> tuple[np.ndarray, dict[str, f
 
 def _physical_jacobian(params: ParameterSet, z, jac_z):
     """d residuals / d physical values from d residuals / d z at z (the transforms are elementwise)."""
-    dvdz = np.asarray(jax.jacfwd(lambda z: jnp.stack(list(params.values(z).values())))(jnp.asarray(z)))
-    return np.asarray(jac_z) / np.diagonal(dvdz)[None, :]
+    return np.asarray(jac_z) / params.slopes(z)[None, :]
 
 
 def _result(params, z, history, status, message, residuals=None, jac_z=None, data_rows=None, jac_at=None, bounded=None,

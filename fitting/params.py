@@ -80,6 +80,19 @@ def to_physical(transform, z):
     return z
 
 
+def physical_slope(transform, z) -> np.ndarray:
+    """d to_physical(transform, z) / dz, elementwise, in NumPy (no tracing or compiling)."""
+    kind, z = _kind(transform), np.asarray(z, float)
+    sigmoid = lambda u: np.exp(-np.logaddexp(0.0, -u))  # 1 / (1 + exp(-u)), to full precision in both tails
+    if kind == "log":
+        return np.exp(z)
+    if kind == "softplus":
+        return sigmoid(z)
+    if kind == "box":
+        return (float(transform[2]) - float(transform[1])) * sigmoid(z) * sigmoid(-z)
+    return np.ones_like(z)
+
+
 def transform_bounds(transform) -> tuple[float, float]:
     """(lo, hi): the physical values that `transform` reaches only as z goes to -inf or +inf."""
     kind = _kind(transform)
@@ -284,6 +297,14 @@ class ParameterSet:
             out.append(to_physical(p.transform, z[start : start + size]).reshape(shape))
             start += size
         return out
+
+    def slopes(self, z: npt.ArrayLike) -> np.ndarray:
+        """d value / dz of every scalar (p,) at z (the transforms are elementwise; `physical_slope`)."""
+        z, out, start = np.asarray(z, float), [], 0
+        for p, size in zip(self.parameters, self._sizes):
+            out.append(physical_slope(p.transform, z[start : start + size]))
+            start += size
+        return np.concatenate(out)
 
     def values(self, z: jax.Array) -> dict[str, jax.Array]:
         """{scalar name: physical value} for z (p,)."""

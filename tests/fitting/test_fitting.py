@@ -13,7 +13,7 @@ import pytest
 import jaxmbd
 from jaxmbd import ModelError
 from jaxmbd.fitting import Parameter, ParameterSet, least_squares, minimize
-from jaxmbd.fitting.params import to_physical, to_unconstrained
+from jaxmbd.fitting.params import physical_slope, to_physical, to_unconstrained
 
 
 def _line_data(seed=0, n=40):
@@ -33,6 +33,19 @@ def test_transforms_round_trip(transform):
     values = np.array([0.3, 1.0, 2.5])
     z = to_unconstrained(transform, values, "p")
     np.testing.assert_allclose(to_physical(transform, jnp.asarray(z)), values, rtol=1e-12)
+
+
+@pytest.mark.parametrize("transform", ["identity", "log", "softplus", ("box", -1.0, 3.0)])
+def test_physical_slopes_are_the_transforms_derivatives(transform):
+    """`physical_slope` (NumPy) against forward-mode autodiff of `to_physical`, and in the tails
+    (where 1 - sigmoid cancels) against the tails' closed forms e^-|z| / (1 + e^-|z|)^k."""
+    z = np.array([-4.0, -0.2, 0.0, 0.7, 4.0])
+    autodiff = np.diagonal(jax.jacfwd(lambda u: to_physical(transform, u))(jnp.asarray(z)))
+    np.testing.assert_allclose(physical_slope(transform, z), autodiff, rtol=1e-13)
+    tail = np.exp(-30.0)
+    expected = {"identity": [1.0, 1.0], "log": [np.exp(-30.0), np.exp(30.0)], "softplus": [tail / (1 + tail), 1 / (1 + tail)]}
+    expected = expected.get(transform, [4.0 * tail / (1 + tail) ** 2] * 2)
+    np.testing.assert_allclose(physical_slope(transform, np.array([-30.0, 30.0])), expected, rtol=1e-14)
 
 
 def test_paths_set_the_named_leaves_only():
