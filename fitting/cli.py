@@ -311,7 +311,7 @@ def _swing(args, out):
     else:
         _csu_options(args)
         data = None if args.trial == "csu" else args.trial
-        mass = 67.2 if args.mass is None else args.mass
+        mass = _csu_mass(args)
         if args.mass is not None and not args.mass > 0:
             raise ConfigurationError(f"--mass must be positive, got {args.mass}")
         csu = csu_leg.load_trial(data)
@@ -389,6 +389,13 @@ def _cross_validated(args, swings, free, out):
     return fit, extra
 
 
+def _csu_mass(args) -> float:
+    """--mass (kg), else the mass of the embedded CSU trial's subject."""
+    from jaxmbd.biomech import csu_leg
+
+    return csu_leg.MASS if args.mass is None else args.mass
+
+
 def _csu_options(args):
     """Refuse the OpenSim options that a CSU trial would silently ignore."""
     if args.side == "l":
@@ -436,7 +443,7 @@ def _contact(args, out):
     else:
         _csu_options(args)
         data = None if args.trial == "csu" else args.trial
-        found = foot_contact.csu_stances(data, mass=67.2 if args.mass is None else args.mass)
+        found = foot_contact.csu_stances(data, mass=_csu_mass(args))
         source = found[0].source if found else str(data or "the embedded CSU trial")
         if len(found) < 2 and not (args.train and args.heldout):
             raise ValueError(f"{source}: {len(found)} complete stance(s) found from the force plate above 20 N; the fit needs two")
@@ -521,7 +528,7 @@ def _delayed_stances(args, files, train, heldout):
             found = foot_contact.opensim_stances(ik, grf, osim, in_degrees=args.in_degrees, external_loads=loads, delay=delay)
             return [s if args.mass is None else foot_contact.with_body_mass(s, args.mass) for v in found.values() for s in v]
     else:
-        data, mass = (None if args.trial == "csu" else args.trial), (67.2 if args.mass is None else args.mass)
+        data, mass = (None if args.trial == "csu" else args.trial), _csu_mass(args)
         found_at = lambda delay: foot_contact.csu_stances(data, mass=mass, delay=delay)
 
     def stances(delay):
@@ -614,7 +621,7 @@ def _joint(args, out):
             raise ConfigurationError("--stance momentum needs the motion of every body: an OpenSim trial (--ik/--grf/--model, "
                                      "--setup or --trial opensim-subject01); the CSU trial has the right leg only")  # fmt: skip
         _csu_options(args)
-        strides = joint_gait.csu_strides(None if args.trial == "csu" else args.trial, 67.2 if args.mass is None else args.mass)
+        strides = joint_gait.csu_strides(None if args.trial == "csu" else args.trial, _csu_mass(args))
         source = "embedded CSU trial" if args.trial == "csu" else args.trial
         # the later stride trains (its markers are complete); the earlier one, whose stance has a marker gap, is held out
         train = _stride(strides[::-1], args.train, source)

@@ -156,7 +156,7 @@ def csu_layout(kin: csu_leg.LegKinematics) -> dict[str, tuple[float, float]]:
             "toe": (float(mt5[0] + TOE_AHEAD), float(mt5[1] - RADIUS))}  # fmt: skip
 
 
-def csu_stances(trial: PlanarGaitTrial | str | os.PathLike[str] | None = None, mass: float = 67.2, cutoff: float = CUTOFF, *,
+def csu_stances(trial: PlanarGaitTrial | str | os.PathLike[str] | None = None, mass: float = csu_leg.MASS, cutoff: float = CUTOFF, *,
                 margin: float = MARGIN, delay: float = 0.0) -> list[Stance]:  # fmt: skip
     """The complete stances of a CSU trial (path, loaded `PlanarGaitTrial`, or None for the
     embedded one), each from heel strike - `margin` to toe-off + `margin` at the trial's samples:

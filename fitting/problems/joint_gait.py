@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxmbd
+from jaxmbd.biomech import csu_leg
 
 from ..optimize import Block, least_squares, resumable
 from ..params import ParameterSet, concatenated
@@ -84,11 +85,9 @@ def pair(stances: Sequence[Stance], swing_windows: Sequence[tuple[float, float]]
     return out
 
 
-def csu_strides(trial: Any = None, mass: float = 67.2) -> list[Stride]:
+def csu_strides(trial: Any = None, mass: float = csu_leg.MASS) -> list[Stride]:
     """The strides of a CSU trial (path, loaded `PlanarGaitTrial` or None for the embedded one):
     its complete stances (`foot_contact.csu_stances`) each with its swing (`knee_swing_data.csu_swings`)."""
-    from jaxmbd.biomech import csu_leg
-
     trial = csu_leg.load_trial(trial) if trial is None or isinstance(trial, (str, os.PathLike)) else trial
     pairs = pair(foot_contact.csu_stances(trial, mass), knee_swing_data.csu_swing_windows(trial))
     swings = knee_swing_data.csu_swings(trial, [w for _, w in pairs], mass=mass) if pairs else []

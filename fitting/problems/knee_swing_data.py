@@ -78,7 +78,7 @@ def _window(time, start, stop, label):
 
 
 def csu_swings(
-    trial: PlanarGaitTrial | str | os.PathLike[str] | None = None, windows: Sequence[tuple[float, float]] | None = CSU_SWINGS, *, mass: float = 67.2, cutoff: float = 6.0
+    trial: PlanarGaitTrial | str | os.PathLike[str] | None = None, windows: Sequence[tuple[float, float]] | None = CSU_SWINGS, *, mass: float = csu_leg.MASS, cutoff: float = 6.0
 ) -> list["Swing"]:
     """`Swing`s of a CSU trial (default the embedded one) between (toe-off, heel strike) times
     (None: the first two of `csu_swing_windows`), markers filtered as `csu_leg.leg_kinematics`

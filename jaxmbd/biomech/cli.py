@@ -235,7 +235,7 @@ def _csu_checks(trial, mass: float) -> None:
 def _csu(args, out):
     from jaxmbd.biomech import csu_leg
 
-    mass = 67.2 if args.mass is None else args.mass
+    mass = csu_leg.MASS if args.mass is None else args.mass
     cutoff = 6.0 if args.cutoff is None else args.cutoff
     if args.data is not None and not pathlib.Path(args.data).is_file():
         raise OSError(f"--data {args.data}: no such file")

@@ -80,6 +80,8 @@ REFERENCE_FRACTIONS = {"thigh": (0.0145, 0.433, 0.475), "shank": (0.0145, 0.433,
 REFERENCE_CUTOFF = 4.0
 JOINTS = ("hip", "knee", "ankle")
 GRAVITY = 9.81
+#: Body mass (kg) of the embedded trial's subject, the default of every CSU trial.
+MASS = 67.2
 # Column names of the reference (refresults_leg2d.tsv) and of `CSUResult.write_csv`.
 COLUMNS = (
     "hip_angle_rad", "knee_angle_rad", "ankle_angle_rad",
@@ -206,7 +208,7 @@ def _check_fractions(fractions):
     return fractions
 
 
-def leg_model(kin, mass=67.2, motion="filter", cop_threshold=20.0, fractions=None, segments="markers"):
+def leg_model(kin, mass=MASS, motion="filter", cop_threshold=20.0, fractions=None, segments="markers"):
     """The driven 3-body leg (see the module docstring) of `LegKinematics` `kin`: a `Model`
     with bodies thigh, shank, foot; `knee`, `ankle` (point-offset drivers, or revolute joints with
     `segments="rigid"`); drivers `hip_x`, `hip_y`, `thigh_angle`, `knee_angle`, `ankle_angle`;
@@ -305,7 +307,7 @@ def load_trial(path=None):
     return load_default() if path is None else read_csu(path)
 
 
-def inverse_dynamics_csu(trial=None, mass=67.2, *, cutoff=6.0, fractions=None, segments="markers", motion="filter", carry_state=True, cop_threshold=20.0):
+def inverse_dynamics_csu(trial=None, mass=MASS, *, cutoff=6.0, fractions=None, segments="markers", motion="filter", carry_state=True, cop_threshold=20.0):
     """Net joint moments and forces of a CSU trial (`PlanarGaitTrial`, a path, or None for the
     embedded default trial) over all its samples with the driven leg model; a `CSUResult`.
 
