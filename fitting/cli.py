@@ -439,11 +439,11 @@ def _contact(args, out):
             found = {k: [foot_contact.with_body_mass(s, args.mass) for s in v] for k, v in found.items()}
         train = _stance(found.get(side, []), args.train, "--train", f"{grf}: {side} foot")
         heldout = _stance(found.get(other, []), args.heldout, "--heldout", f"{grf}: {other} foot")
-        momentum = (ik, osim)
+        momentum, recorded = (ik, osim), [s for v in found.values() for s in v]
     else:
         _csu_options(args)
         data = None if args.trial == "csu" else args.trial
-        found = foot_contact.csu_stances(data, mass=_csu_mass(args))
+        found = recorded = foot_contact.csu_stances(data, mass=_csu_mass(args))
         source = found[0].source if found else str(data or "the embedded CSU trial")
         if len(found) < 2 and not (args.train and args.heldout):
             raise ValueError(f"{source}: {len(found)} complete stance(s) found from the force plate above 20 N; the fit needs two")
@@ -451,7 +451,7 @@ def _contact(args, out):
         heldout = _stance(found, args.heldout, "--heldout", source, default=0)
         if train is heldout:
             raise ConfigurationError(f"--train and --heldout pick the same stance ({train.heel_strike:.3f}-{train.toe_off:.3f} s)")
-    stances = _delayed_stances(args, files, train, heldout)
+    stances = _delayed_stances(args, files, train, heldout, recorded)
     free = None if not args.free else [f.strip() for f in args.free.split(",") if f.strip()]
     options = {"free": free, "friction": args.friction or foot_contact.FRICTION, "max_iter": args.max_iter, "out": out,
                "resume": bool(args.resume), "progress": not args.no_progress}  # fmt: skip
@@ -514,11 +514,13 @@ def _momentum(ik, osim, fit, in_degrees) -> tuple[dict, dict]:
     return entry, prediction.curves
 
 
-def _delayed_stances(args, files, train, heldout):
+def _delayed_stances(args, files, train, heldout, recorded=None):
     """stances(delay): the stances `train` and `heldout` of the trial `args` name with the foot's
     motion read `delay` s later (the same heel strikes), or None when either window then leaves
     the kinematics (see `foot_contact.scan_delays`). `files`: the OpenSim trial's (ik, grf,
-    osim, loads) from `_grf_files`, None for a CSU trial."""
+    osim, loads) from `_grf_files`, None for a CSU trial. Each delay's stances are read once
+    (the scan's best one is asked for again); `recorded`: the trial's stances at delay 0 as the
+    caller read them."""
     from .problems import foot_contact
 
     if files is not None:
@@ -531,8 +533,12 @@ def _delayed_stances(args, files, train, heldout):
         data, mass = (None if args.trial == "csu" else args.trial), _csu_mass(args)
         found_at = lambda delay: foot_contact.csu_stances(data, mass=mass, delay=delay)
 
+    read = {} if recorded is None else {0.0: recorded}
+
     def stances(delay):
-        found = found_at(delay)
+        if delay not in read:
+            read[delay] = found_at(delay)
+        found = read[delay]
         pick = lambda s: next((f for f in found if abs(f.heel_strike - s.heel_strike) < 1e-9 and f.side == s.side), None)
         a, b = pick(train), pick(heldout)
         return None if a is None or b is None else (a, b)
