@@ -10,7 +10,7 @@ import abc
 import functools
 import math
 from collections.abc import Callable, Iterator, Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import equinox as eqx
 import jax
@@ -78,27 +78,65 @@ class AbstractFixedStep(AbstractSolver):
     - `checkpoint`: recompute each save interval in the backward pass (`jax.checkpoint`), so
       reverse-mode memory grows with the number of saves, not of steps (default True).
     - `unroll`: steps unrolled per loop iteration (speed only, default 1).
+    - `stage_loop`: run the stages after the first as a `lax.scan` over the rows of the
+      method's table (`STAGES`), so that the right-hand side is compiled twice per step instead
+      of four times (default False: the four stages written out). For forward-mode Jacobians:
+      the swing fits' programs compiled in 18 s instead of 27 s. Forward runs are up to 10 %
+      slower and reverse-mode gradients about 2.5x slower (2-core CPU, jaxlib 0.10.2).
+
+    A step is k1 = f(t, y), then for each row (c, a, b, w) of `STAGES` the stage
+    k = f(t + c h, y + a h k_prev + b h k_prevprev), and y + h (w1 k1 + sum w k).
     """
 
     project: bool = False
     checkpoint: bool = True
     unroll: int = 1
+    stage_loop: bool = False
+
+    #: Rows (c, a, b, w) of the stages after the first (see the class docstring).
+    STAGES: ClassVar[tuple[tuple[float, float, float, float], ...]]
+    #: Weight of the first stage.
+    FIRST_WEIGHT: ClassVar[float]
 
     def __check_init__(self):
         check_positive(type(self).__name__, unroll=self.unroll)
         if not isinstance(self.unroll, int):
             raise ValueError(f"{type(self).__name__}: unroll must be a positive integer, got {self.unroll!r}")
+        if not isinstance(self.stage_loop, bool):
+            raise ValueError(f"{type(self).__name__}: stage_loop must be True or False, got {self.stage_loop!r}")
 
-    @abc.abstractmethod
     def step(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
         """(y after one step of h s from (t, y), the diagnostics of `rhs` at (t, y)), with
         rhs(t, y) -> (dy/dt, diagnostics) over pytree states y."""
+        return self._stage_scan(rhs, t, y, h) if self.stage_loop else self._stages(rhs, t, y, h)
+
+    @abc.abstractmethod
+    def _stages(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
+        """`step` with the four stages written out."""
+
+    def _stage_scan(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
+        """`step` with the stages after the first in a `lax.scan` over `STAGES`."""
+        k1, diagnostics = rhs(t, y)
+        total = _tree(lambda a, b: a + (self.FIRST_WEIGHT * h) * b, y, k1)
+
+        def stage(carry, row):
+            k_prev, k_prevprev, total = carry
+            c, a, b, w = row[0], row[1], row[2], row[3]
+            k, _ = rhs(t + c * h, _tree(lambda y0, k1_, k2_: y0 + (a * h) * k1_ + (b * h) * k2_, y, k_prev, k_prevprev))
+            return (k, k_prev, _tree(lambda s, k_: s + (w * h) * k_, total, k)), None
+
+        rows = jnp.asarray(self.STAGES, dtype=jnp.result_type(float))
+        (_, _, total), _ = jax.lax.scan(stage, (k1, _tree(jnp.zeros_like, k1), total), rows)
+        return total, diagnostics
 
 
 class RK4(AbstractFixedStep):
     """The classical fourth-order Runge-Kutta method, fixed step."""
 
-    def step(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
+    STAGES = ((0.5, 0.5, 0.0, 1 / 3), (0.5, 0.5, 0.0, 1 / 3), (1.0, 1.0, 0.0, 1 / 6))
+    FIRST_WEIGHT = 1 / 6
+
+    def _stages(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
         k1, diagnostics = rhs(t, y)
         k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
         k3, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k2))
@@ -109,7 +147,14 @@ class RK4(AbstractFixedStep):
 class Gill(AbstractFixedStep):
     """The Runge-Kutta-Gill method (Gill 1951, as in seed 000): fourth order, fixed step."""
 
-    def step(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
+    STAGES = (
+        (0.5, 0.5, 0.0, (1 - _S2) / 3),
+        (0.5, 1 - _S2, -0.5 + _S2, (1 + _S2) / 3),
+        (1.0, 1 + _S2, -_S2, 1 / 6),
+    )
+    FIRST_WEIGHT = 1 / 6
+
+    def _stages(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
         k1, diagnostics = rhs(t, y)
         k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
         k3, _ = rhs(t + h / 2, _tree(lambda a, b1, b2: a + h * ((-0.5 + _S2) * b1 + (1 - _S2) * b2), y, k1, k2))

@@ -32,10 +32,19 @@ def model():
     return jaxmbd.models.double_pendulum(l1=L1, m1=M1, l2=L2, m2=M2, gravity=G)
 
 
+# The fixed-step integrators, with the four stages written out and with the last three in a loop.
+FIXED_STEP = {
+    "rk4": jaxmbd.RK4(),
+    "gill": jaxmbd.Gill(),
+    "rk4-stage-loop": jaxmbd.RK4(stage_loop=True),
+    "gill-stage-loop": jaxmbd.Gill(stage_loop=True),
+}
+
+
 @pytest.fixture(scope="module")
 def runs(model):
-    """The 3 s release from rest, horizontal, with both fixed-step integrators (saved every 10 ms)."""
-    return {name: jaxmbd.simulate(model, T_END, DT, solver=jaxmbd.SOLVERS[name], save_every=10) for name in ("rk4", "gill")}
+    """The 3 s release from rest, horizontal, with the fixed-step integrators (saved every 10 ms)."""
+    return {name: jaxmbd.simulate(model, T_END, DT, solver=solver, save_every=10) for name, solver in FIXED_STEP.items()}
 
 
 def reference(t):
@@ -47,7 +56,7 @@ def angle_error(sol):
     return max(np.max(np.abs(sol.q[:, 0, 2] - ref["theta1"])), np.max(np.abs(sol.q[:, 1, 2] - ref["theta2"])))
 
 
-@pytest.mark.parametrize("integrator", ["rk4", "gill"])
+@pytest.mark.parametrize("integrator", list(FIXED_STEP))
 def test_double_pendulum_matches_reference(runs, integrator):
     sol = runs[integrator]
     assert sol.t[-1] == pytest.approx(T_END) and bool(sol.ok)
@@ -62,10 +71,10 @@ def test_double_pendulum_matches_reference(runs, integrator):
     assert np.ptp(ref["theta2"]) > 3.0
 
 
-@pytest.mark.parametrize("integrator", ["rk4", "gill"])
+@pytest.mark.parametrize("integrator", list(FIXED_STEP))
 def test_convergence_order(model, integrator):
     """Halving dt divides the error by ~2^4 = 16 (a short run in the asymptotic regime)."""
-    errors = [angle_error(jaxmbd.simulate(model, 0.6, dt, solver=jaxmbd.SOLVERS[integrator], save_every=round(0.2 / dt)))
+    errors = [angle_error(jaxmbd.simulate(model, 0.6, dt, solver=FIXED_STEP[integrator], save_every=round(0.2 / dt)))
               for dt in (0.01, 0.005)]
     order = math.log2(errors[0] / errors[1])
     assert 3.8 < order < 4.2, (errors, order)

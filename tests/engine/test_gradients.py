@@ -1,5 +1,6 @@
 """Reverse-mode gradients of trajectory losses through `simulate` against central finite
-differences of repeated runs; checkpointing and forward mode give the same gradient.
+differences of repeated runs; checkpointing and forward mode give the same gradient, and so do
+RK4's stages run in a loop.
 
 One 1-dof model carries every kind of parameter, so that a single compiled gradient covers them:
 rod 1 hinged to the ground, rod 2 hinged to rod 1's tip, an elbow motor (relative-angle driver,
@@ -71,8 +72,9 @@ def with_params(p):
     return model.replace(q0=model.q0.at[1].set(q2))
 
 
-def loss(p, checkpoint=True):
-    sol = jaxmbd.simulate(with_params(p), T_END, DT, save_every=10, solver=jaxmbd.RK4(checkpoint=checkpoint))
+def loss(p, checkpoint=True, stage_loop=False):
+    solver = jaxmbd.RK4(checkpoint=checkpoint, stage_loop=stage_loop)
+    sol = jaxmbd.simulate(with_params(p), T_END, DT, save_every=10, solver=solver)
     return jnp.sum(sol.q[-1] * W) + 0.1 * jnp.mean(sol.qd**2) + 1e-3 * jnp.mean(sol.driver_reactions**2)
 
 
@@ -95,6 +97,20 @@ def test_reverse_mode_matches_finite_differences(reverse):
     atol = FD_ATOL_REL * np.linalg.norm(fd)
     for name, g, f in zip(NAMES, reverse, fd):
         assert abs(g - f) <= FD_RTOL * abs(f) + atol, (name, g, f)
+
+
+def test_stage_loop_derivatives_match_finite_differences():
+    """With RK4's last three stages in a loop (as the swing fits run it), the forward-mode and
+    reverse-mode derivatives along one direction match central differences."""
+    f = lambda p: loss(p, stage_loop=True)
+    direction = np.random.default_rng(1).normal(size=P0.shape) * P0
+    _, forward = jax.jit(lambda p, v: jax.jvp(f, (p,), (v,)))(jnp.asarray(P0), jnp.asarray(direction))
+    reverse = jax.jit(jax.grad(f))(jnp.asarray(P0)) @ direction
+    step = 1e-6
+    plus, minus = (float(jax.jit(f)(jnp.asarray(P0 + sign * step * direction))) for sign in (1.0, -1.0))
+    fd = (plus - minus) / (2 * step)
+    assert abs(fd) > 1e-3, "the direction must change the loss"
+    assert abs(float(forward) - fd) <= FD_RTOL * abs(fd) and abs(float(reverse) - fd) <= FD_RTOL * abs(fd)
 
 
 @pytest.mark.slow
