@@ -37,7 +37,11 @@ from .knee_swing_data import Swing, replay, rms_deg
 
 # RK4 steps per data sample (2 ms at 100 Hz: the knee's error is below 1e-6 rad).
 SUBSTEPS = 5
-# Coarse grid of the knee spring-damper searched (vmapped, one batch) for the fit's start point:
+# RK4 with its last three stages in a loop: the fits differentiate the swing in forward mode,
+# and the loop halves the step's code that XLA compiles (the default `jaxmbd fit` compiled its
+# programs in 18 s instead of 27 s, its results the same to the digits it prints).
+SOLVER = jaxmbd.RK4(stage_loop=True)
+# Coarse grid of the knee spring-damper searched (one point at a time) for the fit's start point:
 # the swing's fit has poor local minima near a weak spring.
 GRID = {"forces.knee.k": (0.5, 2.0, 5.0, 10.0, 20.0, 40.0), "forces.knee.c": (0.05, 0.3, 1.0, 3.0), "forces.knee.theta0": tuple(np.deg2rad([0.0, 20.0, 40.0, 60.0]))}
 # Prior standard deviations: fraction of the anthropometric value (mass, inertia) and of the
@@ -89,7 +93,7 @@ def swing_model(swing: Swing, *, k: float = 1.0, c: float = 0.1, theta0: float |
 def simulate_knee(model: jaxmbd.Model, swing: Swing, substeps: int = SUBSTEPS) -> tuple[Float[Array, " n"], Int[Array, ""]]:
     """Simulated knee flexion (n,) rad at the swing's samples and the solution's status."""
     dt = swing.duration / (len(swing.time) - 1)
-    sol = jaxmbd.simulate(model, swing.duration, dt / substeps, save_every=substeps, throw=False)
+    sol = jaxmbd.simulate(model, swing.duration, dt / substeps, save_every=substeps, solver=SOLVER, throw=False)
     return sol.q[:, 0, 2] - sol.q[:, 1, 2], sol.status
 
 

@@ -171,7 +171,7 @@ def program(params: ParameterSet, nsamples: int, dt: float) -> Program:
         t1 = (nsamples - 1) * dt
 
         def knee(model):
-            sol = jaxmbd.simulate(model, t1, dt / knee_swing.SUBSTEPS, save_every=knee_swing.SUBSTEPS, throw=False)
+            sol = jaxmbd.simulate(model, t1, dt / knee_swing.SUBSTEPS, save_every=knee_swing.SUBSTEPS, solver=knee_swing.SOLVER, throw=False)
             return sol.q[:, 0, 2] - sol.q[:, 1, 2], sol.status
 
         def residuals(z, models, measured, mask):
