@@ -44,7 +44,10 @@ class Uncertainty:
 
 
 def _combination(direction, names, limit=4):
+    """The largest terms of a direction (p,), signed so that its largest one is positive (a
+    singular vector's sign is arbitrary, and rounding can flip it)."""
     order = np.argsort(-np.abs(direction))
+    direction = direction * np.sign(direction[order[0]]) if direction.size and direction[order[0]] else direction
     terms = [f"{direction[i]:+.2f} {names[i]}" for i in order[:limit] if abs(direction[i]) >= 0.1]
     return " ".join(terms)
 

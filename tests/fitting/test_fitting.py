@@ -245,6 +245,15 @@ def test_identifiability_names_the_combination():
     assert any("forces.spring.k" in w and "forces.spring.c" in w for w in result.identifiability), result.identifiability
 
 
+def test_weak_combination_is_named_with_one_sign():
+    """A weak direction is named the same whichever sign the SVD gives it: largest term positive."""
+    from jaxmbd.fitting.uncertainty import _combination
+
+    direction = np.array([0.3, -0.8, 0.05, 0.52])
+    names = ["a", "b", "c", "d"]
+    assert _combination(direction, names) == _combination(-direction, names) == "+0.80 b -0.52 d -0.30 a"
+
+
 def test_divergence_keeps_the_best_point():
     params = _line_params()
 
