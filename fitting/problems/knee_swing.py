@@ -39,7 +39,7 @@ from .knee_swing_data import Swing, replay, rms_deg
 SUBSTEPS = 5
 # RK4 with its last three stages in a loop: the fits differentiate the swing in forward mode,
 # and the loop halves the step's code that XLA compiles (the default `jaxmbd fit` compiled its
-# programs in 18 s instead of 27 s, its results the same to the digits it prints).
+# programs in 18 s instead of 27 s, its report's figures equal to 1e-7 relative).
 SOLVER = jaxmbd.RK4(stage_loop=True)
 # Coarse grid of the knee spring-damper searched (one point at a time) for the fit's start point:
 # the swing's fit has poor local minima near a weak spring.
