@@ -1,7 +1,9 @@
 """Compile-cost benchmark (float64, CPU): prints one JSON object.
 
-For the one-rod pendulum `simulate` (RK4, 1 s at dt = 1e-3) and the four-bar `kinematics` (one
-crank revolution at dt = 1e-3, alone and vmapped over 4 designs): XLA compile time of the
+For the one-rod pendulum `simulate` (RK4, 1 s at dt = 1e-3), the forward-mode Jacobian of its
+final state with respect to mass and inertia (RK4 with its stages written out and with
+`stage_loop=True`, as the swing fits run it) and the four-bar `kinematics` (one crank revolution
+at dt = 1e-3, alone and vmapped over 4 designs): XLA compile time of the
 lowered program as CPU seconds of this process (`time.process_time`, less sensitive than wall
 time to other work on a shared machine; XLA compiles on one thread) and wall seconds, and the
 number of fusions (kernels) in the optimised program, which compile time follows. Tracing and
@@ -41,8 +43,18 @@ def main():
     pendulum, four_bar = jaxmbd.models.pendulum(), jaxmbd.models.four_bar()
     designs = jax.tree.map(lambda x: jnp.stack([x] * 4) if isinstance(x, jax.Array) else x, four_bar)
     kinematics = lambda m: jaxmbd.kinematics(m, 1.0, 1e-3, throw=False)
+    def final_state_jacobian(solver):
+        def final_state(mass_inertia):
+            model = pendulum.replace(mass=mass_inertia[:1], inertia=mass_inertia[1:])
+            return jaxmbd.simulate(model, 1.0, 1e-3, solver=solver, throw=False).q[-1]
+
+        return jax.jacfwd(final_state)
+
+    mass_inertia = jnp.concatenate([pendulum.mass, pendulum.inertia])
     cases = {
         "pendulum_simulate": (lambda m: jaxmbd.simulate(m, 1.0, 1e-3, throw=False), pendulum),
+        "pendulum_jacfwd": (final_state_jacobian(jaxmbd.RK4()), mass_inertia),
+        "pendulum_jacfwd_stage_loop": (final_state_jacobian(jaxmbd.RK4(stage_loop=True)), mass_inertia),
         "four_bar_kinematics": (kinematics, four_bar),
         "four_bar_kinematics_vmap4": (jax.vmap(kinematics), designs),
     }
