@@ -48,8 +48,9 @@ from ._system import constraint_system
 
 def _rhs(model, t, y: State, contact_memory: ContactMemory, constants=None, step_start=None):
     """dy/dt (a `State` of rates) and the step diagnostics (Schur pivot ratio, its row, max
-    |Phi|, its row). `step_start` (s): for a stage of a fixed step from that time, where
-    `y.deflection` is the step start's and held through the stages (rate 0); None for an ODE."""
+    |Phi|, its row, and (qdd, lam) at (t, y)). `step_start` (s): for a stage of a fixed step
+    from that time, where `y.deflection` is the step start's and held through the stages (rate
+    0); None for an ODE."""
     if y.memory is not None:
         model = with_memory(model, y.memory)
     ddeflection = None
@@ -67,7 +68,7 @@ def _rhs(model, t, y: State, contact_memory: ContactMemory, constants=None, step
     dmemory = None
     if y.memory is not None:
         dmemory = memory_rate(model, y.q, y.qd, acc.qdd, y.memory, contact_memory.relaxation, contact_memory.ramp)
-    return State(y.qd, acc.qdd, acc.power, dmemory, ddeflection), (acc.pivot, acc.pivot_row, largest, worst)
+    return State(y.qd, acc.qdd, acc.power, dmemory, ddeflection), (acc.pivot, acc.pivot_row, largest, worst, (acc.qdd, acc.lam))
 
 
 def _finite(y: State):
@@ -118,7 +119,7 @@ def _fixed_step(model, y0: State, t0, dt, nsteps, save_every, solver: AbstractFi
     def one(carry, i):
         y, y_prev, status, t_fail, row = carry
         t = t0 + i * dt
-        y_new, (pivot, pivot_row, violation, worst) = advance(model, constants, t, y)
+        y_new, (pivot, pivot_row, violation, worst, saved) = advance(model, constants, t, y)
         status, t_fail, row = first_failure(
             status, t_fail, row, RESULTS.singular_jacobian, pivot < SINGULAR_PIVOT, t, pivot_row
         )
@@ -129,20 +130,22 @@ def _fixed_step(model, y0: State, t0, dt, nsteps, save_every, solver: AbstractFi
         # the constraints drifted away, else at the state where the failure was detected.
         held = _select(drifted, y_prev, y)
         ok = status == RESULTS.successful
-        return (_select(ok, y_new, held), _select(ok, y, y_prev), status, t_fail, row), None
+        return (_select(ok, y_new, held), _select(ok, y, y_prev), status, t_fail, row), saved
 
     def chunk(carry, c):
-        if save_every == 1:
-            carry, _ = one(carry, c)
+        if save_every == 1:  # the step's first stage is at the saved state: keep its qdd and lam
+            carry, saved = one(carry, c)
         else:
-            carry, _ = blocked_scan(one, carry, c * save_every + jnp.arange(save_every), unroll=min(unroll, save_every))
-        return carry, carry[0]
+            carry, _ = blocked_scan(lambda carry, i: (one(carry, i)[0], None), carry, c * save_every + jnp.arange(save_every),
+                                    unroll=min(unroll, save_every))  # fmt: skip
+            saved = None
+        return carry, (carry[0], saved)
 
     if solver.checkpoint and save_every > 1:
         chunk = jax.checkpoint(chunk)
     carry0 = (y0, y0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
-    (_, _, status, t_fail, row), ys = blocked_scan(chunk, carry0, jnp.arange(nsaves), unroll=unroll if save_every == 1 else 1)
-    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys), status, t_fail, row
+    (_, _, status, t_fail, row), (ys, saved) = blocked_scan(chunk, carry0, jnp.arange(nsaves), unroll=unroll if save_every == 1 else 1)
+    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys), saved, status, t_fail, row
 
 
 def _diffrax(model, y0: State, t0, t1, ts, solver: Adaptive, dt, max_violation, contact_memory):
@@ -170,7 +173,7 @@ def _diffrax(model, y0: State, t0, t1, ts, solver: Adaptive, dt, max_violation, 
     if ys is None:  # SaveAt(ts=ts) always saves
         raise RuntimeError("simulate: diffrax returned no saved states")
     reached = jax.vmap(_finite)(ys)
-    pivot, pivot_row, violation, worst = jax.vmap(lambda t, y: _rhs(model, t, y, contact_memory)[1])(ts, ys)
+    pivot, pivot_row, violation, worst = jax.vmap(lambda t, y: _rhs(model, t, y, contact_memory)[1][:4])(ts, ys)
     solver_code = jnp.where(sol.result == diffrax.RESULTS.max_steps_reached, RESULTS.max_steps_reached, RESULTS.solver_failed)
     unreached = ~reached | ((sol.result != diffrax.RESULTS.successful) & (jnp.arange(ts.shape[0]) == ts.shape[0] - 1))
     # (code, flag per saved time, constraint row, index of the state to hold from the flagged one)
@@ -225,18 +228,34 @@ def check_energy(model: Model, solution: Solution, tolerance):
     return eqx.tree_at(lambda s: (s.status, s.t_fail, s.fail_row), solution, (status, t_fail, row))
 
 
-def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row, memory=None, deflection=None) -> Solution:
+def _saved(model: Model, t, q, qd, memory=None, deflection=None, accelerations_multipliers=None):
+    """(qdd (nbody, 3), lam (m,), `instant_outputs`) at time t (s) and state q, qd (nbody, 3),
+    with the contact memory (nmemory,) and bristle deflections (ndeflection,) of the state (None
+    for a model without them); `accelerations_multipliers` (qdd, lam) when already computed."""
+    model = with_contact_state(model, memory, deflection)
+    if accelerations_multipliers is None:
+        acc = accelerations(model, q, qd, t)
+        qdd, lam, system = acc.qdd, acc.lam, acc.system
+    else:
+        (qdd, lam), system = accelerations_multipliers, constraint_system(model, q, qd, t)
+    return qdd, lam, instant_outputs(model, system, q, qd, t, lam)
+
+
+def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row, memory=None, deflection=None,
+                      accelerations_multipliers=None) -> Solution:  # fmt: skip
     """Accelerations, multipliers, reactions and violations at saved states (ns, nbody, 3);
     `memory` (ns, nmemory) m/s the contact memory, for models with LN or Flores contacts
     (`Solution.contact_memory`), `deflection` (ns, ndeflection) m that of bristle contacts
-    (`Solution.contact_deflection`)."""
-
-    def at(t, q, qd, m, z):
-        mod = with_contact_state(model, m, z)
-        acc = accelerations(mod, q, qd, t)
-        return acc.qdd, acc.lam, instant_outputs(mod, acc.system, q, qd, t, acc.lam)
-
-    qdd, lam, outputs = jax.vmap(at)(ts, qs, qds, memory, deflection)
+    (`Solution.contact_deflection`). `accelerations_multipliers`: (qdd, lam) at all but the last
+    state, (ns - 1, ...), where already computed (by the steps that start from them); the
+    accelerations are then solved at the last state alone."""
+    if accelerations_multipliers is None:
+        qdd, lam, outputs = jax.vmap(functools.partial(_saved, model))(ts, qs, qds, memory, deflection)
+    else:
+        last = lambda x: None if x is None else x[-1]
+        final = accelerations(with_contact_state(model, last(memory), last(deflection)), qs[-1], qds[-1], ts[-1])
+        both = jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), accelerations_multipliers, (final.qdd, final.lam))
+        qdd, lam, outputs = jax.vmap(functools.partial(_saved, model))(ts, qs, qds, memory, deflection, both)
     solution = make_solution(model, ts, qs, qds, qdd, lam, outputs, works, status, t_fail, fail_row)
     return dataclasses.replace(solution, contact_memory=memory, contact_deflection=deflection)
 
@@ -340,9 +359,10 @@ def _simulate(model, state0, *, t0, t1, dt, nsteps, solver, save_every, checks, 
         y0 = dataclasses.replace(y0, deflection=initial_deflection(model))
     nsaves = nsteps // save_every
     ts = t0 + dt * save_every * jnp.arange(nsaves + 1)
+    saved = None
     if isinstance(solver, AbstractFixedStep):
-        ys, status, t_fail, row = _fixed_step(model, y0, t0, dt, nsteps, save_every, solver, checks.max_violation, contact_memory)
+        ys, saved, status, t_fail, row = _fixed_step(model, y0, t0, dt, nsteps, save_every, solver, checks.max_violation, contact_memory)
     else:
         ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, solver, dt, checks.max_violation, contact_memory)
-    solution = evaluate_dynamics(model, ts, ys.q, ys.qd, ys.work, status, t_fail, row, ys.memory, ys.deflection)
+    solution = evaluate_dynamics(model, ts, ys.q, ys.qd, ys.work, status, t_fail, row, ys.memory, ys.deflection, saved)
     return solution if checks.energy_tolerance is None else check_energy(model, solution, checks.energy_tolerance)

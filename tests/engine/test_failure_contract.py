@@ -111,26 +111,29 @@ def test_nonfinite_result_under_vmap_is_a_per_element_failure():
     np.testing.assert_array_equal(np.asarray(run(gravity)), [RESULTS.successful, RESULTS.nonfinite])
 
 
-def test_late_nonfinite_result_holds_the_samples_before_it():
+@pytest.mark.parametrize("save_every", [10, 1])
+def test_late_nonfinite_result_holds_the_samples_before_it(save_every):
     """An applied torque that turns NaN at t = 0.3 s (passed traced, so only the run can see it):
     earlier samples stay as they were, later ones repeat the last good one, and the failure is
-    dated within one save interval of 0.3 s."""
+    dated within one save interval of 0.3 s. With one step per save the accelerations come from
+    the steps themselves, with 10 they are solved again at the saved states."""
     builder = (jaxmbd.ModelBuilder().body("rod", 1.0, 1 / 12, (0.5, 0.0, 0.0))
                .revolute(("ground", "rod"), ((0.0, 0.0), (-0.5, 0.0))))  # fmt: skip
-    good = jaxmbd.simulate(builder.build(), 0.6, 1e-3, save_every=10)
+    good = jaxmbd.simulate(builder.build(), 0.6, 1e-3, save_every=save_every)
     zero = jaxmbd.PiecewiseLinear(jnp.asarray([0.0, 0.3, 0.301, 1.0]), jnp.zeros(4))
     model = builder.applied_load("rod", tz=zero).build()
 
     @jax.jit
     def run(values):
         torqued = eqx.tree_at(lambda m: m.forces[0].tz.values, model, values)
-        return jaxmbd.simulate(torqued, 0.6, 1e-3, save_every=10, throw=False)
+        return jaxmbd.simulate(torqued, 0.6, 1e-3, save_every=save_every, throw=False)
 
     sol = run(jnp.asarray([0.0, 0.0, jnp.nan, jnp.nan]))
     assert int(sol.status) == RESULTS.nonfinite
-    assert 0.3 <= float(sol.t_fail) <= 0.31
+    assert 0.3 <= float(sol.t_fail) <= 0.3 + save_every * 1e-3
     q = np.asarray(sol.q)
     assert np.all(np.isfinite(q)) and np.all(np.isfinite(np.asarray(sol.reactions)))
+    assert np.all(np.isfinite(np.asarray(sol.qdd))) and np.all(np.isfinite(np.asarray(sol.lam)))
     before = np.asarray(sol.t) < 0.3
     np.testing.assert_allclose(q[before], np.asarray(good.q)[before], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(q[~before], np.broadcast_to(q[before][-1], q[~before].shape))
