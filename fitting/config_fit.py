@@ -22,6 +22,7 @@ the scale of a term; priors follow. The standard errors give each target its own
 variance (`ConfigFit.groups`), so that they do not depend on those units.
 """
 
+import dataclasses
 import math
 import os
 from typing import Any
@@ -31,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxmbd
-from jaxmbd import RESULTS, Checks, Linear, State, solver_named
+from jaxmbd import RESULTS, AbstractFixedStep, Checks, Linear, State, solver_named
 from jaxmbd.files import figure, save_figure
 
 from .fit_config import FitConfig, Quantity, Signal, driven
@@ -121,8 +122,11 @@ class Windows:
         cfg, t0, t1 = self.cfg, window[0], grid_end(window, self.cfg.dt)
         if cfg.analysis == "kinematics":
             return jaxmbd.kinematics(model, t1, cfg.dt, t0=t0, throw=False)
+        solver = solver_named(cfg.integrator)
+        if isinstance(solver, AbstractFixedStep):  # every fit here differentiates in forward mode
+            solver = dataclasses.replace(solver, stage_loop=True)
         return jaxmbd.simulate(model, t1, cfg.dt, t0=t0, state0=self.state0(model, window, start),
-                               solver=solver_named(cfg.integrator), checks=Checks(cfg.max_violation, cfg.energy_tolerance), throw=False)  # fmt: skip
+                               solver=solver, checks=Checks(cfg.max_violation, cfg.energy_tolerance), throw=False)  # fmt: skip
 
     def predicted(self, model, window, start=None, span=None):
         """([fitted (k,) SI per target at its samples in `window`, or in its first `span` s],
