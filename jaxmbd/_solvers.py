@@ -85,7 +85,8 @@ class AbstractFixedStep(AbstractSolver):
       slower and reverse-mode gradients about 2.5x slower (2-core CPU, jaxlib 0.10.2).
 
     A step is k1 = f(t, y), then for each row (c, a, b, w) of `STAGES` the stage
-    k = f(t + c h, y + a h k_prev + b h k_prevprev), and y + h (w1 k1 + sum w k).
+    k = f(t + c h, y + a h k_prev + b h k_prevprev), and the step's end y + h (`FIRST_WEIGHT` k1
+    + sum w k).
     """
 
     project: bool = False
