@@ -60,7 +60,7 @@ REPEATS = 1 if ARGS.quick else 3
 KNEE_T1, KNEE_DT = 6.0, 0.05  # s; examples/slider-knee-sweep.toml: 121 samples per design
 FOUR_BAR_DT = 1e-2 if ARGS.quick else 1e-3  # s; one crank revolution (1 s): 101 or 1001 samples
 FOUR_BAR_BATCHES = (1, 64, 256) if ARGS.quick else (1, 64, 256, 4096)
-FOUR_BAR_TORQUE_RTOL = 1e-11  # relative to the largest torque: both converge Newton to |Phi| < 1e-12
+FOUR_BAR_TORQUE_RTOL = 1e-10  # relative to the largest torque: both converge Newton to |Phi| < 1e-12, whose error reaches the torque amplified by the Jacobian's conditioning (1.0e-11 seen at dt = 1e-2)
 PENDULUM_T1, PENDULUM_DT = 1.0, 1e-3  # s; 1000 RK4 steps per design
 BATCHES = (1, 8, 64, 256) if ARGS.quick else (1, 8, 64, 256, 1024)
 LOOP_DESIGNS = 4 if ARGS.quick else 16
