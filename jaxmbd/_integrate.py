@@ -145,14 +145,19 @@ def _fixed_step(model, y0: State, t0, dt, nsteps, save_every, solver: AbstractFi
         chunk = jax.checkpoint(chunk)
     carry0 = (y0, y0, jnp.asarray(RESULTS.successful), jnp.asarray(jnp.nan), jnp.asarray(-1))
     (_, _, status, t_fail, row), (ys, saved) = blocked_scan(chunk, carry0, jnp.arange(nsaves), unroll=unroll if save_every == 1 else 1)
-    return jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys), saved, status, t_fail, row
+    ys = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), y0, ys)
+    if saved is not None:  # the last saved state starts no step: its accelerations are solved here
+        last = jax.tree.map(lambda y: y[-1], ys)
+        final = _rhs(model, t0 + nsteps * dt, last, contact_memory, constants)[1][4]
+        saved = jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), saved, final)
+    return ys, saved, status, t_fail, row
 
 
 def _diffrax(model, y0: State, t0, t1, ts, solver: Adaptive, dt, max_violation, contact_memory):
-    """Saved states (a `State` of (ns, ...)) and (status, t_fail, fail_row) of a diffrax solve,
-    checked at the saved times for a singular Jacobian and lost constraints, with states held
-    after a failure as on the fixed-step path. A solver failure is dated at the first saved time
-    not reached."""
+    """Saved states (a `State` of (ns, ...)), their (qdd, lam) and (status, t_fail, fail_row) of a
+    diffrax solve, checked at the saved times for a singular Jacobian and lost constraints, with
+    states held after a failure as on the fixed-step path. A solver failure is dated at the first
+    saved time not reached."""
     import diffrax  # here, not at the top: importing jaxmbd need not import diffrax
 
     term = diffrax.ODETerm(lambda t, y, args: _rhs(model, t, y, contact_memory)[0])
@@ -173,7 +178,8 @@ def _diffrax(model, y0: State, t0, t1, ts, solver: Adaptive, dt, max_violation, 
     if ys is None:  # SaveAt(ts=ts) always saves
         raise RuntimeError("simulate: diffrax returned no saved states")
     reached = jax.vmap(_finite)(ys)
-    pivot, pivot_row, violation, worst = jax.vmap(lambda t, y: _rhs(model, t, y, contact_memory)[1][:4])(ts, ys)
+    diagnostics = jax.vmap(lambda t, y: _rhs(model, t, y, contact_memory)[1])
+    pivot, pivot_row, violation, worst, saved = diagnostics(ts, ys)
     solver_code = jnp.where(sol.result == diffrax.RESULTS.max_steps_reached, RESULTS.max_steps_reached, RESULTS.solver_failed)
     unreached = ~reached | ((sol.result != diffrax.RESULTS.successful) & (jnp.arange(ts.shape[0]) == ts.shape[0] - 1))
     # (code, flag per saved time, constraint row, index of the state to hold from the flagged one)
@@ -192,8 +198,11 @@ def _diffrax(model, y0: State, t0, t1, ts, solver: Adaptive, dt, max_violation, 
     failed = status != RESULTS.successful
     last = jnp.maximum(first + hold, 0)
     index = jnp.arange(ns)
-    ys = jax.tree.map(lambda y: y[jnp.where(failed & (index > last), last, index)], ys)
-    return ys, status, jnp.where(failed, ts[jnp.minimum(first, ns - 1)], jnp.nan), row
+    held = failed & (index > last)
+    ys = jax.tree.map(lambda y: y[jnp.where(held, last, index)], ys)
+    # A held state's accelerations are solved again at its own saved time (as the fixed steps do).
+    saved = jax.lax.cond(jnp.any(held), lambda: diagnostics(ts, ys)[4], lambda: saved)
+    return ys, saved, status, jnp.where(failed, ts[jnp.minimum(first, ns - 1)], jnp.nan), row
 
 
 def _extremes(energies):
@@ -246,16 +255,10 @@ def evaluate_dynamics(model: Model, ts, qs, qds, works, status, t_fail, fail_row
     """Accelerations, multipliers, reactions and violations at saved states (ns, nbody, 3);
     `memory` (ns, nmemory) m/s the contact memory, for models with LN or Flores contacts
     (`Solution.contact_memory`), `deflection` (ns, ndeflection) m that of bristle contacts
-    (`Solution.contact_deflection`). `accelerations_multipliers`: (qdd, lam) at all but the last
-    state, (ns - 1, ...), where already computed (by the steps that start from them); the
-    accelerations are then solved at the last state alone."""
-    if accelerations_multipliers is None:
-        qdd, lam, outputs = jax.vmap(functools.partial(_saved, model))(ts, qs, qds, memory, deflection)
-    else:
-        last = lambda x: None if x is None else x[-1]
-        final = accelerations(with_contact_state(model, last(memory), last(deflection)), qs[-1], qds[-1], ts[-1])
-        both = jax.tree.map(lambda a, b: jnp.concatenate([a, b[None]]), accelerations_multipliers, (final.qdd, final.lam))
-        qdd, lam, outputs = jax.vmap(functools.partial(_saved, model))(ts, qs, qds, memory, deflection, both)
+    (`Solution.contact_deflection`). `accelerations_multipliers`: (qdd (ns, nbody, 3), lam
+    (ns, m)) at the saved states where already solved (by the integrator), else None."""
+    outputs_at = jax.vmap(functools.partial(_saved, model))
+    qdd, lam, outputs = outputs_at(ts, qs, qds, memory, deflection, accelerations_multipliers)
     solution = make_solution(model, ts, qs, qds, qdd, lam, outputs, works, status, t_fail, fail_row)
     return dataclasses.replace(solution, contact_memory=memory, contact_deflection=deflection)
 
@@ -359,10 +362,9 @@ def _simulate(model, state0, *, t0, t1, dt, nsteps, solver, save_every, checks, 
         y0 = dataclasses.replace(y0, deflection=initial_deflection(model))
     nsaves = nsteps // save_every
     ts = t0 + dt * save_every * jnp.arange(nsaves + 1)
-    saved = None
     if isinstance(solver, AbstractFixedStep):
         ys, saved, status, t_fail, row = _fixed_step(model, y0, t0, dt, nsteps, save_every, solver, checks.max_violation, contact_memory)
     else:
-        ys, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, solver, dt, checks.max_violation, contact_memory)
+        ys, saved, status, t_fail, row = _diffrax(model, y0, t0, t1, ts, solver, dt, checks.max_violation, contact_memory)
     solution = evaluate_dynamics(model, ts, ys.q, ys.qd, ys.work, status, t_fail, row, ys.memory, ys.deflection, saved)
     return solution if checks.energy_tolerance is None else check_energy(model, solution, checks.energy_tolerance)
