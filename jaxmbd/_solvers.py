@@ -6,7 +6,6 @@ A solver is a small frozen module of Python numbers: `simulate` compiles once pe
 solver value (they are static under `jax.jit`), and two equal solvers share the compiled run.
 """
 
-import abc
 import functools
 import math
 from collections.abc import Callable, Iterator, Mapping
@@ -78,15 +77,16 @@ class AbstractFixedStep(AbstractSolver):
     - `checkpoint`: recompute each save interval in the backward pass (`jax.checkpoint`), so
       reverse-mode memory grows with the number of saves, not of steps (default True).
     - `unroll`: steps unrolled per loop iteration (speed only, default 1).
-    - `stage_loop`: run the stages after the first as a `lax.scan` over the rows of the
-      method's table (`STAGES`), so that the right-hand side is compiled twice per step instead
-      of four times (default False: the four stages written out). For forward-mode Jacobians:
-      the swing fits' programs compiled in 18 s instead of 27 s. Forward runs are up to 10 %
-      slower and reverse-mode gradients about 2.5x slower (2-core CPU, jaxlib 0.10.2).
+    - `stage_loop`: run the stages after the first as a `lax.scan` over the rows of `STAGES`,
+      so that the right-hand side is compiled twice per step instead of four times (default
+      False: the stages unrolled). For forward-mode Jacobians: the swing fits' programs compiled
+      in 18 s instead of 27 s. Forward runs are up to 10 % slower and reverse-mode gradients
+      about 2.5x slower (2-core CPU, jaxlib 0.10.2). Both forms read the same table and agree
+      to rounding.
 
-    A step is k1 = f(t, y), then for each row (c, a, b, w) of `STAGES` the stage
-    k = f(t + c h, y + a h k_prev + b h k_prevprev), and the step's end y + h (`FIRST_WEIGHT` k1
-    + sum w k).
+    A step is k1 = f(t, y), then for each row (c, a, b) of `STAGES` the stage
+    k = f(t + c h, y + h (b k_prevprev + a k_prev)), and the step's end
+    y + (h / 6) (w1 k1 + w2 k2 + w3 k3 + w4 k4) with (w1, ..., w4) = `SIXTHS`.
     """
 
     project: bool = False
@@ -94,10 +94,10 @@ class AbstractFixedStep(AbstractSolver):
     unroll: int = 1
     stage_loop: bool = False
 
-    #: Rows (c, a, b, w) of the stages after the first (see the class docstring).
-    STAGES: ClassVar[tuple[tuple[float, float, float, float], ...]]
-    #: Weight of the first stage.
-    FIRST_WEIGHT: ClassVar[float]
+    #: Rows (c, a, b) of the stages after the first (see the class docstring).
+    STAGES: ClassVar[tuple[tuple[float, float, float], ...]]
+    #: The stages' weights in the step, in sixths of h.
+    SIXTHS: ClassVar[tuple[float, float, float, float]]
 
     def __check_init__(self):
         check_positive(type(self).__name__, unroll=self.unroll)
@@ -109,59 +109,49 @@ class AbstractFixedStep(AbstractSolver):
     def step(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
         """(y after one step of h s from (t, y), the diagnostics of `rhs` at (t, y)), with
         rhs(t, y) -> (dy/dt, diagnostics) over pytree states y."""
-        return self._stage_scan(rhs, t, y, h) if self.stage_loop else self._stages(rhs, t, y, h)
-
-    @abc.abstractmethod
-    def _stages(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
-        """`step` with the four stages written out."""
-
-    def _stage_scan(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
-        """`step` with the stages after the first in a `lax.scan` over `STAGES`."""
         k1, diagnostics = rhs(t, y)
-        total = _tree(lambda a, b: a + (self.FIRST_WEIGHT * h) * b, y, k1)
+        weighted = _tree(lambda k: self.SIXTHS[0] * k, k1)
+        if self.stage_loop:
+            weighted = self._stage_scan(rhs, t, y, h, k1, weighted)
+        else:
+            k_prev, k_prevprev = k1, None
+            for (c, a, b), w in zip(self.STAGES, self.SIXTHS[1:]):
+                if b == 0.0:  # as written for the method: no term of k_prevprev
+                    stage_y = _tree(lambda y0, kp: y0 + h * (a * kp), y, k_prev)
+                else:
+                    stage_y = _tree(lambda y0, kpp, kp: y0 + h * (b * kpp + a * kp), y, k_prevprev, k_prev)
+                k, _ = rhs(t + c * h, stage_y)
+                weighted = _tree(lambda s, k_: s + w * k_, weighted, k)
+                k_prev, k_prevprev = k, k_prev
+        return _tree(lambda y0, s: y0 + (h / 6) * s, y, weighted), diagnostics
+
+    def _stage_scan(self, rhs: Rhs, t, y, h, k1, weighted):
+        """`weighted` plus the weighted stages after the first, in a `lax.scan` over the rows of
+        `STAGES` (where b is 0, b k_prevprev adds 0)."""
 
         def stage(carry, row):
             k_prev, k_prevprev, total = carry
             c, a, b, w = row[0], row[1], row[2], row[3]
-            k, _ = rhs(t + c * h, _tree(lambda y0, k1_, k2_: y0 + (a * h) * k1_ + (b * h) * k2_, y, k_prev, k_prevprev))
-            return (k, k_prev, _tree(lambda s, k_: s + (w * h) * k_, total, k)), None
+            k, _ = rhs(t + c * h, _tree(lambda y0, kpp, kp: y0 + h * (b * kpp + a * kp), y, k_prevprev, k_prev))
+            return (k, k_prev, _tree(lambda s, k_: s + w * k_, total, k)), None
 
-        rows = jnp.asarray(self.STAGES, dtype=jnp.result_type(float))
-        (_, _, total), _ = jax.lax.scan(stage, (k1, _tree(jnp.zeros_like, k1), total), rows)
-        return total, diagnostics
+        rows = jnp.asarray([(*row, w) for row, w in zip(self.STAGES, self.SIXTHS[1:])], dtype=jnp.result_type(float))
+        (_, _, weighted), _ = jax.lax.scan(stage, (k1, _tree(jnp.zeros_like, k1), weighted), rows)
+        return weighted
 
 
 class RK4(AbstractFixedStep):
     """The classical fourth-order Runge-Kutta method, fixed step."""
 
-    STAGES = ((0.5, 0.5, 0.0, 1 / 3), (0.5, 0.5, 0.0, 1 / 3), (1.0, 1.0, 0.0, 1 / 6))
-    FIRST_WEIGHT = 1 / 6
-
-    def _stages(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
-        k1, diagnostics = rhs(t, y)
-        k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
-        k3, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k2))
-        k4, _ = rhs(t + h, _tree(lambda a, b: a + h * b, y, k3))
-        return _tree(lambda a, b1, b2, b3, b4: a + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4), y, k1, k2, k3, k4), diagnostics
+    STAGES = ((0.5, 0.5, 0.0), (0.5, 0.5, 0.0), (1.0, 1.0, 0.0))
+    SIXTHS = (1.0, 2.0, 2.0, 1.0)
 
 
 class Gill(AbstractFixedStep):
     """The Runge-Kutta-Gill method (Gill 1951, as in seed 000): fourth order, fixed step."""
 
-    STAGES = (
-        (0.5, 0.5, 0.0, (1 - _S2) / 3),
-        (0.5, 1 - _S2, -0.5 + _S2, (1 + _S2) / 3),
-        (1.0, 1 + _S2, -_S2, 1 / 6),
-    )
-    FIRST_WEIGHT = 1 / 6
-
-    def _stages(self, rhs: Rhs, t: RealScalarLike, y: PyTree, h: RealScalarLike) -> tuple[PyTree, PyTree]:
-        k1, diagnostics = rhs(t, y)
-        k2, _ = rhs(t + h / 2, _tree(lambda a, b: a + (h / 2) * b, y, k1))
-        k3, _ = rhs(t + h / 2, _tree(lambda a, b1, b2: a + h * ((-0.5 + _S2) * b1 + (1 - _S2) * b2), y, k1, k2))
-        k4, _ = rhs(t + h, _tree(lambda a, b2, b3: a + h * (-_S2 * b2 + (1 + _S2) * b3), y, k2, k3))
-        step = lambda a, b1, b2, b3, b4: a + (h / 6) * (b1 + (2 - 2 * _S2) * b2 + (2 + 2 * _S2) * b3 + b4)
-        return _tree(step, y, k1, k2, k3, k4), diagnostics
+    STAGES = ((0.5, 0.5, 0.0), (0.5, 1 - _S2, -0.5 + _S2), (1.0, 1 + _S2, -_S2))
+    SIXTHS = (1.0, 2 - 2 * _S2, 2 + 2 * _S2, 1.0)
 
 
 class Adaptive(AbstractSolver):

@@ -32,7 +32,7 @@ def model():
     return jaxmbd.models.double_pendulum(l1=L1, m1=M1, l2=L2, m2=M2, gravity=G)
 
 
-# The fixed-step integrators, with the four stages written out and with the last three in a loop.
+# The fixed-step integrators, with the four stages unrolled and with the last three in a loop.
 FIXED_STEP = {
     "rk4": jaxmbd.RK4(),
     "gill": jaxmbd.Gill(),
@@ -69,6 +69,15 @@ def test_double_pendulum_matches_reference(runs, integrator):
     np.testing.assert_allclose(sol.qd[:, 1, 2], ref["omega2"], rtol=0, atol=20 * ANGLE_TOL)
     # a chaotic-looking, large motion: the check is not trivial
     assert np.ptp(ref["theta2"]) > 3.0
+
+
+@pytest.mark.parametrize("method", ["rk4", "gill"])
+def test_stage_loop_is_the_unrolled_method_to_rounding(model, method):
+    """Both forms read the method's one table (`STAGES`, `SIXTHS`): the same run to rounding."""
+    unrolled, looped = (jaxmbd.simulate(model, 0.5, DT, solver=FIXED_STEP[name]) for name in (method, f"{method}-stage-loop"))
+    for field in ("q", "qd", "qdd", "lam"):
+        a, b = np.asarray(getattr(looped, field)), np.asarray(getattr(unrolled, field))
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.max(np.abs(b)), err_msg=field)
 
 
 @pytest.mark.parametrize("integrator", list(FIXED_STEP))
