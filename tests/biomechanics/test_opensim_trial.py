@@ -116,8 +116,10 @@ def test_angle_unit_rule(tmp_path):
 def test_missing_coordinate_is_held_at_its_default_with_a_warning(tmp_path):
     drop = lambda ls: ["\t".join(c for k, c in enumerate(ln.split("\t")) if k != 10) if "\t" in ln else ln for ln in ls]
     path = _rewrite(tmp_path, f("subject01_walk_IK.mot"), drop)
+    with pytest.warns(DataWarning, match="header says 11 columns but line 11 has 10 labels"):  # the header is left as it was
+        storage = read_storage(path)
     with pytest.warns(DataWarning, match="lumbar_extension"):
-        c = read_coordinates(read_storage(path), read_osim(f("subject01.osim")))
+        c = read_coordinates(storage, read_osim(f("subject01.osim")))
     assert c.missing == ("lumbar_extension",)
 
 

@@ -109,9 +109,12 @@ def test_repeated_time_rows_are_dropped_with_a_warning(tmp_path):
     lines = STO.split("\n")
     row = next(k for k, ln in enumerate(lines) if ln.strip().startswith("0.01"))
     path = write(tmp_path, "\n".join(lines[: row + 1] + [lines[row]] + lines[row + 1 :]), ".sto")
-    with pytest.warns(ds.DataWarning, match="repeats"):
+    with pytest.warns(ds.DataWarning) as caught:
         st = ds.read_storage(path)
     assert st.n == 3 and list(st.time) == sorted(set(st.time))
+    messages = [str(w.message) for w in caught]
+    assert any("repeats" in m for m in messages)
+    assert any("header says 3 rows but the file has 4 data rows" in m for m in messages), messages  # counted before the drop
 
 
 def test_grf_external_loads_naming_absent_columns(tmp_path):

@@ -1,5 +1,6 @@
 """Readers on small files written by the tests: values, units, metadata, record behaviour."""
 
+import contextlib
 import dataclasses
 
 import numpy as np
@@ -54,7 +55,10 @@ def test_records_are_frozen(tmp_path):
 
 @pytest.mark.parametrize("unit,scale", [("mm", 1e-3), ("cm", 1e-2), ("m", 1.0)])
 def test_trc_units_missing_markers_and_rate(tmp_path, unit, scale):
-    m = ds.read_trc(write(tmp_path, TRC.replace("\tmm\t", f"\t{unit}\t"), ".trc"))
+    # numbers of hundreds of millimetres declared in metres are read as declared, with a warning
+    doubtful = pytest.warns(ds.DataWarning, match="look like another unit") if unit == "m" else contextlib.nullcontext()
+    with doubtful:
+        m = ds.read_trc(write(tmp_path, TRC.replace("\tmm\t", f"\t{unit}\t"), ".trc"))
     assert isinstance(m, ds.MarkerTrajectory)
     assert m.names == ("Heel", "Toe") and m.rate == 100.0
     assert m.positions.shape == (3, 2, 3)

@@ -156,7 +156,9 @@ def test_coordinate_projection():
     keeps them at rounding level."""
     model = jaxmbd.models.double_pendulum(alpha=0.0, beta=0.0)
     drifting = jaxmbd.simulate(model, 2.0, 1e-2)
-    projected = jaxmbd.simulate(model, 2.0, 1e-2, solver=jaxmbd.RK4(project=True))
+    # the least-norm corrections move the energy too, more than the balance tolerance at this step
+    with pytest.warns(jaxmbd.SimulationWarning, match="energy balance error exceeded"):
+        projected = jaxmbd.simulate(model, 2.0, 1e-2, solver=jaxmbd.RK4(project=True))
     assert np.max(drifting.position_violation) > 1e-7  # the check has something to correct
     assert np.max(projected.position_violation) < 1e-12
     assert np.max(projected.velocity_violation) < 1e-12

@@ -143,7 +143,8 @@ def test_resume_after_interruption_gives_the_uninterrupted_table(tmp_path):
     kept[1] = ",".join(first) + "\r\n"
     (cut / "sweep.csv").write_text("".join(kept) + lines[5][:10])
     (cut / "sweep_meta.json").write_text((tmp_path / "full" / "sweep_meta.json").read_text())
-    resumed = sweep(model, design, values, KIN, out=cut, chunk=2, resume=True, progress=False)
+    with pytest.warns(UserWarning, match="dropping its last, cut line"):
+        resumed = sweep(model, design, values, KIN, out=cut, chunk=2, resume=True, progress=False)
     assert resumed["motor_reaction_peak"][0] == 12345.0
     resumed["motor_reaction_peak"][0] = full["motor_reaction_peak"][0]
     _same(full, resumed)
