@@ -29,6 +29,14 @@ def striking_rod(law):
     return b.build()
 
 
+def assert_same_outputs(kept, fresh, rows=slice(None)):
+    """Each of `FIELDS` of the Solution `kept` (its samples `rows`) equals that of `fresh`, to 1e-12
+    of the field's scale."""
+    for field in FIELDS:
+        a, b = np.asarray(getattr(kept, field))[rows], np.asarray(getattr(fresh, field))
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(b), initial=0.0))), err_msg=field)
+
+
 @pytest.mark.parametrize("law", ["flores", "hunt-crossley"])
 def test_kept_outputs_equal_fresh_ones_at_the_same_states(law):
     model = striking_rod(law)
@@ -36,9 +44,7 @@ def test_kept_outputs_equal_fresh_ones_at_the_same_states(law):
     every_other = jaxmbd.simulate(model, 0.4, 5e-4, save_every=2)
     assert np.any(np.asarray(every_step.contact_deflection) != 0.0), "the tip must touch the floor"
     np.testing.assert_array_equal(np.asarray(every_step.q[::2]), np.asarray(every_other.q))
-    for field in FIELDS:
-        kept, fresh = np.asarray(getattr(every_step, field))[::2], np.asarray(getattr(every_other, field))
-        np.testing.assert_allclose(kept, fresh, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(fresh), initial=0.0))), err_msg=field)
+    assert_same_outputs(every_step, every_other, rows=slice(None, None, 2))
 
 
 def test_kept_accelerations_are_the_public_ones_at_each_saved_state():
@@ -55,9 +61,7 @@ def _assert_fresh(model, sol):
     """Every kept field of `sol` equals a fresh solve at its saved states (times, held states)."""
     fresh = evaluate_dynamics(model.prepared(), sol.t, sol.q, sol.qd, sol.work, sol.status, sol.t_fail, sol.fail_row,
                               sol.contact_memory, sol.contact_deflection)  # fmt: skip
-    for field in FIELDS:
-        kept, again = np.asarray(getattr(sol, field)), np.asarray(getattr(fresh, field))
-        np.testing.assert_allclose(kept, again, rtol=1e-12, atol=1e-12 * max(1.0, float(np.max(np.abs(again), initial=0.0))), err_msg=field)
+    assert_same_outputs(sol, fresh)
 
 
 def test_adaptive_outputs_equal_fresh_ones_at_the_same_states():
